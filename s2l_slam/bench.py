@@ -1,0 +1,61 @@
+"""`s2l bench`: the performance suite.
+
+Every benchmark returns timing samples in milliseconds per metric; the report turns each into
+`<component>.<metric>_ms.{p50,p90,p99}` (for example `sim.energyscape_ms.p50`). Scalar results
+that are not timings (for example `graph.realtime_factor`) are reported as they are.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+# component -> "module:function"; the function takes `quick: bool` and returns
+# {metric: list of milliseconds} or {metric: float} for scalar results.
+BENCHMARKS: dict[str, str] = {
+}
+
+
+def percentiles(samples_ms) -> dict[str, float]:
+    a = np.asarray(samples_ms, dtype=float)
+    return {f"p{q}": float(np.percentile(a, q)) for q in (50, 90, 99)}
+
+
+def timed(fn: Callable[[], object], repeats: int, warmup: int = 1) -> list[float]:
+    """Wall-clock milliseconds of `repeats` calls of fn, after `warmup` untimed calls."""
+    for _ in range(warmup):
+        fn()
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        out.append((time.perf_counter() - t0) * 1e3)
+    return out
+
+
+def run_benchmarks(components: list[str] | None = None, quick: bool = False, log=print) -> dict:
+    report: dict[str, object] = {}
+    for component, target in BENCHMARKS.items():
+        if components and component not in components:
+            continue
+        module, func = target.split(":")
+        log(f"bench: {component} ...")
+        results = getattr(importlib.import_module(module), func)(quick=quick)
+        for metric, value in results.items():
+            if isinstance(value, (int, float)):
+                report[f"{component}.{metric}"] = float(value)
+            else:
+                for q, v in percentiles(value).items():
+                    report[f"{component}.{metric}_ms.{q}"] = v
+    return report
+
+
+def write_report(report: dict, path: str | Path) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")

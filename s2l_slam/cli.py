@@ -1,0 +1,41 @@
+"""The `s2l` command."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+# Each module in s2l_slam.commands adds one subcommand (see s2l_slam/commands/__init__.py).
+COMMAND_MODULES = [
+    "bench",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="s2l", description="S2L-SLAM: sonar-to-LiDAR SLAM through smoke."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(f"s2l_slam.commands.{name}").register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    # DDS must stay on loopback whatever the caller's environment says.
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+    except (FileNotFoundError, ValueError) as err:
+        # User errors (bad paths, malformed files) get one clear line, not a traceback.
+        print(f"s2l {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""ROS-free evaluation: trajectory and map metrics, relations metric, figures."""

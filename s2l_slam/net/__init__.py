@@ -1,0 +1,1 @@
+"""ROS-free S2L-Net: model, dataset, training, range image -> scan."""

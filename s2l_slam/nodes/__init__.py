@@ -1,0 +1,1 @@
+"""Thin rclpy nodes: parameters <-> configs, messages <-> arrays, calls into the core."""

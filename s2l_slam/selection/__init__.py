@@ -1,0 +1,1 @@
+"""ROS-free scan-source selection policy and LiDAR quality measures."""

@@ -1,0 +1,1 @@
+"""ROS-free simulator: world model, robot motion, LiDAR with smoke, sonar acoustics."""

@@ -1,0 +1,1 @@
+"""ROS-free SLAM: scan matching, gtsam pose graph, occupancy grid, CARMEN IO."""

@@ -1,0 +1,14 @@
+cmake_minimum_required(VERSION 3.8)
+project(tf2_msgs)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+include(${CMAKE_CURRENT_SOURCE_DIR}/../cmake/fix_wheel_python_includes.cmake)
+s2l_fix_wheel_python_includes(builtin_interfaces std_msgs geometry_msgs)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/TFMessage.msg"
+  DEPENDENCIES geometry_msgs builtin_interfaces
+)
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()
