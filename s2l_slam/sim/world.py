@@ -1,0 +1,245 @@
+"""Worlds: wall geometry, smoke regions and the robot's route, loaded from hand-written YAML.
+
+World file schema (metres, degrees; every list of points is a list of [x, y] pairs):
+
+    name: office                  # optional, defaults to the file's stem
+    laps: 3                       # optional, times the robot drives the waypoint loop (default 1)
+    start: {x: 2.0, y: 7.5, heading_deg: 0.0}
+    walls:                        # open polylines; repeat the first point to close one
+      - [[0, 0], [20, 0], [20, 15]]
+    blocks:                       # optional closed polygons: furniture, square columns
+      - [[3, 3], [4, 3], [4, 3.6], [3, 3.6]]
+    columns:                      # optional round columns (drawn as 12-sided polygons)
+      - {centre: [10, 7.5], radius: 0.2}
+    arcs:                         # optional curved walls, counter-clockwise from from_deg to to_deg
+      - {centre: [5, 5], radius: 3.0, from_deg: 0, to_deg: 90}
+    smoke:                        # optional smoke regions: polygon + extinction coefficient (1/m)
+      - {polygon: [[6, 0], [14, 0], [14, 6.5], [6, 6.5]], sigma: 2.0}
+    waypoints:                    # the route, a closed loop (the last point leads back to the first)
+      - [2, 7.5]
+      - [8, 7.5]
+
+Everything is flattened to wall segments; the waypoint loop must not cross a wall.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from importlib.resources import files
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from s2l_slam.sim.geometry import (
+    arc_points,
+    circle_polygon,
+    points_in_polygon,
+    polygon_segments,
+    polyline_segments,
+    ray_cast,
+)
+
+_KEYS = {"name", "laps", "start", "walls", "blocks", "columns", "arcs", "smoke", "waypoints"}
+
+
+@dataclass(frozen=True)
+class SmokeRegion:
+    """A region filled with smoke of uniform density."""
+
+    polygon: np.ndarray  # (M, 2) vertices, metres, world frame
+    sigma: float  # extinction coefficient, 1/m (visibility is about 3 / sigma)
+
+
+@dataclass(frozen=True)
+class World:
+    """Everything the simulator needs to know about one environment."""
+
+    name: str
+    segments: np.ndarray  # (N, 4) float64 wall segments [x1, y1, x2, y2], world frame
+    start: tuple[float, float, float]  # (x, y, theta): the robot's start pose, theta in radians
+    waypoints: np.ndarray  # (W, 2) the route, a closed loop
+    laps: int = 1
+    smoke: list[SmokeRegion] = field(default_factory=list)
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) of the walls."""
+        pts = self.segments.reshape(-1, 2)
+        (xmin, ymin), (xmax, ymax) = pts.min(axis=0), pts.max(axis=0)
+        return float(xmin), float(ymin), float(xmax), float(ymax)
+
+    def smoke_density(self, points: np.ndarray) -> np.ndarray:
+        """Extinction coefficient (1/m) at each of `points` (P, 2); overlapping regions add up."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        sigma = np.zeros(len(p))
+        for region in self.smoke:
+            sigma += region.sigma * points_in_polygon(p, region.polygon)
+        return sigma
+
+    def with_smoke_sigma(self, sigma: float) -> World:
+        """The same world with every smoke region set to extinction coefficient `sigma`."""
+        regions = [SmokeRegion(r.polygon, float(sigma)) for r in self.smoke]
+        return World(self.name, self.segments, self.start, self.waypoints, self.laps, regions)
+
+
+def default_world_path() -> Path:
+    """The shipped, hand-made office world."""
+    return Path(str(files("s2l_slam") / "data" / "worlds" / "office.yaml"))
+
+
+def world_hash(world: World) -> str:
+    """Stable sha256 of the world's geometry (walls and smoke), independent of its name and route."""
+    h = hashlib.sha256()
+    h.update(np.round(world.segments, 9).astype("<f8").tobytes())
+    for region in world.smoke:
+        h.update(np.round(region.polygon, 9).astype("<f8").tobytes())
+        h.update(np.float64(round(region.sigma, 9)).astype("<f8").tobytes())
+    return h.hexdigest()
+
+
+def load_world(path: str | Path) -> World:
+    """Read and validate a world YAML file; a malformed file raises ValueError naming the field."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise ValueError(f"{path}: not valid YAML: {err}") from None
+    return world_from_dict(data, source=str(path), default_name=path.stem)
+
+
+def world_from_dict(data, source: str = "<world>", default_name: str = "world") -> World:
+    """Build a World from parsed YAML (see the module docstring for the schema)."""
+    p = _Parser(source)
+    if not isinstance(data, dict):
+        p.fail("(top level)", "must be a mapping of the world's fields")
+    unknown = sorted(set(data) - _KEYS)
+    if unknown:
+        p.fail(unknown[0], f"unknown field (expected some of {sorted(_KEYS)})")
+    for key in ("start", "walls", "waypoints"):
+        if key not in data:
+            p.fail(key, "is required")
+
+    segments = [polyline_segments(p.points(w, f"walls[{i}]", 2)) for i, w in enumerate(p.list(data["walls"], "walls"))]
+    for i, b in enumerate(p.list(data.get("blocks", []), "blocks")):
+        segments.append(polygon_segments(p.points(b, f"blocks[{i}]", 3)))
+    for i, c in enumerate(p.list(data.get("columns", []), "columns")):
+        where = f"columns[{i}]"
+        p.keys(c, where, {"centre", "radius"})
+        segments.append(polygon_segments(circle_polygon(p.point(c["centre"], f"{where}.centre"), p.positive(c["radius"], f"{where}.radius"))))
+    for i, a in enumerate(p.list(data.get("arcs", []), "arcs")):
+        where = f"arcs[{i}]"
+        p.keys(a, where, {"centre", "radius", "from_deg", "to_deg"})
+        pts = arc_points(
+            p.point(a["centre"], f"{where}.centre"),
+            p.positive(a["radius"], f"{where}.radius"),
+            math.radians(p.number(a["from_deg"], f"{where}.from_deg")),
+            math.radians(p.number(a["to_deg"], f"{where}.to_deg")),
+        )
+        segments.append(polyline_segments(pts))
+    smoke = []
+    for i, s in enumerate(p.list(data.get("smoke", []), "smoke")):
+        where = f"smoke[{i}]"
+        p.keys(s, where, {"polygon", "sigma"})
+        sigma = p.number(s["sigma"], f"{where}.sigma")
+        if sigma < 0.0:
+            p.fail(f"{where}.sigma", f"must be >= 0 (1/m), got {sigma}")
+        smoke.append(SmokeRegion(p.points(s["polygon"], f"{where}.polygon", 3), sigma))
+
+    start = data["start"]
+    p.keys(start, "start", {"x", "y", "heading_deg"})
+    start_pose = (
+        p.number(start["x"], "start.x"),
+        p.number(start["y"], "start.y"),
+        math.radians(p.number(start["heading_deg"], "start.heading_deg")),
+    )
+    laps = data.get("laps", 1)
+    if not isinstance(laps, int) or isinstance(laps, bool) or laps < 1:
+        p.fail("laps", f"must be a whole number >= 1, got {laps!r}")
+    name = data.get("name", default_name)
+    if not isinstance(name, str) or not name:
+        p.fail("name", f"must be a non-empty string, got {name!r}")
+
+    world = World(
+        name=name,
+        segments=np.vstack(segments),
+        start=start_pose,
+        waypoints=p.points(data["waypoints"], "waypoints", 2),
+        laps=laps,
+        smoke=smoke,
+    )
+    check_route(world, source)
+    return world
+
+
+def check_route(world: World, source: str = "<world>", clearance: float = 0.2) -> None:
+    """Raise ValueError if the start is outside the walls' bounds or a leg of the waypoint loop
+    (start -> first waypoint, then around the loop) passes closer than `clearance` to a wall."""
+    xmin, ymin, xmax, ymax = world.bounds()
+    x, y, _ = world.start
+    if not (xmin <= x <= xmax and ymin <= y <= ymax):
+        raise ValueError(f"{source}: start: ({x}, {y}) lies outside the walls")
+    route = np.vstack([world.start[:2], world.waypoints, world.waypoints[:1]])
+    names = ["start"] + [f"waypoints[{i}]" for i in range(len(world.waypoints))] + ["waypoints[0]"]
+    for i in range(len(route) - 1):
+        a, b = route[i], route[i + 1]
+        length = float(np.hypot(*(b - a)))
+        if length == 0.0:
+            continue
+        heading = math.atan2(*(b - a)[::-1])
+        # Three parallel rays, the centre one and one either side at the clearance distance.
+        normal = np.array([-math.sin(heading), math.cos(heading)]) * clearance
+        for offset in (0.0, 1.0, -1.0):
+            r, _ = ray_cast(world.segments, a + offset * normal, np.array([heading]), length)
+            if np.isfinite(r[0]):
+                raise ValueError(
+                    f"{source}: waypoints: the leg {names[i]} -> {names[i + 1]} "
+                    f"passes within {clearance} m of a wall"
+                )
+
+
+class _Parser:
+    """Small validators that name the file and the field in every error."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, where: str, message: str):
+        raise ValueError(f"{self.source}: {where}: {message}")
+
+    def list(self, value, where: str) -> list:
+        if not isinstance(value, list):
+            self.fail(where, f"must be a list, got {type(value).__name__}")
+        return value
+
+    def keys(self, value, where: str, required: set[str]) -> None:
+        if not isinstance(value, dict):
+            self.fail(where, f"must be a mapping with {sorted(required)}")
+        missing, unknown = required - set(value), set(value) - required
+        if missing:
+            self.fail(f"{where}.{sorted(missing)[0]}", "is required")
+        if unknown:
+            self.fail(f"{where}.{sorted(unknown)[0]}", f"unknown field (expected {sorted(required)})")
+
+    def number(self, value, where: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            self.fail(where, f"must be a finite number, got {value!r}")
+        return float(value)
+
+    def positive(self, value, where: str) -> float:
+        x = self.number(value, where)
+        if x <= 0.0:
+            self.fail(where, f"must be > 0, got {x}")
+        return x
+
+    def point(self, value, where: str) -> np.ndarray:
+        if not isinstance(value, list) or len(value) != 2:
+            self.fail(where, f"must be a point [x, y], got {value!r}")
+        return np.array([self.number(v, f"{where}[{i}]") for i, v in enumerate(value)])
+
+    def points(self, value, where: str, minimum: int) -> np.ndarray:
+        pts = self.list(value, where)
+        if len(pts) < minimum:
+            self.fail(where, f"needs at least {minimum} points [x, y], got {len(pts)}")
+        return np.array([self.point(v, f"{where}[{i}]") for i, v in enumerate(pts)])
