@@ -1,0 +1,171 @@
+"""rosbag2 bags with MCAP storage: writing through rosbags, and a tolerant reader.
+
+The reader streams the MCAP records in file order, so it reads an intact bag and the readable
+part of a truncated or corrupt one alike; what it could not read is reported, naming the file.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from rosbags.interfaces import Qos
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+from rosbags.rosbag2.metadata import parse_qos
+
+from s2l_slam.bag.types import ensure_known, typestore
+
+log = logging.getLogger(__name__)
+
+
+class BagError(RuntimeError):
+    pass
+
+
+class BagWriter:
+    """A rosbag2 bag (metadata.yaml version 9) with MCAP storage and, by default, zstd chunk
+    compression. Messages are CDR bytes, as a raw rclpy subscription delivers them."""
+
+    def __init__(self, path: str | Path, *, compress: bool = True) -> None:
+        self.path = Path(path)
+        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        if compress:
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        self._writer.open()
+        self._connections: dict[str, object] = {}
+
+    def add_topic(self, topic: str, msgtype: str, qos: Sequence[Qos] = ()) -> bool:
+        """Add a topic; False (and nothing added) if its type has no known definition."""
+        if topic in self._connections:
+            return True
+        if not ensure_known(msgtype):
+            return False
+        self._connections[topic] = self._writer.add_connection(
+            topic, msgtype, typestore=typestore(), offered_qos_profiles=list(qos)
+        )
+        return True
+
+    def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
+        self._writer.write(self._connections[topic], timestamp_ns, data)
+
+    @property
+    def topics(self) -> list[str]:
+        return list(self._connections)
+
+    def close(self) -> None:
+        self._writer.close()
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    topic: str
+    msgtype: str
+    qos: list[Qos]
+    msgdef: str
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    topic: str
+    msgtype: str
+    timestamp_ns: int
+    data: bytes
+
+
+@dataclass
+class BagContents:
+    """What a bag holds, as far as it could be read."""
+
+    files: list[Path]
+    topics: dict[str, TopicInfo] = field(default_factory=dict)
+    problems: list[str] = field(default_factory=list)
+
+
+def mcap_files(path: str | Path) -> list[Path]:
+    """The MCAP files of a bag: those listed in metadata.yaml, else every *.mcap in the folder;
+    a path to one .mcap file is that file."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"bag not found: {path}")
+    if path.is_file():
+        return [path]
+    meta = path / "metadata.yaml"
+    if meta.exists():
+        try:
+            info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+            files = [path / f for f in info["relative_file_paths"]]
+            if all(f.exists() for f in files):
+                return files
+        except (yaml.YAMLError, KeyError, TypeError):
+            pass
+    files = sorted(path.glob("*.mcap"))
+    if not files:
+        raise FileNotFoundError(f"no .mcap file in bag folder {path}")
+    return files
+
+
+def read_bag(path: str | Path, contents: BagContents | None = None) -> Iterator[BagMessage]:
+    """Yield the bag's messages in file order. Reading stops at the first unreadable record of
+    a file; the problem is appended to `contents.problems` (naming the file) and logged."""
+    contents = contents if contents is not None else BagContents(files=[])
+    contents.files = mcap_files(path)
+    for file in contents.files:
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        count = 0
+        try:
+            with file.open("rb") as stream:
+                for record in StreamReader(stream, validate_crcs=True).records:
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record
+                    elif isinstance(record, Channel):
+                        channels[record.id] = record
+                        _add_topic_info(contents, record, schemas.get(record.schema_id))
+                    elif isinstance(record, Message):
+                        channel = channels.get(record.channel_id)
+                        if channel is None:
+                            raise BagError(f"message on undeclared channel {record.channel_id}")
+                        count += 1
+                        yield BagMessage(
+                            channel.topic, contents.topics[channel.topic].msgtype, record.log_time, record.data
+                        )
+        except (McapError, BagError, ValueError, EOFError, OSError) as err:
+            problem = f"{file}: unreadable after {count} messages ({type(err).__name__}: {err or 'truncated'})"
+            contents.problems.append(problem)
+            log.warning(problem)
+
+
+def bag_topics(path: str | Path) -> dict[str, TopicInfo]:
+    """Every topic of a bag, from the MCAP summaries, or by reading a damaged file through."""
+    contents = BagContents(files=[])
+    for file in mcap_files(path):
+        try:
+            with file.open("rb") as stream:
+                summary = make_reader(stream).get_summary()
+        except (McapError, ValueError, EOFError, OSError):
+            summary = None
+        if summary is None:
+            for _ in read_bag(file, contents):
+                pass
+            continue
+        for channel in summary.channels.values():
+            _add_topic_info(contents, channel, summary.schemas.get(channel.schema_id))
+    return contents.topics
+
+
+def _add_topic_info(contents: BagContents, channel: Channel, schema: Schema | None) -> None:
+    qos_text = channel.metadata.get("offered_qos_profiles", "")
+    contents.topics[channel.topic] = TopicInfo(
+        topic=channel.topic,
+        msgtype=schema.name if schema else "",
+        qos=parse_qos(qos_text) if qos_text else [],
+        msgdef=schema.data.decode() if schema else "",
+    )

@@ -1,0 +1,61 @@
+"""Rebuild a valid bag from one whose recorder died (SIGKILL, power loss) or whose file is
+damaged, as `ros2 bag reindex` does: every readable message is kept, the topics' offered QoS
+comes from the MCAP channel metadata, and a fresh metadata.yaml is written. At most the
+unfinished last chunk is lost. The damaged original is kept beside it, never deleted."""
+
+from __future__ import annotations
+
+import shutil
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from s2l_slam.bag.io import BagContents, BagWriter, read_bag
+
+
+@dataclass
+class RecoveryReport:
+    bag: Path
+    original: Path
+    messages: int
+    per_topic: dict[str, int]
+    skipped_topics: list[str] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+
+
+def recover_bag(path: str | Path) -> RecoveryReport:
+    """Rewrite the bag at `path` from its readable messages; the original folder (or file)
+    moves to `<path>.damaged`."""
+    path = Path(path)
+    original = path.with_name(path.name + ".damaged")
+    if original.exists():
+        raise FileExistsError(f"{original} exists already: move it away before recovering {path} again")
+    shutil.move(path, original)
+    bag_dir = path.with_suffix("") if path.suffix == ".mcap" else path
+    contents = BagContents(files=[])
+    counts: Counter[str] = Counter()
+    skipped: set[str] = set()
+    writer = BagWriter(bag_dir)
+    try:
+        for msg in read_bag(original, contents):
+            if msg.topic not in writer.topics and not writer.add_topic(
+                msg.topic, msg.msgtype, contents.topics[msg.topic].qos
+            ):
+                skipped.add(msg.topic)
+            if msg.topic in skipped:
+                continue
+            writer.write(msg.topic, msg.timestamp_ns, msg.data)
+            counts[msg.topic] += 1
+        for info in contents.topics.values():  # topics that never got a message stay in the bag
+            if info.topic not in writer.topics and not writer.add_topic(info.topic, info.msgtype, info.qos):
+                skipped.add(info.topic)
+    finally:
+        writer.close()
+    return RecoveryReport(
+        bag=bag_dir,
+        original=original,
+        messages=sum(counts.values()),
+        per_topic=dict(counts),
+        skipped_topics=sorted(skipped),
+        problems=contents.problems,
+    )

@@ -1,0 +1,237 @@
+"""What every S2L-SLAM node shares: loopback-only DDS, typed configs as ROS parameters,
+diagnostics, and the hooks that let the in-process harness run a graph in lock-step."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+import time
+import typing
+from collections import deque
+from collections.abc import Callable
+
+# DDS must never leave loopback. rmw reads this at rclpy.init(), which always comes after
+# this module is imported (every node and the harness import it).
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+
+from s2l_slam import conventions
+
+# QoS profiles, as slam_toolbox and the sensor drivers users know use them.
+SENSOR_QOS = qos_profile_sensor_data  # best effort, keep last 5
+RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED_QOS = QoSProfile(  # /map, /map_metadata, /tf_static: late joiners still get them
+    depth=1,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+
+class CountingPublisher(Publisher):
+    """A Publisher that tells the lock-step harness about every message it sends."""
+
+    on_publish: Callable[[str], None] | None = None
+
+    def publish(self, msg) -> None:
+        super().publish(msg)
+        if self.on_publish is not None:
+            self.on_publish(self.topic_name)
+
+
+class LockStepHook(typing.Protocol):
+    def published(self, topic: str) -> None: ...
+    def deliver(self, node: Node, subscription, callback: Callable, msg) -> None: ...
+
+
+class S2LNode(Node):
+    """Base class of every node in the graph.
+
+    Outside the harness it is a plain rclpy Node. Under the harness in lock-step mode, message
+    callbacks are handed to the harness, which runs them in a deterministic order once
+    everything published so far has arrived.
+    """
+
+    _lockstep: LockStepHook | None = None
+
+    def __init__(
+        self,
+        node_name: str,
+        *,
+        context=None,
+        namespace: str | None = None,
+        parameter_overrides: dict | None = None,
+    ) -> None:
+        overrides = [rclpy.parameter.Parameter(k, value=v) for k, v in (parameter_overrides or {}).items()]
+        super().__init__(
+            node_name,
+            context=context,
+            namespace=namespace,
+            parameter_overrides=overrides,
+            allow_undeclared_parameters=False,
+        )
+        self._diagnostics_pub = None
+
+    # --- lock-step hooks ---------------------------------------------------------------------
+    def attach_lockstep(self, hook: LockStepHook | None) -> None:
+        self._lockstep = hook
+        for pub in self.publishers:
+            if isinstance(pub, CountingPublisher):
+                pub.on_publish = hook.published if hook else None
+
+    def create_publisher(self, msg_type, topic, qos_profile, **kwargs):
+        kwargs.setdefault("publisher_class", CountingPublisher)
+        pub = super().create_publisher(msg_type, topic, qos_profile, **kwargs)
+        if self._lockstep is not None and isinstance(pub, CountingPublisher):
+            pub.on_publish = self._lockstep.published
+        return pub
+
+    def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
+        subscription = None
+
+        def dispatch(msg):
+            if self._lockstep is None:
+                callback(msg)
+            else:
+                self._lockstep.deliver(self, subscription, callback, msg)
+
+        subscription = super().create_subscription(msg_type, topic, dispatch, qos_profile, **kwargs)
+        return subscription
+
+    def close(self) -> None:
+        """Release what the node holds (files, bags) before it is destroyed."""
+
+    # --- typed configs as parameters ---------------------------------------------------------
+    def declare_config(self, config_cls, prefix: str = ""):
+        """Declare one ROS parameter per dataclass field (nested dataclasses become dotted
+        names) with the field's default, and return the config built from their values."""
+        values = {}
+        hints = typing.get_type_hints(config_cls)
+        for field in dataclasses.fields(config_cls):
+            name = f"{prefix}{field.name}"
+            default = _field_default(field)
+            if dataclasses.is_dataclass(hints[field.name]):
+                values[field.name] = self.declare_config(hints[field.name], prefix=f"{name}.")
+                continue
+            ptype = _parameter_type(hints[field.name])
+            # An empty array has no type of its own: declare the type, without a value.
+            initial = rclpy.Parameter.Type(ptype) if default == () else _to_parameter_value(default)
+            value = self.declare_parameter(name, initial, ParameterDescriptor(type=ptype)).value
+            if isinstance(default, tuple):
+                value = tuple(value) if value is not None else ()
+            values[field.name] = value
+        return config_cls(**values)
+
+    # --- diagnostics -------------------------------------------------------------------------
+    def publish_diagnostics(self, values: dict[str, object], level: int = 0, message: str = "ok") -> None:
+        """Publish one DiagnosticStatus for this node on /diagnostics."""
+        if self._diagnostics_pub is None:
+            self._diagnostics_pub = self.create_publisher(
+                DiagnosticArray, conventions.TOPIC_DIAGNOSTICS, RELIABLE_QOS
+            )
+        status = DiagnosticStatus(
+            level=bytes([level]),
+            name=self.get_fully_qualified_name(),
+            message=message,
+            hardware_id="s2l_slam",
+            values=[KeyValue(key=k, value=_format_value(v)) for k, v in values.items()],
+        )
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics_pub.publish(array)
+
+
+class LatencyMeter:
+    """Wall-clock latency of a node's work per message, for /diagnostics."""
+
+    def __init__(self, window: int = 200) -> None:
+        self._samples: deque[float] = deque(maxlen=window)
+        self.count = 0
+
+    def __enter__(self):
+        self._t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._samples.append((time.perf_counter() - self._t0) * 1e3)
+        self.count += 1
+
+    def summary(self) -> dict[str, float]:
+        if not self._samples:
+            return {"messages": 0}
+        a = np.asarray(self._samples)
+        return {
+            "messages": self.count,
+            "latency_ms_p50": float(np.percentile(a, 50)),
+            "latency_ms_p99": float(np.percentile(a, 99)),
+        }
+
+
+def _field_default(field: dataclasses.Field):
+    if field.default is not dataclasses.MISSING:
+        return field.default
+    if field.default_factory is not dataclasses.MISSING:
+        return field.default_factory()
+    raise TypeError(f"config field {field.name!r} needs a default to become a ROS parameter")
+
+
+_SCALAR_TYPES = {
+    bool: ParameterType.PARAMETER_BOOL,
+    int: ParameterType.PARAMETER_INTEGER,
+    float: ParameterType.PARAMETER_DOUBLE,
+    str: ParameterType.PARAMETER_STRING,
+}
+_ARRAY_TYPES = {
+    bool: ParameterType.PARAMETER_BOOL_ARRAY,
+    int: ParameterType.PARAMETER_INTEGER_ARRAY,
+    float: ParameterType.PARAMETER_DOUBLE_ARRAY,
+    str: ParameterType.PARAMETER_STRING_ARRAY,
+}
+
+
+def _parameter_type(hint) -> int:
+    """ROS parameter type of a config field: scalars, or tuple[T, ...] as arrays (so that an
+    empty default still has a type)."""
+    if typing.get_origin(hint) in (tuple, list):
+        return _ARRAY_TYPES[typing.get_args(hint)[0]]
+    return _SCALAR_TYPES[hint]
+
+
+def _to_parameter_value(value):
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+def _format_value(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def run_node(node_cls, args: list[str] | None = None) -> None:
+    """Entry point of a node's console script: `ros2 run s2l_slam <node> --ros-args ...`."""
+    rclpy.init(args=args if args is not None else sys.argv)
+    node = node_cls()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.close()
+        node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,146 @@
+"""`player`: publishes a recorded bag, with the original timing times a rate factor or as fast
+as possible, and its time on /clock.
+
+Parameters mirror PlayerConfig (config/player.yaml). `topics` / `exclude` choose what is
+published: replaying sensors into a live graph must not also replay the old /clock, /map,
+/path or map->odom transform. A truncated or corrupt bag is reported (naming the file) and its
+readable part is played; topics of unknown types are skipped with a warning.
+
+Under the lock-step harness, each step() publishes every message of the next timestamp.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import dataclass
+
+from rclpy.clock import Clock, ClockType
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from s2l_slam import conventions
+from s2l_slam.bag.io import BagContents, BagMessage, bag_topics, read_bag
+from s2l_slam.bag.types import import_message_class
+from s2l_slam.nodes.base import RELIABLE_QOS, S2LNode, run_node
+from s2l_slam.nodes.qos import from_bag_qos
+
+
+@dataclass
+class PlayerConfig:
+    bag: str = ""
+    """The bag folder (or .mcap file) to play. Required."""
+    rate: float = 1.0
+    """Playback speed factor on the recorded timing (2.0 = twice as fast)."""
+    fast: bool = False
+    """Publish as fast as possible, ignoring the recorded timing."""
+    topics: tuple[str, ...] = ()
+    """Publish only these topics; empty: every topic in the bag."""
+    exclude: tuple[str, ...] = ()
+    """Never publish these topics."""
+    publish_clock: bool = True
+    """Publish the bag's time on /clock (the recorded /clock itself is then never replayed)."""
+    start_delay_s: float = 0.5
+    """Wall-clock wait before the first message, so that subscribers can match."""
+
+
+class PlayerNode(S2LNode):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("player", **kwargs)
+        self.config: PlayerConfig = self.declare_config(PlayerConfig)
+        if not self.config.bag:
+            raise ValueError("player: parameter 'bag' is required")
+        if self.config.rate <= 0:
+            raise ValueError(f"player: rate must be > 0, got {self.config.rate}")
+        self.contents = BagContents(files=[], topics=bag_topics(self.config.bag))
+        self._messages = read_bag(self.config.bag, self.contents)
+        self._topic_publishers: dict[str, object] = {}
+        self._skipped: set[str] = set()
+        self._clock_pub = (
+            self.create_publisher(ClockMsg, conventions.TOPIC_CLOCK, RELIABLE_QOS) if self.config.publish_clock else None
+        )
+        self.published = 0
+        self.finished = False
+        self._next: BagMessage | None = None
+        self._first_stamp: int | None = None
+        self._wall_start: float | None = None
+        self._last_clock: int | None = None
+        self._peek()
+        # Create every publisher now, so that subscribers can match before playback starts.
+        for topic in list(self.contents.topics):
+            self._publisher_for(topic)
+        self._timer = self.create_timer(0.001, self._play_due, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._created = time.monotonic()
+
+    def _wanted(self, topic: str) -> bool:
+        only = {self.resolve_topic_name(t) for t in self.config.topics}
+        if topic in {self.resolve_topic_name(t) for t in self.config.exclude} or (only and topic not in only):
+            return False
+        return not (self.config.publish_clock and topic == conventions.TOPIC_CLOCK)
+
+    def _publisher_for(self, topic: str):
+        if topic in self._topic_publishers or topic in self._skipped or not self._wanted(topic):
+            return self._topic_publishers.get(topic)
+        info = self.contents.topics[topic]
+        msg_class = import_message_class(info.msgtype)
+        if msg_class is None:
+            self.get_logger().warning(f"skipping {topic}: message type {info.msgtype!r} is unknown here")
+            self._skipped.add(topic)
+            return None
+        self._topic_publishers[topic] = self.create_publisher(msg_class, topic, from_bag_qos(info.qos))
+        return self._topic_publishers[topic]
+
+    def _peek(self) -> None:
+        self._next = next(self._messages, None)
+        if self._next is None and not self.finished:
+            self.finished = True
+            for problem in self.contents.problems:
+                self.get_logger().error(f"{problem}; played the {self.published} messages before it")
+            self.get_logger().info(f"finished: {self.published} messages published")
+
+    def _publish(self, msg: BagMessage) -> None:
+        pub = self._publisher_for(msg.topic)
+        if pub is not None:
+            pub.publish(msg.data)
+            self.published += 1
+
+    def _publish_clock(self, stamp_ns: int) -> None:
+        if self._clock_pub is not None:
+            self._clock_pub.publish(ClockMsg(clock=Time(nanoseconds=stamp_ns).to_msg()))
+
+    def step(self) -> bool:
+        """Lock-step: publish every message of the next timestamp (after /clock)."""
+        if self._next is None:
+            return False
+        stamp = self._next.timestamp_ns
+        self._publish_clock(stamp)
+        while self._next is not None and self._next.timestamp_ns == stamp:
+            self._publish(self._next)
+            self._peek()
+        return True
+
+    def _play_due(self) -> None:
+        """Free-running: publish what the recorded timing (times the rate) says is due."""
+        if self._lockstep is not None or self._next is None:
+            return
+        if time.monotonic() - self._created < self.config.start_delay_s:
+            return
+        now = time.monotonic()
+        if self._first_stamp is None:
+            self._first_stamp, self._wall_start = self._next.timestamp_ns, now
+        elapsed_ns = (now - self._wall_start) * self.config.rate * 1e9
+        batch = itertools.count() if not self.config.fast else range(64)
+        for _ in batch:
+            if self._next is None:
+                break
+            if not self.config.fast and self._next.timestamp_ns - self._first_stamp > elapsed_ns:
+                break
+            if self._next.timestamp_ns != self._last_clock:
+                self._publish_clock(self._next.timestamp_ns)
+                self._last_clock = self._next.timestamp_ns
+            self._publish(self._next)
+            self._peek()
+
+
+def main(args=None) -> None:
+    run_node(PlayerNode, args)

@@ -1,0 +1,104 @@
+"""Small deterministic nodes for testing the harness, bags and processes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import LaserScan
+from rclpy.time import Time
+
+from s2l_interfaces.msg import Energyscape
+from s2l_slam import conventions
+from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, S2LNode, run_node
+from std_msgs.msg import String
+
+
+@dataclass
+class TickerConfig:
+    seed: int = 0
+    ticks: int = 20
+    period_s: float = 0.1
+
+
+class TickerNode(S2LNode):
+    """A driver: each step publishes /clock, a LaserScan, an Energyscape and, once, a latched
+    String; random content from the seed."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("ticker", **kwargs)
+        self.config = self.declare_config(TickerConfig)
+        self.rng = np.random.default_rng(self.config.seed)
+        self.tick = 0
+        self.clock_pub = self.create_publisher(Clock, conventions.TOPIC_CLOCK, RELIABLE_QOS)
+        self.scan_pub = self.create_publisher(LaserScan, conventions.TOPIC_LIDAR_SCAN, SENSOR_QOS)
+        self.es_pub = self.create_publisher(Energyscape, conventions.TOPIC_ENERGYSCAPE, SENSOR_QOS)
+        self.latched_pub = self.create_publisher(String, "latched", LATCHED_QOS)
+        self.timer = None
+
+    def start_timer(self) -> None:
+        """Free-running (separate process): tick on a wall timer."""
+        self.timer = self.create_timer(self.config.period_s, self.step)
+
+    def step(self) -> bool:
+        if self.tick >= self.config.ticks:
+            return False
+        self.tick += 1
+        stamp = Time(nanoseconds=int(self.tick * self.config.period_s * 1e9)).to_msg()
+        self.clock_pub.publish(Clock(clock=stamp))
+        scan = LaserScan()
+        scan.header.stamp, scan.header.frame_id = stamp, conventions.FRAME_LIDAR
+        scan.angle_min, scan.angle_increment = conventions.AZIMUTH_MIN, conventions.AZIMUTH_INCREMENT
+        scan.angle_max = conventions.AZIMUTH_MAX
+        scan.range_min, scan.range_max = 0.05, 10.0
+        scan.ranges = self.rng.uniform(0.1, 10.0, conventions.AZIMUTH_COUNT).astype(np.float32)
+        self.scan_pub.publish(scan)
+        self.es_pub.publish(make_energyscape(self.rng, stamp))
+        if self.tick == 1:
+            self.latched_pub.publish(String(data="hello"))
+        return True
+
+
+def make_energyscape(rng, stamp) -> Energyscape:
+    es = Energyscape()
+    es.header.stamp, es.header.frame_id = stamp, conventions.FRAME_SONAR
+    es.azimuth_min, es.azimuth_max = conventions.AZIMUTH_MIN, conventions.AZIMUTH_MAX
+    es.azimuth_count = conventions.AZIMUTH_COUNT
+    es.range_min, es.range_max = conventions.ENERGYSCAPE_RANGE_MIN, conventions.ENERGYSCAPE_RANGE_MAX
+    es.range_count = conventions.ENERGYSCAPE_RANGE_BINS
+    es.speed_of_sound, es.frequency_min, es.frequency_max = 343.0, 20e3, 80e3
+    es.energy_scale, es.scale_reference, es.scale_floor = Energyscape.SCALE_DB, 1.0, -60.0
+    es.image = rng.uniform(-60, 0, es.azimuth_count * es.range_count).astype(np.float32)
+    return es
+
+
+class EchoNode(S2LNode):
+    """Downstream processing: republishes every scan's closest range as a String."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("echo", **kwargs)
+        self.pub = self.create_publisher(String, "echo", RELIABLE_QOS)
+        self.create_subscription(LaserScan, conventions.TOPIC_LIDAR_SCAN, self.on_scan, SENSOR_QOS)
+
+    def on_scan(self, scan: LaserScan) -> None:
+        now = self.get_clock().now().nanoseconds
+        self.pub.publish(String(data=f"{now} {min(scan.ranges):.6f}"))
+
+
+def ticker_main() -> None:
+    """Run the ticker as its own process, free-running."""
+    import rclpy
+
+    rclpy.init()
+    node = TickerNode()
+    node.start_timer()
+    while rclpy.ok() and node.tick < node.config.ticks:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    rclpy.spin_once(node, timeout_sec=0.5)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    ticker_main()

@@ -1,0 +1,151 @@
+"""Recording to rosbag2 MCAP, independent readers, replay, recovery and damaged bags."""
+
+import json
+from collections import Counter
+
+import yaml
+from graph_nodes import EchoNode, TickerNode
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.interfaces import QosDurability
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import String
+
+from s2l_slam import conventions
+from s2l_slam.bag.io import read_bag
+from s2l_slam.bag.recover import recover_bag
+from s2l_slam.cli import main as s2l
+from s2l_slam.harness import Harness
+from s2l_slam.nodes.player_node import PlayerNode
+from s2l_slam.nodes.recorder_node import RecorderNode
+
+TICKS = 12
+EXPECTED = {"/clock": TICKS, "/lidar/scan": TICKS, "/sonar/energyscape": TICKS, "/echo": TICKS, "/latched": 1}
+
+
+def record(path, seed=1):
+    with Harness() as h:
+        h.add(TickerNode, seed=seed, ticks=TICKS)
+        h.add(EchoNode)
+        h.add(RecorderNode, output=str(path))
+        h.run()
+    return path
+
+
+def test_bag_counts_agree_in_metadata_rosbags_and_mcap_readers(tmp_path):
+    bag = record(tmp_path / "run")
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
+    assert {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]} == EXPECTED
+
+    with Reader(bag) as reader:
+        assert {c.topic: c.msgcount for c in reader.connections} == EXPECTED
+        qos = {c.topic: c.ext.offered_qos_profiles[0].durability for c in reader.connections}
+        assert qos["/latched"] == QosDurability.TRANSIENT_LOCAL and qos["/echo"] == QosDurability.VOLATILE
+
+    mcap_file = bag / "run.mcap"
+    with mcap_file.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        decoded = list(reader.iter_decoded_messages())
+        summary = reader.get_summary()
+    assert Counter(channel.topic for _, channel, _, _ in decoded) == EXPECTED
+    assert {type(msg).__name__ for _, _, _, msg in decoded} >= {"LaserScan", "Energyscape"}
+    assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
+    assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
+    assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
+
+
+def test_two_lockstep_recordings_hold_identical_messages(tmp_path):
+    a = [(m.topic, m.timestamp_ns, m.data) for m in read_bag(record(tmp_path / "a"))]
+    b = [(m.topic, m.timestamp_ns, m.data) for m in read_bag(record(tmp_path / "b"))]
+    assert a == b and len(a) == sum(EXPECTED.values())
+
+
+def test_replay_reproduces_the_same_serialized_messages_in_order(tmp_path):
+    bag = record(tmp_path / "run")
+    original = [(m.topic, m.data) for m in read_bag(bag) if m.topic != conventions.TOPIC_CLOCK]
+    with Harness() as h:
+        h.add(PlayerNode, bag=str(bag))
+        h.add(RecorderNode, output=str(tmp_path / "replayed"))
+        h.run()
+    replayed = [(m.topic, m.data) for m in read_bag(tmp_path / "replayed") if m.topic != conventions.TOPIC_CLOCK]
+    assert replayed == original
+
+
+def test_player_publishes_only_the_chosen_topics_with_the_bag_clock(tmp_path):
+    bag = record(tmp_path / "run")
+    with Harness() as h:
+        h.add(PlayerNode, bag=str(bag), topics=[conventions.TOPIC_LIDAR_SCAN])
+        scans = h.collect(conventions.TOPIC_LIDAR_SCAN, LaserScan)
+        echoes = h.collect("echo", String)
+        h.add(EchoNode)  # a fresh downstream node processes the replayed sensor data
+        h.run()
+    assert len(scans) == TICKS
+    # the fresh echo node's output (not the recorded one) with the bag's time
+    assert [int(e.data.split()[0]) for e in echoes] == [int(i * 1e8) for i in range(1, TICKS + 1)]
+
+
+def test_recover_after_the_recorder_died(tmp_path):
+    bag = record(tmp_path / "run")
+    # what a SIGKILLed recorder leaves: no metadata.yaml, no summary, a cut last chunk
+    (bag / "metadata.yaml").unlink()
+    data = (bag / "run.mcap").read_bytes()
+    (bag / "run.mcap").write_bytes(data[: int(len(data) * 0.7)])
+    report = recover_bag(bag)
+    assert report.problems and "run.mcap" in report.problems[0]
+    with Reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        qos = {c.topic: c.ext.offered_qos_profiles[0].durability for c in reader.connections}
+    assert set(counts) == set(EXPECTED)  # every topic kept, even those cut before a message
+    assert 0 < counts["/sonar/energyscape"] < TICKS
+    assert qos["/latched"] == QosDurability.TRANSIENT_LOCAL  # QoS from the channel metadata
+    assert (tmp_path / "run.damaged" / "run.mcap").exists()  # the original is kept
+
+
+def test_player_reports_a_truncated_bag_and_replays_what_is_readable(tmp_path):
+    bag = record(tmp_path / "run")
+    data = (bag / "run.mcap").read_bytes()
+    (bag / "run.mcap").write_bytes(data[: len(data) // 2])
+    with Harness() as h:
+        player = h.add(PlayerNode, bag=str(bag))
+        scans = h.collect(conventions.TOPIC_LIDAR_SCAN, LaserScan)
+        h.run()
+    assert 0 < len(scans) < TICKS
+    assert len(player.contents.problems) == 1 and str(bag / "run.mcap") in player.contents.problems[0]
+
+
+def test_a_corrupt_chunk_is_reported_naming_the_file(tmp_path, capsys):
+    bag = record(tmp_path / "run")
+    mcap_file = bag / "run.mcap"
+    with mcap_file.open("rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[1]
+    data = bytearray(mcap_file.read_bytes())
+    data[chunk.chunk_start_offset : chunk.chunk_start_offset + 16] = b"\xff" * 16  # garbage record header
+    mcap_file.write_bytes(bytes(data))
+    assert s2l(["bag", "info", str(bag)]) == 1
+    report = json.loads(capsys.readouterr().out)
+    assert len(report["problems"]) == 1 and str(mcap_file) in report["problems"][0]
+    assert 0 < report["messages"] < sum(EXPECTED.values())
+
+
+def test_unknown_message_type_is_skipped_with_a_warning(tmp_path):
+    bag = tmp_path / "odd"
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        odd = writer.add_connection("/odd", "nobody_msgs/msg/Thing", msgdef="int32 x", rihs01="RIHS01_" + "0" * 64)
+        known = writer.add_connection("/chatter", "std_msgs/msg/String", typestore=_store())
+        for i in range(3):
+            writer.write(odd, i, b"\x00\x01\x00\x00" + i.to_bytes(4, "little"))
+            writer.write(known, i, _store().serialize_cdr(_store().types["std_msgs/msg/String"](data=f"m{i}"), "std_msgs/msg/String"))
+    with Harness() as h:
+        player = h.add(PlayerNode, bag=str(bag))
+        got = h.collect("/chatter", String)
+        h.run()
+    assert [m.data for m in got] == ["m0", "m1", "m2"]
+    assert "/odd" in player._skipped
+
+
+def _store():
+    from s2l_slam.bag.types import typestore
+
+    return typestore()
