@@ -22,6 +22,7 @@ $(VENV)/.stamp-requirements: requirements.txt
 
 # tf2_msgs comes with a full ROS 2 install; only the PyPI wheels lack it.
 $(VENV)/.stamp-tf2_msgs_fallback: $(VENV)/.stamp-requirements $(wildcard tf2_msgs_fallback/* tf2_msgs_fallback/msg/*) cmake/fix_wheel_python_includes.cmake
+	mkdir -p build
 	if ! $(BIN)/python -c "import tf2_msgs.msg" 2>/dev/null || [ -f $(VENV)/share/tf2_msgs/package.xml ]; then \
 		cmake -S tf2_msgs_fallback -B build/tf2_msgs_fallback $(CMAKE_FLAGS) >build/tf2_msgs_fallback.log 2>&1 \
 		&& cmake --build build/tf2_msgs_fallback -j2 >>build/tf2_msgs_fallback.log 2>&1 \
@@ -41,8 +42,10 @@ $(VENV)/.stamp-editable: $(VENV)/.stamp-s2l_interfaces setup.py setup.cfg
 	$(BIN)/pip install -q --no-deps --no-build-isolation -e .
 	touch $@
 
+# pytest exits 5 when it collected no test: that is a failure here, not a pass.
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q; rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "make test: no tests were collected" >&2; exit 1; fi; exit $$rc
 
 demo: setup
 	$(BIN)/s2l demo --out out/demo

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,6 +93,9 @@ def ticker_main() -> None:
 
     rclpy.init()
     node = TickerNode()
+    deadline = time.monotonic() + 20
+    while node.scan_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)  # wait for a listener, so that nothing is lost
     node.start_timer()
     while rclpy.ok() and node.tick < node.config.ticks:
         rclpy.spin_once(node, timeout_sec=0.1)

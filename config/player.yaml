@@ -1,0 +1,10 @@
+# player: bag replay (see s2l_slam/nodes/player_node.py, PlayerConfig)
+player:
+  ros__parameters:
+    bag: ''
+    rate: 1.0
+    fast: false
+    topics: []
+    exclude: []
+    publish_clock: true
+    start_delay_s: 0.5

@@ -1,0 +1,24 @@
+"""Typed configs: YAML in config/ mirrors the dataclasses; bad input names the field."""
+
+from pathlib import Path
+
+import pytest
+
+from s2l_slam.config import as_dict, from_dict, load_ros_yaml
+from s2l_slam.nodes.player_node import PlayerConfig
+from s2l_slam.nodes.recorder_node import RecorderConfig
+
+CONFIG = Path(__file__).parents[1] / "config"
+
+
+@pytest.mark.parametrize("name, cls", [("recorder", RecorderConfig), ("player", PlayerConfig)])
+def test_yaml_mirrors_the_dataclass_defaults(name, cls):
+    assert as_dict(load_ros_yaml(cls, CONFIG / f"{name}.yaml", name)) == as_dict(cls())
+
+
+def test_unknown_field_and_wrong_type_name_the_field():
+    with pytest.raises(ValueError, match=r"cfg: unknown field\(s\) rat"):
+        from_dict(PlayerConfig, {"rat": 2.0}, "cfg")
+    with pytest.raises(ValueError, match=r"cfg.rate: expected float"):
+        from_dict(PlayerConfig, {"rate": "fast"}, "cfg")
+    assert from_dict(PlayerConfig, {"rate": 2, "topics": ["/a"]}).topics == ("/a",)
