@@ -1,0 +1,44 @@
+# SLAM parameters (slam_node's ROS parameter file; s2l_slam/slam/config.py is the source of truth
+# and documents each one; test/test_slam_config.py checks the two agree).
+slam_node:
+  ros__parameters:
+    resolution: 0.05
+    max_laser_range: 20.0
+    hit_probability: 0.7
+    miss_probability: 0.4
+    map_update_interval: 5.0
+    minimum_valid_points: 20
+    minimum_travel_distance: 0.2
+    minimum_travel_heading: 0.2
+    keyframe_time_interval: 10.0
+    scan_buffer_size: 10
+    scan_buffer_maximum_scan_distance: 10.0
+    search_resolution: 0.1
+    correlation_search_space_smear_deviation: 0.1
+    search_linear_window: 0.6
+    search_angular_window: 0.4
+    search_levels: 4
+    search_beam_width: 24
+    search_max_points: 150
+    refine_iterations: 12
+    refine_max_correspondence: 0.25
+    match_point_sigma: 0.05
+    match_independent_points: 10.0
+    search_prior_weight: 0.05
+    minimum_match_response: 0.25
+    odometry_translation_sigma: 0.05
+    odometry_translation_sigma_per_meter: 0.2
+    odometry_rotation_sigma: 0.02
+    odometry_rotation_sigma_per_radian: 0.2
+    do_loop_closing: true
+    loop_search_maximum_distance: 3.0
+    loop_minimum_travel_distance: 6.0
+    loop_max_candidates: 3
+    loop_search_linear_window: 1.5
+    loop_search_angular_window: 0.5
+    loop_match_minimum_response: 0.55
+    loop_match_minimum_inliers: 0.7
+    loop_consistency_translation: 0.3
+    loop_consistency_rotation: 0.06
+    loop_robust_kernel_scale: 1.0
+    loop_closure_optimizer_iterations: 5

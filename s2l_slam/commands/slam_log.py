@@ -1,0 +1,69 @@
+"""`s2l slam-log LOG [--relations FILE] [--max-dt 0.01] [--out DIR] --json OUT`: offline SLAM on a
+CARMEN log; writes the TUM trajectory, the map (PGM + YAML + PNG) and the relations metric."""
+
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    p = sub.add_parser("slam-log", help="run SLAM on a CARMEN log and score it with the relations metric")
+    p.add_argument("log", metavar="LOG", help="CARMEN log (.clf)")
+    p.add_argument("--relations", metavar="FILE", help="ground-truth relations (t1 t2 x y z roll pitch yaw)")
+    p.add_argument("--max-dt", type=float, default=0.01, help="largest stamp offset of a relation end (s)")
+    p.add_argument("--config", metavar="YAML", help="SLAM parameters (default: the built-in defaults, as config/slam.yaml)")
+    p.add_argument("--out", metavar="DIR", default="out/slam_log", help="output folder")
+    p.add_argument("--json", required=True, metavar="OUT", help="metrics JSON")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import json
+    import time
+    from pathlib import Path
+
+    import numpy as np
+    from tqdm import tqdm
+
+    from s2l_slam.slam.carmen import read_carmen
+    from s2l_slam.slam.config import SlamConfig
+    from s2l_slam.slam.io import write_map_png, write_map_server, write_tum
+    from s2l_slam.slam.slam import Slam
+
+    config = SlamConfig.from_yaml(args.config) if args.config else SlamConfig()
+    log = read_carmen(args.log)
+    slam = Slam(config)
+    scan_ms, closures = [], 0
+    t_start = time.perf_counter()
+    for reading in tqdm(log.scans, desc="slam-log", unit="scan"):
+        t0 = time.perf_counter()
+        result = slam.add_scan(reading.stamp, reading.ranges, reading.angles, odom_pose=reading.odom_pose,
+                               range_max=reading.range_max, sensor_pose=reading.laser_pose)
+        scan_ms.append((time.perf_counter() - t0) * 1e3)
+        closures += len(result.loop_closures)
+    t0 = time.perf_counter()
+    grid = slam.occupancy_grid()
+    map_ms = (time.perf_counter() - t0) * 1e3
+    wall_s = time.perf_counter() - t_start
+
+    out = Path(args.out)
+    stamps, poses = slam.path()
+    write_tum(out / "trajectory.tum", stamps, poses)
+    write_map_server(grid, out / "map")
+    write_map_png(grid, out / "map.png")
+    report = {
+        "scans": len(log.scans),
+        "path_poses": len(stamps),
+        "keyframes": len(slam.keyframes),
+        "loop_closures": closures,
+        "wall_s": wall_s,
+        "ms_per_scan_p50": float(np.percentile(scan_ms, 50)),
+        "ms_per_scan_p99": float(np.percentile(scan_ms, 99)),
+        "map_build_ms": map_ms,
+    }
+    if args.relations:
+        from s2l_slam.evaluation.relations import load_relations, relation_errors, summarize
+
+        report.update(summarize(relation_errors(stamps, poses, load_relations(args.relations), args.max_dt)))
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+    print(json.dumps(report, indent=2))
+    return 0

@@ -1,0 +1,87 @@
+"""CARMEN log reader: FLASER / RLASER (180 deg field of view), ROBOTLASER1 and ODOM lines."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from s2l_slam.slam.pose import between
+
+SICK_NO_RETURN = 81.0  # a SICK LMS reports "nothing seen" as its maximum range (81.83 m in Intel)
+
+
+@dataclass(frozen=True)
+class LaserReading:
+    stamp: float
+    """IPC timestamp (s)."""
+    ranges: np.ndarray
+    """Readings (m); no-return readings are +inf."""
+    angles: np.ndarray
+    """Beam angles in the laser frame (rad)."""
+    range_max: float
+    odom_pose: np.ndarray
+    """Robot pose (x, y, theta) in the odometry frame."""
+    laser_pose: np.ndarray
+    """The laser in the robot frame."""
+
+
+@dataclass(frozen=True)
+class CarmenLog:
+    scans: list[LaserReading]
+    odom_stamps: np.ndarray
+    odom_poses: np.ndarray
+
+
+def flaser_angles(count: int) -> np.ndarray:
+    """FLASER/RLASER beams span 180 deg from -90 deg: an odd count includes both ends (181 beams
+    at 1 deg, 361 at 0.5 deg); an even count is a SICK scan whose last beam is dropped (180 beams
+    from -90 to +89 deg)."""
+    step = math.pi / (count - 1 if count % 2 else count)
+    return -math.pi / 2 + step * np.arange(count)
+
+
+def _no_return_to_inf(ranges: np.ndarray, limit: float) -> np.ndarray:
+    return np.where(ranges >= limit, np.inf, ranges)
+
+
+def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> CarmenLog:
+    """Parse a CARMEN log. FLASER/RLASER readings at or beyond `no_return_range` become +inf;
+    ROBOTLASER1 uses its own maximum range for that."""
+    path = Path(path)
+    scans, odom_stamps, odom_poses = [], [], []
+    with path.open() as f:
+        for line_no, line in enumerate(f, 1):
+            tok = line.split()
+            if not tok or tok[0].startswith("#"):
+                continue
+            try:
+                if tok[0] in ("FLASER", "RLASER"):
+                    n = int(tok[1])
+                    ranges = np.array(tok[2 : 2 + n], dtype=np.float64)
+                    laser = np.array(tok[2 + n : 5 + n], dtype=np.float64)
+                    robot = np.array(tok[5 + n : 8 + n], dtype=np.float64)
+                    stamp = float(tok[8 + n])
+                    scans.append(LaserReading(stamp, _no_return_to_inf(ranges, no_return_range), flaser_angles(n),
+                                              no_return_range, robot, between(robot, laser)))
+                elif tok[0] == "ROBOTLASER1":
+                    start, _fov, step, max_range = map(float, tok[2:6])
+                    n = int(tok[8])
+                    ranges = np.array(tok[9 : 9 + n], dtype=np.float64)
+                    k = 9 + n
+                    k += 1 + int(tok[k])  # remissions
+                    laser = np.array(tok[k : k + 3], dtype=np.float64)
+                    robot = np.array(tok[k + 3 : k + 6], dtype=np.float64)
+                    stamp = float(tok[k + 11])
+                    scans.append(LaserReading(stamp, _no_return_to_inf(ranges, max_range), start + step * np.arange(n),
+                                              max_range, robot, between(robot, laser)))
+                elif tok[0] == "ODOM":
+                    odom_poses.append([float(t) for t in tok[1:4]])
+                    odom_stamps.append(float(tok[7]))
+            except (ValueError, IndexError) as err:
+                raise ValueError(f"{path}:{line_no}: malformed {tok[0]} line ({err})") from None
+    if not scans:
+        raise ValueError(f"{path}: no FLASER, RLASER or ROBOTLASER1 lines")
+    return CarmenLog(scans, np.array(odom_stamps), np.array(odom_poses).reshape(-1, 3))

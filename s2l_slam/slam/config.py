@@ -1,0 +1,139 @@
+"""Typed SLAM configuration; config/slam.yaml mirrors these defaults (a test checks they agree).
+
+Names follow slam_toolbox where they mean the same thing. Distances in metres, angles in radians,
+times in seconds. One parameter set serves real logs, the simulated LiDAR and predicted scans, so
+nothing here assumes a particular sensor range, scan rate or environment.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+# The ROS node reads the same file as its parameter file: <node>: ros__parameters: {...}.
+NODE_NAME = "slam_node"
+
+
+@dataclass(frozen=True)
+class SlamConfig:
+    # --- map -----------------------------------------------------------------------------------
+    resolution: float = 0.05
+    """Occupancy grid cell size (m)."""
+    max_laser_range: float = 20.0
+    """Readings beyond this are neither matched nor drawn as obstacles; no-return (+inf) beams
+    clear free space up to the smaller of this and the scan's range_max."""
+    hit_probability: float = 0.7
+    """Occupancy probability a beam end point gives its cell."""
+    miss_probability: float = 0.4
+    """Occupancy probability a beam passing through gives a cell."""
+    map_update_interval: float = 5.0
+    """Seconds between map publications (used by the node; the core builds the map on demand)."""
+
+    # --- scan sanity ---------------------------------------------------------------------------
+    minimum_valid_points: int = 20
+    """A scan with fewer valid readings is not matched; its pose comes from odometry."""
+
+    # --- keyframes -----------------------------------------------------------------------------
+    minimum_travel_distance: float = 0.2
+    """Travel since the last keyframe that makes a scan a keyframe."""
+    minimum_travel_heading: float = 0.2
+    """Rotation since the last keyframe that makes a scan a keyframe."""
+    keyframe_time_interval: float = 10.0
+    """A scan also becomes a keyframe after this long without one, even standing still."""
+
+    # --- scan matching (front end) ---------------------------------------------------------------
+    scan_buffer_size: int = 10
+    """Number of recent keyframes whose points form the local map the scan is matched to."""
+    scan_buffer_maximum_scan_distance: float = 10.0
+    """Keyframes farther than this from the newest one leave the local map."""
+    search_resolution: float = 0.1
+    """Cell size of the likelihood field searched by the correlative matcher (m)."""
+    correlation_search_space_smear_deviation: float = 0.1
+    """Standard deviation of the Gaussian smear of map points in the likelihood field (m)."""
+    search_linear_window: float = 0.6
+    """Half-width of the translational search around the predicted pose (m)."""
+    search_angular_window: float = 0.4
+    """Half-width of the rotational search around the predicted heading (rad)."""
+    search_levels: int = 4
+    """Levels of the max-pooled field pyramid used by the branch-and-bound style search."""
+    search_beam_width: int = 24
+    """Candidates kept per pyramid level (more is more robust and slower)."""
+    search_max_points: int = 150
+    """Scan points used by the correlative search (evenly subsampled)."""
+    refine_iterations: int = 12
+    """Point-to-line refinement iterations after the correlative search."""
+    refine_max_correspondence: float = 0.25
+    """Largest point-to-map distance that counts as a correspondence in the refinement (m)."""
+    match_point_sigma: float = 0.05
+    """Per-point noise (m) that scales the match covariance."""
+    match_independent_points: float = 10.0
+    """Correlated scan points count as this many independent measurements in the covariance."""
+    search_prior_weight: float = 0.05
+    """Score penalty at the edge of the search window, so ties go to the predicted pose."""
+    minimum_match_response: float = 0.25
+    """Below this correlative score a match is distrusted and odometry is used instead."""
+
+    # --- odometry noise (factor covariance) -----------------------------------------------------
+    odometry_translation_sigma: float = 0.05
+    """Odometry translation noise floor (m)."""
+    odometry_translation_sigma_per_meter: float = 0.2
+    """Odometry translation noise growth per metre travelled."""
+    odometry_rotation_sigma: float = 0.02
+    """Odometry rotation noise floor (rad)."""
+    odometry_rotation_sigma_per_radian: float = 0.2
+    """Odometry rotation noise growth per radian turned."""
+
+    # --- loop closure (back end) ------------------------------------------------------------------
+    do_loop_closing: bool = True
+    """Search for and add loop closures."""
+    loop_search_maximum_distance: float = 3.0
+    """Keyframes within this distance of the current estimate are loop-closure candidates."""
+    loop_minimum_travel_distance: float = 6.0
+    """A candidate must lie at least this far back along the trajectory."""
+    loop_max_candidates: int = 3
+    """At most this many candidates are tried per keyframe, so revisits stay cheap."""
+    loop_search_linear_window: float = 1.5
+    """Half-width of the translational loop-closure search (m)."""
+    loop_search_angular_window: float = 0.5
+    """Half-width of the rotational loop-closure search (rad)."""
+    loop_match_minimum_response: float = 0.55
+    """Correlative score a loop closure needs."""
+    loop_match_minimum_inliers: float = 0.7
+    """Fraction of scan points a loop closure must explain after refinement."""
+    loop_consistency_translation: float = 0.3
+    """Loop closures of one keyframe must agree on its pose within this (m)."""
+    loop_consistency_rotation: float = 0.06
+    """... and within this (rad)."""
+    loop_robust_kernel_scale: float = 1.0
+    """Huber kernel scale (in standard deviations) of the loop-closure factors."""
+    loop_closure_optimizer_iterations: int = 5
+    """Extra ISAM2 updates after a loop closure."""
+
+    @classmethod
+    def from_dict(cls, values: dict, source: str = "config") -> "SlamConfig":
+        known = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise ValueError(f"{source}: unknown SLAM parameter(s): {', '.join(unknown)}")
+        typed = {}
+        for name, value in values.items():
+            default = known[name].default
+            if isinstance(default, bool) and not isinstance(value, bool):
+                raise ValueError(f"{source}: {name} must be true or false, got {value!r}")
+            typed[name] = type(default)(value)
+        return cls(**typed)
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> "SlamConfig":
+        """Read a flat mapping or a ROS parameter file (slam_node: ros__parameters: ...)."""
+        path = Path(path)
+        data = yaml.safe_load(path.read_text()) or {}
+        if NODE_NAME in data:
+            data = data[NODE_NAME].get("ros__parameters", {})
+        return cls.from_dict(data, source=str(path))
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)

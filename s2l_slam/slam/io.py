@@ -1,0 +1,76 @@
+"""Writers: map_server PGM + YAML, a PNG picture of the grid, TUM trajectories."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from s2l_slam.slam.grid import OccupancyGrid
+
+# map_server's trinary convention.
+OCCUPIED_THRESHOLD = 0.65
+FREE_THRESHOLD = 0.196
+PGM_OCCUPIED, PGM_FREE, PGM_UNKNOWN = 0, 254, 205
+
+
+def write_map_server(grid: OccupancyGrid, stem: str | Path) -> tuple[Path, Path]:
+    """stem.pgm and stem.yaml as map_server / nav2 map_saver write them (trinary)."""
+    stem = Path(stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    p = grid.probabilities()
+    image = np.full(p.shape, PGM_UNKNOWN, dtype=np.uint8)
+    image[grid.observed & (p >= OCCUPIED_THRESHOLD)] = PGM_OCCUPIED
+    image[grid.observed & (p <= FREE_THRESHOLD)] = PGM_FREE
+    pgm, meta = stem.with_suffix(".pgm"), stem.with_suffix(".yaml")
+    rows, cols = image.shape
+    with pgm.open("wb") as f:
+        f.write(f"P5\n# resolution {grid.resolution} m/cell\n{cols} {rows}\n255\n".encode())
+        f.write(image[::-1].tobytes())  # PGM rows run top (max y) to bottom
+    meta.write_text(yaml.safe_dump({
+        "image": pgm.name,
+        "mode": "trinary",
+        "resolution": float(grid.resolution),
+        "origin": [float(grid.origin[0]), float(grid.origin[1]), 0.0],
+        "negate": 0,
+        "occupied_thresh": OCCUPIED_THRESHOLD,
+        "free_thresh": FREE_THRESHOLD,
+    }, sort_keys=False))
+    return pgm, meta
+
+
+def write_map_png(grid: OccupancyGrid, path: str | Path, crop: bool = True) -> Path:
+    """A picture of the grid: black occupied, white free, grey unknown; cropped to what was seen."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    shade = np.where(grid.observed, 1.0 - grid.probabilities(), 0.8)
+    if crop and grid.observed.any():
+        rows, cols = np.flatnonzero(grid.observed.any(1)), np.flatnonzero(grid.observed.any(0))
+        shade = shade[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1]
+    plt.imsave(path, shade[::-1], cmap="gray", vmin=0.0, vmax=1.0)
+    return path
+
+
+def write_tum(path: str | Path, stamps, poses) -> Path:
+    """TUM trajectory: `stamp x y z qx qy qz qw` per line, planar poses (z = 0, yaw only)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    half = poses[:, 2] / 2
+    zeros = np.zeros(len(poses))
+    table = np.column_stack([stamps, poses[:, 0], poses[:, 1], zeros, zeros, zeros, np.sin(half), np.cos(half)])
+    np.savetxt(path, table, fmt=["%.6f"] + ["%.6f"] * 7)
+    return path
+
+
+def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps, (N, 3) poses) of a planar TUM trajectory."""
+    table = np.loadtxt(path, ndmin=2)
+    yaw = 2 * np.arctan2(table[:, 6], table[:, 7])
+    return table[:, 0], np.column_stack([table[:, 1], table[:, 2], (yaw + np.pi) % (2 * np.pi) - np.pi])

@@ -1,0 +1,213 @@
+"""Scan-to-map matching: a multi-resolution correlative search over a likelihood field (robust to
+large, wrong initial guesses), then a point-to-line refinement that also yields the covariance.
+
+The search follows Olson (2009) and the branch-and-bound matcher of Hess et al. (2016): a
+pyramid of max-pooled likelihood fields bounds the score of a whole block of translations, so
+coarse blocks are scored first and only the best blocks are split further (a beam search through
+the pyramid rather than the exact depth-first bound, which vectorises well).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.ndimage import gaussian_filter
+from scipy.spatial import cKDTree
+
+from s2l_slam.slam.config import SlamConfig
+from s2l_slam.slam.pose import transform_points, wrap_angle
+
+GAUSSIAN_TRUNCATE = 3.0  # the smear is cut off at this many standard deviations
+MIN_ROTATION_STEP = math.radians(0.25)
+MAX_ROTATION_STEP = math.radians(2.0)
+# Weak prior (1 m, 1 rad) that keeps the refinement's information matrix invertible when the
+# scene constrains a direction poorly (a featureless corridor); odometry factors then dominate it.
+INFORMATION_PRIOR = np.diag([1.0, 1.0, 1.0])
+
+
+@dataclass(frozen=True)
+class MatchResult:
+    pose: np.ndarray
+    """Matched pose of the scan in the map frame."""
+    response: float
+    """Correlative score in [0, 1]: the mean likelihood of the scan points at the matched pose."""
+    inlier_fraction: float
+    """Fraction of scan points within the correspondence distance of the map after refinement."""
+    covariance: np.ndarray
+    """3x3 covariance of the pose (x, y, theta) from the refinement's information matrix."""
+
+
+@lru_cache(maxsize=8)
+def _peak_of_single_point(sigma_cells: float) -> float:
+    size = 2 * int(math.ceil(GAUSSIAN_TRUNCATE * sigma_cells)) + 1
+    delta = np.zeros((size, size))
+    delta[size // 2, size // 2] = 1.0
+    return float(gaussian_filter(delta, sigma_cells, truncate=GAUSSIAN_TRUNCATE).max())
+
+
+class LikelihoodField:
+    """Smeared map points on a grid, with its max-pooled pyramid.
+
+    levels[h][i, j] is the largest value of levels[0] over cells [i, i + 2^h) x [j, j + 2^h), so
+    one lookup bounds the score of 2^h x 2^h translations.
+    """
+
+    def __init__(self, points: np.ndarray, resolution: float, sigma: float, margin: float, n_levels: int):
+        self.resolution = resolution
+        lo = points.min(axis=0) - margin
+        hi = points.max(axis=0) + margin
+        self.origin = lo
+        self.shape = tuple(np.ceil((hi - lo) / resolution).astype(int)[::-1] + 1)  # (rows=y, cols=x)
+        hits = np.zeros(self.shape, dtype=np.float32)
+        cells = np.floor((points - lo) / resolution).astype(int)
+        hits[cells[:, 1], cells[:, 0]] = 1.0
+        sigma_cells = sigma / resolution
+        field = gaussian_filter(hits, sigma_cells, truncate=GAUSSIAN_TRUNCATE)
+        field = np.minimum(field / _peak_of_single_point(sigma_cells), 1.0)
+        self.levels = [field]
+        for h in range(n_levels - 1):
+            d = 2**h
+            f = np.pad(self.levels[-1], ((0, d), (0, d)))
+            self.levels.append(np.maximum(np.maximum(f[:-d, :-d], f[d:, :-d]), np.maximum(f[:-d, d:], f[d:, d:])))
+        self.flat = [level.ravel() for level in self.levels]
+
+    def cells(self, points: np.ndarray, keep_off: int) -> tuple[np.ndarray, np.ndarray]:
+        """Cell column/row of each point, clamped `keep_off` cells inside the border so that
+        offsets up to that size stay on the grid (clamped points land in the empty margin)."""
+        c = np.floor((points - self.origin) / self.resolution).astype(np.int64)
+        rows, cols = self.shape
+        return (np.clip(c[..., 0], keep_off, cols - 1 - keep_off), np.clip(c[..., 1], keep_off, rows - 1 - keep_off))
+
+
+def correlative_search(
+    field: LikelihoodField,
+    points: np.ndarray,
+    prediction: np.ndarray,
+    linear_window: float,
+    angular_window: float,
+    beam_width: int,
+    prior_weight: float,
+) -> tuple[np.ndarray, float]:
+    """Best pose (on the search lattice) of `points` (robot frame) around `prediction`, and its score."""
+    r = field.resolution
+    far = max(float(np.percentile(np.linalg.norm(points, axis=1), 90)), r)
+    rot_step = float(np.clip(r / far, MIN_ROTATION_STEP, MAX_ROTATION_STEP))
+    n_rot = int(math.ceil(angular_window / rot_step))
+    thetas = prediction[2] + rot_step * np.arange(-n_rot, n_rot + 1)
+    n_lin = int(math.ceil(linear_window / r))
+    top = max(0, min(len(field.levels) - 1, int(math.floor(math.log2(2 * n_lin + 1))) - 1))
+
+    c, s = np.cos(thetas), np.sin(thetas)
+    rotated = np.stack([c[:, None] * points[:, 0] - s[:, None] * points[:, 1],
+                        s[:, None] * points[:, 0] + c[:, None] * points[:, 1]], axis=-1)
+    cx, cy = field.cells(rotated + prediction[:2], keep_off=n_lin + 2**top)
+    cols = field.shape[1]
+    base = cy * cols + cx  # (rotations, points)
+
+    def prior(rot_idx, ox, oy):
+        if prior_weight == 0.0:
+            return 0.0
+        dt2 = ((ox * r) ** 2 + (oy * r) ** 2) / max(linear_window, r) ** 2
+        dr2 = ((rot_idx - n_rot) * rot_step / max(angular_window, rot_step)) ** 2
+        return prior_weight * (dt2 + dr2)
+
+    # Top level: every rotation, translation blocks of 2^top cells.
+    step = 2**top
+    offs = np.arange(-n_lin, n_lin + 1, step)
+    ox, oy = np.meshgrid(offs, offs, indexing="ij")
+    ox, oy = ox.ravel(), oy.ravel()
+    scores = field.flat[top][base[:, None, :] + (oy * cols + ox)[None, :, None]].mean(axis=-1)
+    rot_idx, t_idx = np.divmod(np.arange(scores.size), len(ox))
+    cand_rot, cand_x, cand_y = rot_idx, ox[t_idx], oy[t_idx]
+    cand_score = scores.ravel() - prior(cand_rot, cand_x, cand_y)
+
+    for level in range(top - 1, -1, -1):
+        keep = np.argsort(cand_score)[::-1][:beam_width]
+        d = 2**level
+        kids = np.array([[0, 0], [d, 0], [0, d], [d, d]])
+        cand_rot = np.repeat(cand_rot[keep], 4)
+        cand_x = (cand_x[keep][:, None] + kids[:, 0]).ravel()
+        cand_y = (cand_y[keep][:, None] + kids[:, 1]).ravel()
+        inside = (cand_x <= n_lin) & (cand_y <= n_lin)
+        cand_rot, cand_x, cand_y = cand_rot[inside], cand_x[inside], cand_y[inside]
+        idx = base[cand_rot] + (cand_y * cols + cand_x)[:, None]
+        cand_score = field.flat[level][idx].mean(axis=-1) - prior(cand_rot, cand_x, cand_y)
+
+    best = int(np.argmax(cand_score))
+    pose = np.array([prediction[0] + cand_x[best] * r, prediction[1] + cand_y[best] * r, wrap_angle(thetas[cand_rot[best]])])
+    exact = float(field.flat[0][base[cand_rot[best]] + cand_y[best] * cols + cand_x[best]].mean())
+    return pose, exact
+
+
+def refine(
+    points: np.ndarray,
+    map_points: np.ndarray,
+    map_normals: np.ndarray,
+    tree: cKDTree,
+    initial: np.ndarray,
+    iterations: int,
+    max_correspondence: float,
+    point_sigma: float,
+    independent_points: float,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Gauss-Newton point-to-line alignment with Huber weights; returns pose, covariance and
+    inlier fraction."""
+    pose = np.array(initial, dtype=np.float64)
+    for _ in range(iterations):
+        q = transform_points(pose, points)
+        dist, idx = tree.query(q, distance_upper_bound=max_correspondence)
+        ok = np.isfinite(dist)
+        if ok.sum() < 3:
+            break
+        q, n = q[ok], map_normals[idx[ok]]
+        err = ((q - map_points[idx[ok]]) * n).sum(axis=1)
+        lever = q - pose[:2]
+        jac = np.column_stack([n[:, 0], n[:, 1], n[:, 1] * lever[:, 0] - n[:, 0] * lever[:, 1]])
+        w = np.minimum(1.0, point_sigma / np.maximum(np.abs(err), 1e-12))
+        h = (jac * w[:, None]).T @ jac
+        delta = -np.linalg.solve(h + 1e-9 * np.eye(3), (jac * w[:, None]).T @ err)
+        pose = pose + delta
+        pose[2] = wrap_angle(pose[2])
+        if np.abs(delta[:2]).max() < 1e-4 and abs(delta[2]) < 1e-5:
+            break
+    q = transform_points(pose, points)
+    dist, idx = tree.query(q, distance_upper_bound=max_correspondence)
+    ok = np.isfinite(dist)
+    n = map_normals[idx[ok]]
+    lever = q[ok] - pose[:2]
+    jac = np.column_stack([n[:, 0], n[:, 1], n[:, 1] * lever[:, 0] - n[:, 0] * lever[:, 1]])
+    # Neighbouring points of a scan are far from independent: the information of the mean
+    # point, counted `independent_points` times, keeps the covariance realistic.
+    information = jac.T @ jac * (independent_points / max(len(jac), 1)) / point_sigma**2 + INFORMATION_PRIOR
+    return pose, np.linalg.inv(information), float(ok.mean()) if len(ok) else 0.0
+
+
+class ScanMatcher:
+    """Matches scans against one fixed set of map points (a local map or a loop-closure submap)."""
+
+    def __init__(self, map_points: np.ndarray, map_normals: np.ndarray, config: SlamConfig, linear_window: float):
+        self.config = config
+        self.map_points = map_points
+        self.map_normals = map_normals
+        self.tree = cKDTree(map_points)
+        margin = linear_window + 2 ** config.search_levels * config.search_resolution
+        margin += GAUSSIAN_TRUNCATE * config.correlation_search_space_smear_deviation + config.search_resolution
+        self.field = LikelihoodField(
+            map_points, config.search_resolution, config.correlation_search_space_smear_deviation, margin, config.search_levels
+        )
+
+    def match(self, points: np.ndarray, prediction, linear_window: float, angular_window: float, prior_weight: float) -> MatchResult:
+        cfg = self.config
+        stride = max(1, int(math.ceil(len(points) / cfg.search_max_points)))
+        coarse, response = correlative_search(
+            self.field, points[::stride], np.asarray(prediction, dtype=np.float64),
+            linear_window, angular_window, cfg.search_beam_width, prior_weight,
+        )
+        pose, covariance, inliers = refine(
+            points, self.map_points, self.map_normals, self.tree, coarse,
+            cfg.refine_iterations, cfg.refine_max_correspondence, cfg.match_point_sigma, cfg.match_independent_points,
+        )
+        return MatchResult(pose=pose, response=response, inlier_fraction=inliers, covariance=covariance)

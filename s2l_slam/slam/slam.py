@@ -1,0 +1,380 @@
+"""The SLAM core: `Slam.add_scan` in, poses, path and occupancy grid out (ROS-free).
+
+Every scan is matched against a local map of recent keyframes (correlative search, then
+point-to-line refinement, with odometry as the prior). Scans that moved far enough become
+keyframes: nodes of a gtsam pose graph with odometry and scan-match factors, and loop-closure
+factors from matching against older submaps (chunks of consecutive keyframes) near the current
+estimate. Scans between keyframes keep their pose relative to a keyframe, so the whole path
+follows the optimised graph.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from s2l_slam.slam.config import SlamConfig
+from s2l_slam.slam.graph import LOOP, MATCH, ODOMETRY, OptimizationInfo, PoseGraph
+from s2l_slam.slam.grid import GridBuilder, OccupancyGrid
+from s2l_slam.slam.matcher import MatchResult, ScanMatcher
+from s2l_slam.slam.pose import between, compose, transform_points
+from s2l_slam.slam.scan import Scan, beam_angles, make_scan
+
+log = logging.getLogger(__name__)
+
+STATE_FORMAT = 1
+NO_KEYFRAME = -1  # a path entry before the first keyframe holds an absolute pose
+
+
+@dataclass(frozen=True)
+class LoopClosure:
+    keyframe: int
+    """The new keyframe."""
+    anchor: int
+    """First keyframe of the submap it was matched to."""
+    response: float
+    """Correlative score of the match."""
+    correction_m: float
+    """Distance between the matched pose and the pose the local matching had given."""
+
+
+@dataclass(frozen=True)
+class ScanResult:
+    stamp: float
+    status: str
+    """'keyframe', 'tracked' (matched, not a keyframe), 'too_few_points' (pose from odometry)
+    or 'rejected_stamp' (not older than the last scan; no pose)."""
+    pose: np.ndarray | None
+    """Pose of the robot in the map frame when the scan was added."""
+    keyframe_index: int | None = None
+    match_response: float | None = None
+    loop_closures: tuple[LoopClosure, ...] = ()
+    optimization: OptimizationInfo | None = None
+
+    @property
+    def accepted(self) -> bool:
+        """Whether the scan became a keyframe (a graph node drawn in the map)."""
+        return self.status == "keyframe"
+
+
+@dataclass
+class _Submap:
+    relative_poses: np.ndarray  # members' poses in the anchor's frame when it was built
+    matcher: ScanMatcher = field(repr=False)
+
+
+class Slam:
+    def __init__(self, config: SlamConfig | None = None):
+        self.config = config or SlamConfig()
+        self.graph = PoseGraph()
+        self.keyframes: list[Scan] = []
+        self._keyframe_odom: list[np.ndarray | None] = []
+        self._keyframe_travel: list[float] = []
+        self._path_stamp: list[float] = []
+        self._path_ref: list[int] = []
+        self._path_rel: list[np.ndarray] = []
+        self._last_odom: np.ndarray | None = None
+        self._last_motion = np.zeros(3)
+        self._local: ScanMatcher | None = None
+        self._submaps: dict[int, _Submap] = {}
+        cfg = self.config
+        self._grid = GridBuilder(cfg.resolution, cfg.hit_probability, cfg.miss_probability, cfg.max_laser_range)
+
+    # --- input ---------------------------------------------------------------------------------
+    def add_scan(
+        self,
+        stamp: float,
+        ranges,
+        angles=None,
+        *,
+        angle_min: float | None = None,
+        angle_increment: float | None = None,
+        odom_pose=None,
+        range_min: float = 0.0,
+        range_max: float = float("inf"),
+        sensor_pose=(0.0, 0.0, 0.0),
+    ) -> ScanResult:
+        """Add one scan.
+
+        ranges: readings (m) of beams at `angles` (rad, sensor frame) or at angle_min +
+        k * angle_increment; odom_pose: (x, y, theta) of the robot in the odometry frame, or None
+        to rely on scan matching alone; sensor_pose: the sensor in the robot frame.
+        """
+        stamp = float(stamp)
+        if self._path_stamp and stamp <= self._path_stamp[-1]:
+            log.warning("scan at %.6f rejected: not after the previous scan (%.6f)", stamp, self._path_stamp[-1])
+            return ScanResult(stamp, "rejected_stamp", None)
+        ranges = np.asarray(ranges, dtype=np.float64).ravel()
+        angles = beam_angles(len(ranges), angles, angle_min, angle_increment)
+        cfg = self.config
+        scan = make_scan(stamp, ranges, angles, range_max, cfg.max_laser_range, range_min, sensor_pose)
+        odom = None if odom_pose is None else np.asarray(odom_pose, dtype=np.float64)
+        prediction = self._predict(odom)
+        previous = self._last_pose()
+        self._last_odom = odom
+
+        if len(scan.points) < cfg.minimum_valid_points:
+            log.info("scan at %.6f skipped: %d valid points (< %d); pose from odometry",
+                     stamp, len(scan.points), cfg.minimum_valid_points)
+            self._append_path(stamp, prediction, previous)
+            return ScanResult(stamp, "too_few_points", prediction)
+
+        if not self.keyframes:
+            return self._add_keyframe(scan, prediction, odom, previous, match=None)
+
+        match = self._local_matcher().match(
+            scan.points, prediction, cfg.search_linear_window, cfg.search_angular_window, cfg.search_prior_weight
+        )
+        trusted = match.response >= cfg.minimum_match_response
+        if not trusted:
+            log.info("scan at %.6f: weak match (response %.2f); using the prediction", stamp, match.response)
+        pose = match.pose if trusted else prediction
+        last = len(self.keyframes) - 1
+        step = between(self.graph.poses[last], pose)
+        if (
+            np.hypot(step[0], step[1]) >= cfg.minimum_travel_distance
+            or abs(step[2]) >= cfg.minimum_travel_heading
+            or stamp - self.keyframes[last].stamp >= cfg.keyframe_time_interval
+        ):
+            return self._add_keyframe(scan, pose, odom, previous, match if trusted else None)
+        self._append_path(stamp, pose, previous)
+        return ScanResult(stamp, "tracked", pose, match_response=match.response)
+
+    # --- accessors -----------------------------------------------------------------------------
+    @property
+    def poses(self) -> np.ndarray:
+        """(K, 3) optimised keyframe poses in the map frame."""
+        return self.graph.poses.copy()
+
+    @property
+    def keyframe_stamps(self) -> np.ndarray:
+        return np.array([k.stamp for k in self.keyframes])
+
+    def path(self) -> tuple[np.ndarray, np.ndarray]:
+        """(stamps, poses): a pose for every scan added (all but rejected ones), optimised."""
+        poses = [
+            rel if ref == NO_KEYFRAME else compose(self.graph.poses[ref], rel)
+            for ref, rel in zip(self._path_ref, self._path_rel)
+        ]
+        return np.array(self._path_stamp), np.array(poses).reshape(-1, 3)
+
+    def occupancy_grid(self) -> OccupancyGrid:
+        """The grid of all keyframes at their optimised poses (redrawn when they have moved)."""
+        return self._grid.update(self.keyframes, self.graph.poses)
+
+    @property
+    def map_rebuilds(self) -> int:
+        """How often the grid had to be redrawn from scratch (after loop closures)."""
+        return self._grid.rebuilds
+
+    # --- internals -----------------------------------------------------------------------------
+    def _last_pose(self) -> np.ndarray | None:
+        if not self._path_ref:
+            return None
+        ref, rel = self._path_ref[-1], self._path_rel[-1]
+        return rel if ref == NO_KEYFRAME else compose(self.graph.poses[ref], rel)
+
+    def _predict(self, odom: np.ndarray | None) -> np.ndarray:
+        last = self._last_pose()
+        if last is None:
+            return odom.copy() if odom is not None else np.zeros(3)
+        if odom is not None and self._last_odom is not None:
+            return compose(last, between(self._last_odom, odom))
+        return compose(last, self._last_motion)  # no odometry: constant velocity
+
+    def _append_path(self, stamp: float, pose: np.ndarray, previous: np.ndarray | None) -> None:
+        ref = len(self.keyframes) - 1
+        self._path_stamp.append(stamp)
+        self._path_ref.append(ref)
+        self._path_rel.append(pose.copy() if ref == NO_KEYFRAME else between(self.graph.poses[ref], pose))
+        if previous is not None:
+            self._last_motion = between(previous, pose)
+
+    def _add_keyframe(self, scan: Scan, pose, odom, previous, match: MatchResult | None) -> ScanResult:
+        cfg = self.config
+        j = self.graph.add_node(pose)
+        travel = 0.0
+        if j > 0:
+            i = j - 1
+            travel = self._keyframe_travel[i] + float(np.hypot(*between(self.graph.poses[i], pose)[:2]))
+            if match is not None:
+                self.graph.add_between(MATCH, i, j, between(self.graph.poses[i], pose), _body_covariance(match.covariance, pose[2]))
+            if odom is not None and self._keyframe_odom[i] is not None:
+                step = between(self._keyframe_odom[i], odom)
+                self.graph.add_between(ODOMETRY, i, j, step, self._odometry_covariance(step))
+            elif match is None:
+                # Neither a trusted match nor odometry: keep the chain connected by the
+                # prediction, as uncertain as the search window.
+                sig = np.array([cfg.search_linear_window, cfg.search_linear_window, cfg.search_angular_window])
+                self.graph.add_between(ODOMETRY, i, j, between(self.graph.poses[i], pose), np.diag(sig**2))
+        self.keyframes.append(scan)
+        self._keyframe_odom.append(odom)
+        self._keyframe_travel.append(travel)
+        closures = self._close_loops(j, scan, pose) if cfg.do_loop_closing else ()
+        info = self.graph.update(cfg.loop_closure_optimizer_iterations if closures else 0)
+        self._local = None
+        self._append_path(scan.stamp, self.graph.poses[j], previous)
+        return ScanResult(
+            scan.stamp, "keyframe", self.graph.poses[j].copy(), keyframe_index=j,
+            match_response=None if match is None else match.response, loop_closures=closures, optimization=info,
+        )
+
+    def _odometry_covariance(self, step: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        st = cfg.odometry_translation_sigma + cfg.odometry_translation_sigma_per_meter * np.hypot(step[0], step[1])
+        sr = cfg.odometry_rotation_sigma + cfg.odometry_rotation_sigma_per_radian * abs(step[2])
+        return np.diag([st**2, st**2, sr**2])
+
+    def _local_matcher(self) -> ScanMatcher:
+        if self._local is None:
+            cfg = self.config
+            newest = len(self.keyframes) - 1
+            members = [
+                k for k in range(max(0, newest - cfg.scan_buffer_size + 1), newest + 1)
+                if np.hypot(*(self.graph.poses[k, :2] - self.graph.poses[newest, :2])) <= cfg.scan_buffer_maximum_scan_distance
+            ]
+            self._local = self._matcher(members, [self.graph.poses[k] for k in members], cfg.search_linear_window)
+        return self._local
+
+    def _matcher(self, members: list[int], poses, linear_window: float) -> ScanMatcher:
+        """A matcher for the points of `members` drawn at `poses` (in whatever frame those are)."""
+        points = np.vstack([transform_points(p, self.keyframes[k].points) for k, p in zip(members, poses)])
+        normals = np.vstack([transform_points((0.0, 0.0, p[2]), self.keyframes[k].normals) for k, p in zip(members, poses)])
+        return ScanMatcher(points, normals, self.config, linear_window)
+
+    def _submap(self, chunk: int) -> _Submap:
+        """Keyframes chunk*S .. chunk*S+S-1 in the frame of the first; rebuilt when their
+        relative poses have changed by more than a search cell."""
+        cfg = self.config
+        size = cfg.scan_buffer_size
+        members = list(range(chunk * size, (chunk + 1) * size))
+        rel = np.array([between(self.graph.poses[members[0]], self.graph.poses[k]) for k in members])
+        cached = self._submaps.get(chunk)
+        if cached is not None and np.abs(cached.relative_poses[:, :2] - rel[:, :2]).max() <= cfg.search_resolution / 2:
+            return cached
+        self._submaps[chunk] = _Submap(rel, self._matcher(members, rel, cfg.loop_search_linear_window))
+        return self._submaps[chunk]
+
+    def _loop_candidates(self, j: int, pose: np.ndarray) -> list[int]:
+        """Chunks near `pose`, entirely at least loop_minimum_travel_distance back, nearest first."""
+        cfg = self.config
+        size = cfg.scan_buffer_size
+        travel = np.array(self._keyframe_travel)
+        n_chunks = int(np.searchsorted(travel, travel[j] - cfg.loop_minimum_travel_distance, side="right")) // size
+        if n_chunks == 0:
+            return []
+        old = self.graph.poses[: n_chunks * size]
+        dist = np.hypot(old[:, 0] - pose[0], old[:, 1] - pose[1])
+        near = np.flatnonzero(dist <= cfg.loop_search_maximum_distance)
+        chunks = near // size
+        order = np.argsort(dist[near], kind="stable")
+        _, first = np.unique(chunks[order], return_index=True)
+        return [int(c) for c in chunks[order][np.sort(first)]][: cfg.loop_max_candidates]
+
+    def _close_loops(self, j: int, scan: Scan, pose: np.ndarray) -> tuple[LoopClosure, ...]:
+        cfg = self.config
+        verified = []
+        for chunk in self._loop_candidates(j, pose):
+            anchor = chunk * cfg.scan_buffer_size
+            submap = self._submap(chunk)
+            prediction = between(self.graph.poses[anchor], pose)
+            m = submap.matcher.match(scan.points, prediction, cfg.loop_search_linear_window, cfg.loop_search_angular_window, 0.0)
+            if m.response >= cfg.loop_match_minimum_response and m.inlier_fraction >= cfg.loop_match_minimum_inliers:
+                verified.append((anchor, m, compose(self.graph.poses[anchor], m.pose)))
+        if not verified:
+            return ()
+        # Consistency: the closures must agree on where this keyframe is; the best match and
+        # those agreeing with it are kept.
+        verified.sort(key=lambda v: -v[1].response)
+        best = verified[0][2]
+        closures = []
+        for anchor, m, world in verified:
+            diff = between(best, world)
+            if np.hypot(diff[0], diff[1]) > cfg.loop_consistency_translation or abs(diff[2]) > cfg.loop_consistency_rotation:
+                log.info("loop closure %d -> %d rejected: inconsistent with the best one", anchor, j)
+                continue
+            self.graph.add_between(LOOP, anchor, j, m.pose, _body_covariance(m.covariance, world[2]), cfg.loop_robust_kernel_scale)
+            closures.append(LoopClosure(j, anchor, m.response, float(np.hypot(*(world[:2] - pose[:2])))))
+        return tuple(closures)
+
+    # --- persistence ---------------------------------------------------------------------------
+    def save_state(self, path: str | Path) -> None:
+        """Everything needed to resume: config, keyframe scans, graph record, path, tracking
+        state, submap cache poses and the grid (npz, no pickles)."""
+        kf = self.keyframes
+        grid = self._grid.grid
+        nan3 = np.full(3, np.nan)
+        arrays = {
+            "format": np.array(STATE_FORMAT),
+            "config_json": np.array(json.dumps(self.config.to_dict())),
+            "kf_stamp": np.array([k.stamp for k in kf], dtype=np.float64),
+            "kf_origin": np.array([k.origin for k in kf], dtype=np.float64).reshape(-1, 2),
+            "kf_n_points": np.array([len(k.points) for k in kf], dtype=np.int64),
+            "kf_n_free": np.array([len(k.free_ends) for k in kf], dtype=np.int64),
+            "kf_points": _stack([k.points for k in kf]),
+            "kf_normals": _stack([k.normals for k in kf]),
+            "kf_free_ends": _stack([k.free_ends for k in kf]),
+            "kf_odom": np.array([nan3 if o is None else o for o in self._keyframe_odom]).reshape(-1, 3),
+            "kf_travel": np.array(self._keyframe_travel, dtype=np.float64),
+            "path_stamp": np.array(self._path_stamp, dtype=np.float64),
+            "path_ref": np.array(self._path_ref, dtype=np.int64),
+            "path_rel": np.array(self._path_rel, dtype=np.float64).reshape(-1, 3),
+            "last_odom": nan3 if self._last_odom is None else self._last_odom,
+            "last_motion": self._last_motion,
+            "submap_chunks": np.array(sorted(self._submaps), dtype=np.int64),
+            "submap_poses": np.array([self._submaps[c].relative_poses for c in sorted(self._submaps)]).reshape(
+                -1, self.config.scan_buffer_size, 3),
+            "grid_drawn_poses": self._grid.drawn_poses,
+            "grid_rebuilds": np.array(self._grid.rebuilds),
+            **self.graph.to_arrays(),
+        }
+        if grid is not None:
+            arrays.update(grid_log_odds=grid.log_odds, grid_observed=grid.observed, grid_origin=grid.origin)
+        with open(path, "wb") as f:
+            np.savez_compressed(f, **arrays)
+
+    @classmethod
+    def load_state(cls, path: str | Path) -> "Slam":
+        with np.load(path, allow_pickle=False) as data:
+            a = {k: data[k] for k in data.files}
+        if int(a["format"]) != STATE_FORMAT:
+            raise ValueError(f"{path}: SLAM state format {int(a['format'])}, expected {STATE_FORMAT}")
+        slam = cls(SlamConfig.from_dict(json.loads(str(a["config_json"])), source=str(path)))
+        cut_p = np.cumsum(a["kf_n_points"])[:-1]
+        cut_f = np.cumsum(a["kf_n_free"])[:-1]
+        for stamp, origin, pts, nrm, free in zip(
+            a["kf_stamp"], a["kf_origin"], np.split(a["kf_points"], cut_p), np.split(a["kf_normals"], cut_p),
+            np.split(a["kf_free_ends"], cut_f),
+        ):
+            slam.keyframes.append(Scan(float(stamp), pts, nrm, free, origin))
+        slam._keyframe_odom = [None if np.isnan(o).any() else o for o in a["kf_odom"]]
+        slam._keyframe_travel = a["kf_travel"].tolist()
+        slam._path_stamp = a["path_stamp"].tolist()
+        slam._path_ref = a["path_ref"].tolist()
+        slam._path_rel = list(a["path_rel"])
+        slam._last_odom = None if np.isnan(a["last_odom"]).any() else a["last_odom"]
+        slam._last_motion = a["last_motion"]
+        slam.graph = PoseGraph.from_arrays(a)
+        for chunk, rel in zip(a["submap_chunks"], a["submap_poses"]):
+            members = range(chunk * len(rel), (chunk + 1) * len(rel))
+            slam._submaps[int(chunk)] = _Submap(rel, slam._matcher(list(members), rel, slam.config.loop_search_linear_window))
+        if "grid_log_odds" in a:
+            slam._grid.grid = OccupancyGrid(a["grid_log_odds"], a["grid_observed"], a["grid_origin"], slam.config.resolution)
+        slam._grid.drawn_poses = a["grid_drawn_poses"]
+        slam._grid.rebuilds = int(a["grid_rebuilds"])
+        return slam
+
+
+def _body_covariance(covariance: np.ndarray, theta: float) -> np.ndarray:
+    """A map-frame (x, y, theta) covariance expressed in the frame of a pose with heading theta."""
+    c, s = np.cos(theta), np.sin(theta)
+    rot = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+    return rot @ covariance @ rot.T
+
+
+def _stack(arrays: list[np.ndarray]) -> np.ndarray:
+    return np.vstack(arrays) if arrays else np.zeros((0, 2))
