@@ -10,6 +10,7 @@ import sys
 # Each module in s2l_slam.commands adds one subcommand (see s2l_slam/commands/__init__.py).
 COMMAND_MODULES = [
     "bench",
+    "slam_log",
     "bag",
 ]
 
