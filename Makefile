@@ -14,7 +14,7 @@ CMAKE_FLAGS = -DCMAKE_PREFIX_PATH=$(VIRTUAL_ENV) -DCMAKE_INSTALL_PREFIX=$(VIRTUA
 .PHONY: setup test demo bench clean
 setup: $(VENV)/.stamp-editable
 
-$(VENV)/.stamp-requirements: requirements.txt
+$(VENV)/.stamp-requirements: requirements.txt requirements-core.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -r requirements.txt

@@ -1,0 +1,210 @@
+"""Messages <-> arrays, in one place for every node: LaserScan, Energyscape, planar poses as
+Odometry / TransformStamped / PoseStamped, and stamps."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from builtin_interfaces.msg import Time as TimeMsg
+from geometry_msgs.msg import PoseStamped, Quaternion, TransformStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import LaserScan
+
+from s2l_interfaces.msg import Energyscape
+from s2l_slam import conventions
+
+
+# --- time ----------------------------------------------------------------------------------------
+def stamp_to_ns(stamp: TimeMsg) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def ns_to_stamp(ns: int) -> TimeMsg:
+    return TimeMsg(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def seconds_to_stamp(t: float) -> TimeMsg:
+    return ns_to_stamp(int(round(t * 1e9)))
+
+
+def stamp_to_seconds(stamp: TimeMsg) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+# --- planar poses (x, y, yaw) --------------------------------------------------------------------
+def yaw_to_quaternion(yaw: float) -> Quaternion:
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+
+
+def quaternion_to_yaw(q: Quaternion) -> float:
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def pose_to_odometry(pose, stamp: TimeMsg, frame_id: str, child_frame_id: str, twist=(0.0, 0.0)) -> Odometry:
+    x, y, yaw = (float(v) for v in pose)
+    msg = Odometry()
+    msg.header.stamp, msg.header.frame_id, msg.child_frame_id = stamp, frame_id, child_frame_id
+    msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
+    msg.pose.pose.orientation = yaw_to_quaternion(yaw)
+    msg.twist.twist.linear.x, msg.twist.twist.angular.z = float(twist[0]), float(twist[1])
+    return msg
+
+
+def odometry_to_pose(msg: Odometry) -> np.ndarray:
+    p = msg.pose.pose
+    return np.array([p.position.x, p.position.y, quaternion_to_yaw(p.orientation)])
+
+
+def pose_to_transform(pose, stamp: TimeMsg, frame_id: str, child_frame_id: str) -> TransformStamped:
+    x, y, yaw = (float(v) for v in pose)
+    msg = TransformStamped()
+    msg.header.stamp, msg.header.frame_id, msg.child_frame_id = stamp, frame_id, child_frame_id
+    msg.transform.translation.x, msg.transform.translation.y = x, y
+    msg.transform.rotation = yaw_to_quaternion(yaw)
+    return msg
+
+
+def transform_to_pose(msg: TransformStamped) -> np.ndarray:
+    t = msg.transform
+    return np.array([t.translation.x, t.translation.y, quaternion_to_yaw(t.rotation)])
+
+
+def pose_to_pose_stamped(pose, stamp: TimeMsg, frame_id: str) -> PoseStamped:
+    x, y, yaw = (float(v) for v in pose)
+    msg = PoseStamped()
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    msg.pose.position.x, msg.pose.position.y = x, y
+    msg.pose.orientation = yaw_to_quaternion(yaw)
+    return msg
+
+
+# --- LaserScan -----------------------------------------------------------------------------------
+def make_scan(
+    ranges: np.ndarray,
+    stamp: TimeMsg,
+    frame_id: str,
+    *,
+    range_min: float,
+    range_max: float,
+    intensities: np.ndarray | None = None,
+    angle_min: float = conventions.AZIMUTH_MIN,
+    angle_increment: float = conventions.AZIMUTH_INCREMENT,
+    scan_time: float = 0.0,
+) -> LaserScan:
+    """A LaserScan on the shared grid by default; +inf = no return (REP-117)."""
+    msg = LaserScan()
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    msg.angle_min, msg.angle_increment = float(angle_min), float(angle_increment)
+    msg.angle_max = float(angle_min + (len(ranges) - 1) * angle_increment)
+    msg.range_min, msg.range_max = float(range_min), float(range_max)
+    msg.scan_time = float(scan_time)
+    msg.ranges = np.asarray(ranges, dtype=np.float32)
+    if intensities is not None:
+        msg.intensities = np.asarray(intensities, dtype=np.float32)
+    return msg
+
+
+@dataclass(frozen=True)
+class ScanArrays:
+    stamp_ns: int
+    frame_id: str
+    ranges: np.ndarray  # float64, as published (inf = no return, NaN = invalid)
+    angles: np.ndarray
+    range_min: float
+    range_max: float
+    intensities: np.ndarray | None
+
+
+def scan_arrays(msg: LaserScan) -> ScanArrays:
+    """The scan as arrays; raises ValueError for a scan no consumer can interpret."""
+    n = len(msg.ranges)
+    if n == 0:
+        raise ValueError("LaserScan has no ranges")
+    if not math.isfinite(msg.angle_increment) or msg.angle_increment == 0.0:
+        raise ValueError(f"LaserScan angle_increment is {msg.angle_increment}")
+    if not math.isfinite(msg.angle_min):
+        raise ValueError(f"LaserScan angle_min is {msg.angle_min}")
+    if len(msg.intensities) not in (0, n):
+        raise ValueError(f"LaserScan has {n} ranges but {len(msg.intensities)} intensities")
+    ranges = np.asarray(msg.ranges, dtype=np.float64)
+    return ScanArrays(
+        stamp_ns=stamp_to_ns(msg.header.stamp),
+        frame_id=msg.header.frame_id,
+        ranges=ranges,
+        angles=msg.angle_min + msg.angle_increment * np.arange(n),
+        range_min=float(msg.range_min),
+        range_max=float(msg.range_max),
+        intensities=np.asarray(msg.intensities, dtype=np.float64) if len(msg.intensities) else None,
+    )
+
+
+# --- Energyscape ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EnergyscapeAxes:
+    """What an energyscape's numbers mean; consumers compare it with what they expect."""
+
+    azimuth_min: float = conventions.AZIMUTH_MIN
+    azimuth_max: float = conventions.AZIMUTH_MAX
+    azimuth_count: int = conventions.AZIMUTH_COUNT
+    range_min: float = conventions.ENERGYSCAPE_RANGE_MIN
+    range_max: float = conventions.ENERGYSCAPE_RANGE_MAX
+    range_count: int = conventions.ENERGYSCAPE_RANGE_BINS
+    energy_scale: str = conventions.ENERGYSCAPE_SCALE_DB
+    scale_reference: float = 1.0
+    scale_floor: float = 0.0
+
+    def mismatch(self, other: EnergyscapeAxes, tol: float = 1e-4) -> str | None:
+        """Why `other` cannot be read as this layout and scale, or None if it can."""
+        for name in ("azimuth_count", "range_count", "energy_scale"):
+            if getattr(self, name) != getattr(other, name):
+                return f"{name} is {getattr(other, name)!r}, expected {getattr(self, name)!r}"
+        for name in ("azimuth_min", "azimuth_max", "range_min", "range_max", "scale_reference", "scale_floor"):
+            if abs(getattr(self, name) - getattr(other, name)) > tol * max(1.0, abs(getattr(self, name))):
+                return f"{name} is {getattr(other, name):g}, expected {getattr(self, name):g}"
+        return None
+
+
+def make_energyscape(
+    image: np.ndarray,
+    axes: EnergyscapeAxes,
+    stamp: TimeMsg,
+    *,
+    frame_id: str = conventions.FRAME_SONAR,
+    speed_of_sound: float,
+    frequency_min: float,
+    frequency_max: float,
+) -> Energyscape:
+    image = np.asarray(image, dtype=np.float32)
+    if image.shape != (axes.azimuth_count, axes.range_count):
+        raise ValueError(f"energyscape image has shape {image.shape}, axes say {(axes.azimuth_count, axes.range_count)}")
+    msg = Energyscape()
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    msg.azimuth_min, msg.azimuth_max, msg.azimuth_count = axes.azimuth_min, axes.azimuth_max, axes.azimuth_count
+    msg.range_min, msg.range_max, msg.range_count = axes.range_min, axes.range_max, axes.range_count
+    msg.speed_of_sound, msg.frequency_min, msg.frequency_max = speed_of_sound, frequency_min, frequency_max
+    msg.energy_scale, msg.scale_reference, msg.scale_floor = axes.energy_scale, axes.scale_reference, axes.scale_floor
+    msg.image = image.ravel()  # [azimuth][range], row-major
+    return msg
+
+
+def energyscape_arrays(msg: Energyscape) -> tuple[np.ndarray, EnergyscapeAxes]:
+    """(image [azimuth][range], axes); raises ValueError if the image does not fit its axes."""
+    axes = EnergyscapeAxes(
+        azimuth_min=msg.azimuth_min,
+        azimuth_max=msg.azimuth_max,
+        azimuth_count=msg.azimuth_count,
+        range_min=msg.range_min,
+        range_max=msg.range_max,
+        range_count=msg.range_count,
+        energy_scale=msg.energy_scale,
+        scale_reference=msg.scale_reference,
+        scale_floor=msg.scale_floor,
+    )
+    image = np.asarray(msg.image, dtype=np.float32)
+    if image.size != axes.azimuth_count * axes.range_count or image.size == 0:
+        raise ValueError(
+            f"energyscape holds {image.size} values, axes say {axes.azimuth_count} x {axes.range_count}"
+        )
+    return image.reshape(axes.azimuth_count, axes.range_count), axes
