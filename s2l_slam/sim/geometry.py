@@ -25,6 +25,22 @@ def point_segment_distance(point, segments: np.ndarray) -> np.ndarray:
     return np.hypot(*(p - closest).T)
 
 
+def ray_hits(segments: np.ndarray, origin, angles) -> np.ndarray:
+    """Distance (K, N) along each ray from `origin` at `angles` (K,) to each of `segments`
+    (N, 4); +inf where the ray misses the segment."""
+    seg = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+    theta = np.asarray(angles, dtype=np.float64).reshape(-1)
+    a = seg[:, :2] - np.asarray(origin, dtype=np.float64).reshape(2)  # first endpoints, relative
+    e = seg[:, 2:] - seg[:, :2]  # segment directions
+    dx, dy = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    # origin + t d = a + u e, solved with 2D cross products: t = (a x e)/(d x e), u = (a x d)/(d x e)
+    denom = dx * e[:, 1] - dy * e[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (a[:, 0] * e[:, 1] - a[:, 1] * e[:, 0]) / denom
+        u = (a[:, 0] * dy - a[:, 1] * dx) / denom
+    return np.where((denom != 0.0) & (u >= 0.0) & (u <= 1.0) & (t > _MIN_HIT_DISTANCE), t, np.inf)
+
+
 def ray_cast(segments: np.ndarray, origin, angles, max_range: float):
     """Cast rays from `origin` (2,) at world-frame `angles` (K,) against `segments` (N, 4).
 
@@ -33,27 +49,17 @@ def ray_cast(segments: np.ndarray, origin, angles, max_range: float):
     -1 where there is no hit.
     """
     seg = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
-    o = np.asarray(origin, dtype=np.float64).reshape(2)
     theta = np.asarray(angles, dtype=np.float64).reshape(-1)
     ranges = np.full(theta.shape, np.inf)
     index = np.full(theta.shape, -1, dtype=np.int64)
     # Only segments that come within max_range of the origin can be hit.
-    near = np.flatnonzero(point_segment_distance(o, seg) <= max_range) if len(seg) else seg[:0, 0]
+    near = np.flatnonzero(point_segment_distance(origin, seg) <= max_range) if len(seg) else []
     if len(near) == 0 or len(theta) == 0:
         return ranges, index
-    a = seg[near, :2] - o  # (N, 2) first endpoint relative to the origin
-    e = seg[near, 2:] - seg[near, :2]  # (N, 2) segment direction
-    a_cross_e = a[:, 0] * e[:, 1] - a[:, 1] * e[:, 0]
     chunk = max(1, _CHUNK_ELEMENTS // len(near))
     for start in range(0, len(theta), chunk):
         sl = slice(start, start + chunk)
-        dx, dy = np.cos(theta[sl])[:, None], np.sin(theta[sl])[:, None]
-        # o + t d = a + u e, solved with 2D cross products: t = (a x e)/(d x e), u = (a x d)/(d x e)
-        denom = dx * e[:, 1] - dy * e[:, 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = a_cross_e / denom
-            u = (a[:, 0] * dy - a[:, 1] * dx) / denom
-        t = np.where((denom != 0.0) & (u >= 0.0) & (u <= 1.0) & (t > _MIN_HIT_DISTANCE), t, np.inf)
+        t = ray_hits(seg[near], origin, theta[sl])
         best = np.argmin(t, axis=1)
         best_t = t[np.arange(len(best)), best]
         hit = best_t <= max_range
@@ -118,3 +124,12 @@ def rotation(theta: float) -> np.ndarray:
 def wrap_angle(a):
     """Angle(s) wrapped to [-pi, pi)."""
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def compose(pose, offset):
+    """SE(2) composition pose * offset of (x, y, theta) tuples: where a sensor mounted at
+    `offset` on a body at `pose` is, in the body's parent frame."""
+    x, y, theta = pose
+    dx, dy, dtheta = offset
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([x + c * dx - s * dy, y + s * dx + c * dy, float(wrap_angle(theta + dtheta))])

@@ -40,6 +40,7 @@ from s2l_slam.sim.geometry import (
     polygon_segments,
     polyline_segments,
     ray_cast,
+    ray_hits,
 )
 
 _KEYS = {"name", "laps", "start", "walls", "blocks", "columns", "arcs", "smoke", "waypoints"}
@@ -76,6 +77,23 @@ class World:
         sigma = np.zeros(len(p))
         for region in self.smoke:
             sigma += region.sigma * points_in_polygon(p, region.polygon)
+        return sigma
+
+    def smoke_along_rays(self, origin, angles, step: float, count: int) -> np.ndarray:
+        """Extinction coefficient (K, count) at ranges (i + 0.5) * step along rays from `origin`
+        at `angles` (K,): exact region boundaries from ray/edge crossings, no point tests."""
+        theta = np.asarray(angles, dtype=np.float64).reshape(-1)
+        sigma = np.zeros((len(theta), count))
+        for region in self.smoke:
+            crossings = ray_hits(polygon_segments(region.polygon), origin, theta)  # (K, M)
+            # Sample i lies beyond a crossing at t when (i + 0.5) * step > t.
+            first_beyond = np.floor(crossings / step + 0.5)
+            keep = first_beyond < count
+            flips = np.zeros((len(theta), count), dtype=np.int64)
+            np.add.at(flips, (np.nonzero(keep)[0], first_beyond[keep].astype(np.int64)), 1)
+            starts_inside = points_in_polygon(np.reshape(origin, (1, 2)), region.polygon)[0]
+            inside = (np.cumsum(flips, axis=1) + starts_inside) % 2 == 1
+            sigma += region.sigma * inside
         return sigma
 
     def with_smoke_sigma(self, sigma: float) -> World:

@@ -1,8 +1,8 @@
 # The default office world (hand-made; never produced by the generator, never used for training).
 # About 20 m x 15 m: an east-west corridor (y 6.5..8.5) with three rooms to the south and three
 # to the north. The middle south room (x 6..14) is filled with dense smoke; the route enters it
-# through its west door, crosses it, leaves through its east door, loops through the middle north
-# room and comes back, so every lap passes through the smoke.
+# through its west door, crosses it, leaves through its east door, visits the south-east room,
+# loops through the middle north room and comes back, so every lap passes through the smoke.
 # Schema: s2l_slam/sim/world.py (docs/SIMULATOR.md).
 name: office
 laps: 2
@@ -59,6 +59,10 @@ waypoints:
   - [8.0, 7.5]
   - [8.0, 3.5]
   - [12.0, 3.5]
+  - [12.0, 7.5]
+  - [17.0, 7.5]
+  - [17.0, 4.8]
+  - [17.0, 7.5]
   - [12.0, 7.5]
   - [12.0, 11.5]
   - [8.5, 11.5]

@@ -1,0 +1,181 @@
+"""The simulation scenario: steps the robot through a world and produces its sensor readings.
+
+`Scenario.step()` advances one control tick and returns a `SimFrame` (time, true and odometry
+pose, velocities, the smoke detector's flag and, on LiDAR ticks, a scan). Other sensors (the
+sonar) are sampled by the caller at their own rate from `frame.time` and `frame.true_pose`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import deque
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from s2l_slam.sim.lidar import Lidar, LidarConfig, LidarScan, SmokeConfig
+from s2l_slam.sim.robot import Robot, RobotConfig
+from s2l_slam.sim.world import World, default_world_path, load_world
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Which world to simulate."""
+
+    path: str = ""
+    """World YAML file; empty for the shipped office world."""
+    laps: int = 0
+    """Laps of the waypoint loop; 0 keeps the world file's own number."""
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything the simulator core is configured by (config/sim.yaml mirrors it)."""
+
+    world: WorldConfig = field(default_factory=WorldConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    smoke: SmokeConfig = field(default_factory=SmokeConfig)
+
+
+def load_sim_config(path: str | Path) -> SimConfig:
+    """Read a SimConfig from YAML (sections world, robot, lidar, smoke; any may be left out);
+    an unknown or mistyped field raises ValueError naming the file and the field."""
+    path = Path(path)
+    data = yaml.safe_load(path.read_text()) or {}
+    return _from_dict(SimConfig, data, str(path), "")
+
+
+def _from_dict(cls, data, source: str, prefix: str):
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: {prefix or '(top level)'}: must be a mapping")
+    defaults = cls()
+    names = [f.name for f in dataclasses.fields(cls)]
+    values = {}
+    for key, value in data.items():
+        if key not in names:
+            raise ValueError(f"{source}: {prefix}{key}: unknown field (expected one of {names})")
+        values[key] = _coerce(value, getattr(defaults, key), source, f"{prefix}{key}")
+    return cls(**values)
+
+
+def _coerce(value, default, source: str, name: str):
+    if dataclasses.is_dataclass(default):
+        return _from_dict(type(default), value, source, f"{name}.")
+    if isinstance(default, tuple):
+        if not isinstance(value, list) or len(value) != len(default):
+            raise ValueError(f"{source}: {name}: must be a list of {len(default)} values, got {value!r}")
+        return tuple(_coerce(v, d, source, f"{name}[{i}]") for i, (v, d) in enumerate(zip(value, default)))
+    if isinstance(default, float) and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if type(value) is not type(default):
+        raise ValueError(f"{source}: {name}: must be {type(default).__name__}, got {value!r}")
+    return value
+
+
+def config_to_dict(config: SimConfig) -> dict:
+    """Plain nested dict of a SimConfig (tuples as lists), as config/sim.yaml writes it."""
+
+    def plain(value):
+        if isinstance(value, dict):
+            return {k: plain(v) for k, v in value.items()}
+        return list(value) if isinstance(value, tuple) else value
+
+    return plain(dataclasses.asdict(config))
+
+
+class SmokeDetector:
+    """A smoke detector at the robot: trips when the smoke density there exceeds a threshold,
+    reporting what it sensed `delay` seconds ago (smoke takes time to enter its chamber)."""
+
+    def __init__(self, threshold: float, delay: float):
+        self.threshold = threshold
+        self.delay = delay
+        self._history: deque[tuple[float, bool]] = deque()
+        self._state = False
+
+    def update(self, time: float, density: float) -> bool:
+        self._history.append((time, density > self.threshold))
+        while self._history and self._history[0][0] <= time - self.delay + 1e-9:
+            self._state = self._history.popleft()[1]
+        return self._state
+
+
+@dataclass(frozen=True)
+class SimFrame:
+    """The state of the simulation after one control tick."""
+
+    time: float  # seconds since the start
+    true_pose: np.ndarray  # (3,) x, y, theta of base_link in world (ground truth)
+    odom_pose: np.ndarray  # (3,) x, y, theta of base_link in odom (wheel odometry)
+    true_velocity: tuple[float, float]  # (v m/s, omega rad/s), ground truth
+    odom_velocity: tuple[float, float]  # (v m/s, omega rad/s), measured by odometry
+    smoke_density: float  # extinction coefficient at the robot (1/m), ground truth
+    smoke_detected: bool  # the smoke detector's output
+    lap: int  # lap being driven (0-based)
+    scan: LidarScan | None  # the LiDAR scan taken at this tick, None between scans
+
+
+class Scenario:
+    """A robot driving its world's route with LiDAR, odometry and smoke detector.
+
+    Random streams for odometry and LiDAR are drawn from `seed`, so a run is reproducible.
+    """
+
+    def __init__(self, config: SimConfig = SimConfig(), world: World | None = None, seed: int = 0):
+        if world is None:
+            world = load_world(config.world.path or default_world_path())
+        if config.world.laps:
+            world = dataclasses.replace(world, laps=config.world.laps)
+        ticks = config.robot.control_rate_hz / config.lidar.rate_hz
+        if abs(ticks - round(ticks)) > 1e-9 or round(ticks) < 1:
+            raise ValueError(
+                f"robot.control_rate_hz ({config.robot.control_rate_hz}) must be a whole multiple "
+                f"of lidar.rate_hz ({config.lidar.rate_hz})"
+            )
+        self.config = config
+        self.world = world
+        self.dt = 1.0 / config.robot.control_rate_hz
+        self.ticks_per_scan = round(ticks)
+        robot_rng, lidar_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+        self.robot = Robot(world, config.robot, robot_rng)
+        self.lidar = Lidar(world, config.lidar, config.smoke, lidar_rng)
+        self.detector = SmokeDetector(config.smoke.detector_threshold, config.smoke.detector_delay)
+        self.tick = 0
+
+    @property
+    def time(self) -> float:
+        return self.tick * self.dt
+
+    @property
+    def done(self) -> bool:
+        """The route has been driven to its end."""
+        return self.robot.done
+
+    def step(self) -> SimFrame:
+        """Advance one control tick (1 / robot.control_rate_hz seconds)."""
+        self.robot.step(self.dt)
+        self.tick += 1
+        pose = self.robot.pose.copy()
+        density = float(self.world.smoke_density(pose[:2])[0])
+        return SimFrame(
+            time=self.time,
+            true_pose=pose,
+            odom_pose=self.robot.odometry.pose.copy(),
+            true_velocity=self.robot.velocity,
+            odom_velocity=self.robot.odom_velocity,
+            smoke_density=density,
+            smoke_detected=self.detector.update(self.time, density),
+            lap=self.robot.lap,
+            scan=self.lidar.scan(pose) if self.tick % self.ticks_per_scan == 0 else None,
+        )
+
+    def scans(self) -> Iterator[SimFrame]:
+        """The frames with a LiDAR scan, until the route is done."""
+        while not self.done:
+            frame = self.step()
+            if frame.scan is not None:
+                yield frame
