@@ -1,0 +1,55 @@
+"""Range image (softmax over range classes per column) -> ranges and confidences (a LaserScan).
+
+Per column: the most probable range class i gives the range (i + 0.5) cm (class_to_range);
+its confidence is the probability mass within `window_bins` classes of it (0 = the paper's
+rule: the probability of the argmax class alone). The column is a return when the confidence is
+at least `threshold`, otherwise its range is +inf (REP-117). Confidences go into intensities.
+An explicit no-return class (the 501st), when present, is never the argmax's candidate; its mass
+simply lowers every range class's confidence.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from s2l_slam.conventions import RANGE_CLASS_COUNT, class_to_range
+
+
+@dataclass(frozen=True)
+class ConvertConfig:
+    threshold: float = 0.5
+    """Minimum confidence for a return; below it the range is +inf."""
+    window_bins: int = 2
+    """Confidence = probability within this many range classes of the argmax (0: argmax only;
+    a wider window suits a model trained with label smoothing, whose mass spreads over
+    neighbouring classes)."""
+
+
+def range_image_to_scan(
+    probabilities: np.ndarray, config: ConvertConfig = ConvertConfig()
+) -> tuple[np.ndarray, np.ndarray]:
+    """(..., A, K) class probabilities (K = 500 or 501) -> (ranges m, confidences), each
+    (..., A) float32; ranges are +inf where the confidence is below the threshold."""
+    p = np.asarray(probabilities, dtype=np.float32)
+    if p.shape[-1] not in (RANGE_CLASS_COUNT, RANGE_CLASS_COUNT + 1):
+        raise ValueError(
+            f"range image: expected {RANGE_CLASS_COUNT} or {RANGE_CLASS_COUNT + 1} classes on the "
+            f"last axis, got shape {p.shape}"
+        )
+    if config.window_bins < 0:
+        raise ValueError(f"convert config: window_bins must be >= 0, got {config.window_bins}")
+    p_range = p[..., :RANGE_CLASS_COUNT]
+    best = p_range.argmax(axis=-1)[..., None]
+    cumulative = np.concatenate(
+        [np.zeros(p.shape[:-1] + (1,), np.float64), np.cumsum(p_range, axis=-1, dtype=np.float64)],
+        axis=-1,
+    )
+    lo = np.maximum(best - config.window_bins, 0)
+    hi = np.minimum(best + config.window_bins + 1, RANGE_CLASS_COUNT)
+    confidence = (
+        np.take_along_axis(cumulative, hi, -1) - np.take_along_axis(cumulative, lo, -1)
+    )[..., 0]
+    ranges = np.where(confidence >= config.threshold, class_to_range(best[..., 0]), np.inf)
+    return ranges.astype(np.float32), confidence.astype(np.float32)

@@ -1,0 +1,54 @@
+"""S2L-Net weights as safetensors: tensors plus, in the file's string metadata, the model config
+and the training record. Loading parses only JSON and raw tensors, never executes code from the
+file; a missing, unreadable or incompatible file is one ValueError / FileNotFoundError naming it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import load_file, save_file
+
+from s2l_slam.net.model import ModelConfig, S2LNet, build_model
+
+WEIGHTS_FORMAT = "s2l-net-1"
+
+
+def save_weights(path: str | Path, model: S2LNet, training: dict | None = None) -> None:
+    """Write the model's parameters and buffers, its config and `training` (JSON-able)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    metadata = {
+        "format": WEIGHTS_FORMAT,
+        "model_config": model.config.to_json(),
+        "training": json.dumps(training or {}),
+    }
+    save_file(state, str(path), metadata=metadata)
+
+
+def load_weights(path: str | Path) -> tuple[S2LNet, dict]:
+    """(model in eval mode, training record) from a file written by save_weights."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no S2L-Net weights file there")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            metadata = f.metadata() or {}
+        state = load_file(str(path))
+    except (SafetensorError, OSError, ValueError) as err:
+        raise ValueError(f"{path}: not a safetensors S2L-Net weights file ({err})") from None
+    if metadata.get("format") != WEIGHTS_FORMAT:
+        raise ValueError(
+            f"{path}: weights format {metadata.get('format')!r}, expected {WEIGHTS_FORMAT!r}"
+        )
+    try:
+        config = ModelConfig.from_json(metadata["model_config"])
+        training = json.loads(metadata.get("training", "{}"))
+        model = build_model(config)
+        model.load_state_dict(state, strict=True)
+    except (KeyError, TypeError, ValueError, RuntimeError) as err:
+        raise ValueError(f"{path}: weights incompatible with this S2L-Net: {err}") from None
+    return model.eval(), training
