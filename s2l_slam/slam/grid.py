@@ -87,7 +87,9 @@ class GridBuilder:
         origins, ends, is_hit, scan_id = map(np.concatenate, (origins, ends, is_hit, scan_id))
         self._grow(np.vstack([origins, ends]))
         # Chunks never split a scan, so each cell is counted once per scan.
-        bounds = np.searchsorted(scan_id, np.arange(0, scan_id[-1] + 2, max(1, RAYS_PER_CHUNK // max(1, len(ends) // (scan_id[-1] + 1)))))
+        n_scans = scan_id[-1] + 1
+        scans_per_chunk = max(1, RAYS_PER_CHUNK // max(1, len(ends) // n_scans))
+        bounds = np.r_[np.searchsorted(scan_id, np.arange(0, n_scans, scans_per_chunk)), len(scan_id)]
         for a, b in zip(bounds[:-1], bounds[1:]):
             if b > a:
                 self._draw_rays(origins[a:b], ends[a:b], is_hit[a:b], scan_id[a:b])

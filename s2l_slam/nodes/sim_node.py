@@ -1,0 +1,149 @@
+"""`sim_node`: the simulator core (s2l_slam.sim) on ROS topics.
+
+Publishes /clock, /lidar/scan, /sonar/energyscape (and /sonar/energyscape_image for viewers),
+/smoke_detected, /odom with odom->base_link on /tf, /ground_truth/odom (for evaluation only) and
+the sensors' mountings on /tf_static. Under the lock-step harness every step() is one LiDAR
+tick; as its own process it runs at `realtime_factor` times real time and says in /diagnostics
+when it falls behind. Parameters: config/sim.yaml (SimConfig, SonarConfig and SimNodeConfig).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import Image, LaserScan
+from std_msgs.msg import Bool
+from tf2_msgs.msg import TFMessage
+
+from s2l_interfaces.msg import Energyscape
+from s2l_slam import conventions
+from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, S2LNode, run_node
+from s2l_slam.nodes.messages import make_scan, pose_to_odometry, pose_to_transform, seconds_to_stamp
+from s2l_slam.sim.scenario import Scenario, SimConfig
+from s2l_slam.sim.world import load_world, default_world_path
+from s2l_slam.slam.pose import compose
+
+
+@dataclass
+class SimNodeConfig:
+    seed: int = 0
+    """Seed of every random stream (odometry noise, LiDAR noise and smoke, sonar noise)."""
+    smoke: bool = True
+    """Simulate the world's smoke; false gives the clean-air control run."""
+    realtime_factor: float = 1.0
+    """As its own process: simulated seconds per wall-clock second."""
+    publish_ground_truth: bool = True
+    """Publish /ground_truth/odom (read by evaluation only, never by a processing node)."""
+
+
+class SimNode(S2LNode):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("sim_node", **kwargs)
+        self.sim_config: SimConfig = self.declare_config(SimConfig)
+        self.config: SimNodeConfig = self.declare_config(SimNodeConfig)
+        world = load_world(self.sim_config.world.path or default_world_path())
+        if not self.config.smoke:
+            world = dataclasses.replace(world, smoke=[])
+        self.scenario = Scenario(self.sim_config, world=world, seed=self.config.seed)
+        self.lidar_mount = np.asarray(self.sim_config.lidar.mount, dtype=float)
+        self.scans = 0
+        self._static_sent = False
+
+        self.clock_pub = self.create_publisher(ClockMsg, conventions.TOPIC_CLOCK, RELIABLE_QOS)
+        self.tf_static_pub = self.create_publisher(TFMessage, conventions.TOPIC_TF_STATIC, LATCHED_QOS)
+        self.tf_pub = self.create_publisher(TFMessage, conventions.TOPIC_TF, RELIABLE_QOS)
+        self.odom_pub = self.create_publisher(Odometry, conventions.TOPIC_ODOM, RELIABLE_QOS)
+        self.truth_pub = (
+            self.create_publisher(Odometry, conventions.TOPIC_GROUND_TRUTH, RELIABLE_QOS)
+            if self.config.publish_ground_truth
+            else None
+        )
+        self.smoke_pub = self.create_publisher(Bool, conventions.TOPIC_SMOKE, RELIABLE_QOS)
+        self.scan_pub = self.create_publisher(LaserScan, conventions.TOPIC_LIDAR_SCAN, SENSOR_QOS)
+        self.es_pub = self.create_publisher(Energyscape, conventions.TOPIC_ENERGYSCAPE, SENSOR_QOS)
+        self.es_image_pub = self.create_publisher(Image, conventions.TOPIC_ENERGYSCAPE_IMAGE, SENSOR_QOS)
+
+        period = 1.0 / (self.sim_config.lidar.rate_hz * self.config.realtime_factor)
+        self._period = period
+        self._behind = 0
+        self._timer = self.create_timer(period, self._tick_free_running, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    # --- driving ---------------------------------------------------------------------------------
+    def step(self) -> bool:
+        """One LiDAR tick: advance the robot to its next scan and publish everything."""
+        if self.scenario.done:
+            return False
+        frame = self.scenario.step()
+        while frame.scan is None:
+            if self.scenario.done:
+                return False
+            frame = self.scenario.step()
+        self._publish(frame)
+        return True
+
+    def _tick_free_running(self) -> None:
+        if self._lockstep is not None:
+            return
+        t0 = time.perf_counter()
+        if not self.step():
+            self._timer.cancel()
+            self.get_logger().info(f"route finished after {self.scans} scans")
+            return
+        busy = time.perf_counter() - t0
+        if busy > self._period:
+            self._behind += 1
+        if self.scans % 10 == 0:
+            self.publish_diagnostics(
+                {"scans": self.scans, "step_ms": busy * 1e3, "ticks_behind_real_time": self._behind},
+                level=1 if busy > self._period else 0,
+                message="falling behind real time" if busy > self._period else "ok",
+            )
+
+    # --- publishing -----------------------------------------------------------------------------
+    def _publish(self, frame) -> None:
+        stamp = seconds_to_stamp(frame.time)
+        self.clock_pub.publish(ClockMsg(clock=stamp))
+        if not self._static_sent:
+            self._static_sent = True
+            self.tf_static_pub.publish(
+                TFMessage(
+                    transforms=[pose_to_transform(self.lidar_mount, stamp, conventions.FRAME_BASE, conventions.FRAME_LIDAR)]
+                )
+            )
+        self.tf_pub.publish(
+            TFMessage(transforms=[pose_to_transform(frame.odom_pose, stamp, conventions.FRAME_ODOM, conventions.FRAME_BASE)])
+        )
+        self.odom_pub.publish(
+            pose_to_odometry(frame.odom_pose, stamp, conventions.FRAME_ODOM, conventions.FRAME_BASE, frame.odom_velocity)
+        )
+        if self.truth_pub is not None:
+            self.truth_pub.publish(
+                pose_to_odometry(frame.true_pose, stamp, conventions.FRAME_WORLD, conventions.FRAME_BASE, frame.true_velocity)
+            )
+        self.smoke_pub.publish(Bool(data=bool(frame.smoke_detected)))
+        lidar = self.sim_config.lidar
+        self.scan_pub.publish(
+            make_scan(
+                frame.scan.ranges,
+                stamp,
+                conventions.FRAME_LIDAR,
+                range_min=lidar.min_range,
+                range_max=lidar.max_range,
+                intensities=frame.scan.intensities,
+                scan_time=1.0 / lidar.rate_hz,
+            )
+        )
+        self.scans += 1
+
+    def sensor_pose_in_world(self, frame, mount) -> np.ndarray:
+        return compose(frame.true_pose, np.asarray(mount, dtype=float))
+
+
+def main(args=None) -> None:
+    run_node(SimNode, args)

@@ -1,0 +1,250 @@
+"""`slam_node`: the SLAM core (s2l_slam.slam) on ROS topics.
+
+Subscribes /scan (sensor-data QoS) and odometry (/odom, or TF odom->base_link when no /odom
+arrives); the LiDAR's mounting comes from /tf_static (base_link->scan frame) or parameters.
+Publishes /map and /map_metadata (reliable, transient_local), /path, /pose, map->odom on /tf
+and /diagnostics. Parameters: config/slam.yaml (the SlamConfig fields, slam_toolbox-like names,
+plus SlamNodeConfig). Services (std_srvs/Trigger) ~/save_map, ~/save_trajectory and
+~/save_state write into `output_directory`.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from nav_msgs.msg import MapMetaData, OccupancyGrid, Odometry, Path as PathMsg
+from sensor_msgs.msg import LaserScan
+from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
+
+from s2l_slam import conventions
+from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, LatencyMeter, S2LNode, run_node
+from s2l_slam.nodes.messages import (
+    odometry_to_pose,
+    pose_to_pose_stamped,
+    pose_to_transform,
+    scan_arrays,
+    seconds_to_stamp,
+    stamp_to_seconds,
+    transform_to_pose,
+    yaw_to_quaternion,
+)
+from s2l_slam.slam.config import SlamConfig
+from s2l_slam.slam.io import write_map_server, write_tum
+from s2l_slam.slam.pose import between, compose, inverse
+from s2l_slam.slam.slam import Slam
+
+
+@dataclass
+class SlamNodeConfig:
+    map_frame: str = conventions.FRAME_MAP
+    odom_frame: str = conventions.FRAME_ODOM
+    base_frame: str = conventions.FRAME_BASE
+    scan_topic: str = conventions.TOPIC_SCAN
+    odom_topic: str = conventions.TOPIC_ODOM
+    sensor_x: float = 0.0
+    """LiDAR mounting in base_frame (m, rad), used until /tf_static gives it."""
+    sensor_y: float = 0.0
+    sensor_yaw: float = 0.0
+    odom_max_age_s: float = 0.5
+    """Odometry older than this (relative to a scan) is not used for it."""
+    output_directory: str = "out/slam"
+    """Where the save services write map.pgm/.yaml, trajectory.tum and state.npz."""
+    resume_state: str = ""
+    """A state file from ~/save_state to resume mapping from."""
+
+
+class OdometryBuffer:
+    """Recent odometry poses by stamp; poses in between are interpolated."""
+
+    def __init__(self, horizon_s: float = 10.0) -> None:
+        self.horizon_s = horizon_s
+        self.stamps: list[float] = []
+        self.poses: list[np.ndarray] = []
+
+    def add(self, stamp: float, pose: np.ndarray) -> None:
+        if self.stamps and stamp <= self.stamps[-1]:
+            return
+        self.stamps.append(stamp)
+        self.poses.append(pose)
+        while self.stamps[-1] - self.stamps[0] > self.horizon_s:
+            self.stamps.pop(0)
+            self.poses.pop(0)
+
+    def at(self, stamp: float, max_age: float) -> np.ndarray | None:
+        if not self.stamps:
+            return None
+        i = bisect.bisect_left(self.stamps, stamp)
+        if i < len(self.stamps) and self.stamps[i] == stamp:
+            return self.poses[i]
+        if 0 < i < len(self.stamps):
+            t0, t1 = self.stamps[i - 1], self.stamps[i]
+            step = between(self.poses[i - 1], self.poses[i])
+            return compose(self.poses[i - 1], step * ((stamp - t0) / (t1 - t0)))
+        nearest = 0 if i == 0 else len(self.stamps) - 1
+        return self.poses[nearest] if abs(self.stamps[nearest] - stamp) <= max_age else None
+
+
+class SlamNode(S2LNode):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("slam_node", **kwargs)
+        self.slam_config: SlamConfig = self.declare_config(SlamConfig)
+        self.config: SlamNodeConfig = self.declare_config(SlamNodeConfig)
+        cfg = self.config
+        self.slam = Slam.load_state(cfg.resume_state) if cfg.resume_state else Slam(self.slam_config)
+        self.odometry = OdometryBuffer()
+        self._odom_from_topic = False
+        self.sensor_pose = np.array([cfg.sensor_x, cfg.sensor_y, cfg.sensor_yaw])
+        self.static_transforms: dict[tuple[str, str], np.ndarray] = {}
+        self.map_to_odom = np.zeros(3)
+        self.latency = LatencyMeter()
+        self.rejected = 0
+        self._last_map_stamp = -math.inf
+        self._rebuilds_published = self.slam.map_rebuilds
+
+        self.map_pub = self.create_publisher(OccupancyGrid, conventions.TOPIC_MAP, LATCHED_QOS)
+        self.map_meta_pub = self.create_publisher(MapMetaData, conventions.TOPIC_MAP_METADATA, LATCHED_QOS)
+        self.path_pub = self.create_publisher(PathMsg, conventions.TOPIC_PATH, RELIABLE_QOS)
+        self.pose_pub = self.create_publisher(PoseWithCovarianceStamped, conventions.TOPIC_POSE, RELIABLE_QOS)
+        self.tf_pub = self.create_publisher(TFMessage, conventions.TOPIC_TF, RELIABLE_QOS)
+        self.create_subscription(LaserScan, cfg.scan_topic, self.on_scan, SENSOR_QOS)
+        self.create_subscription(Odometry, cfg.odom_topic, self.on_odom, SENSOR_QOS)
+        self.create_subscription(TFMessage, conventions.TOPIC_TF, self.on_tf, SENSOR_QOS)
+        self.create_subscription(TFMessage, conventions.TOPIC_TF_STATIC, self.on_tf_static, LATCHED_QOS)
+        self.create_service(Trigger, "~/save_map", self._service(self.save_map))
+        self.create_service(Trigger, "~/save_trajectory", self._service(self.save_trajectory))
+        self.create_service(Trigger, "~/save_state", self._service(self.save_state))
+
+    # --- inputs ----------------------------------------------------------------------------------
+    def on_odom(self, msg: Odometry) -> None:
+        self._odom_from_topic = True
+        self.odometry.add(stamp_to_seconds(msg.header.stamp), odometry_to_pose(msg))
+
+    def on_tf(self, msg: TFMessage) -> None:
+        if self._odom_from_topic:
+            return
+        for t in msg.transforms:
+            if t.header.frame_id == self.config.odom_frame and t.child_frame_id == self.config.base_frame:
+                self.odometry.add(stamp_to_seconds(t.header.stamp), transform_to_pose(t))
+
+    def on_tf_static(self, msg: TFMessage) -> None:
+        for t in msg.transforms:
+            self.static_transforms[(t.header.frame_id, t.child_frame_id)] = transform_to_pose(t)
+
+    def _sensor_pose(self, frame_id: str) -> np.ndarray:
+        mounting = self.static_transforms.get((self.config.base_frame, frame_id))
+        return mounting if mounting is not None else self.sensor_pose
+
+    def on_scan(self, msg: LaserScan) -> None:
+        try:
+            scan = scan_arrays(msg)
+        except ValueError as err:
+            self.rejected += 1
+            self.get_logger().warning(f"dropped a scan: {err}", throttle_duration_sec=5.0)
+            return
+        stamp = scan.stamp_ns * 1e-9
+        odom = self.odometry.at(stamp, self.config.odom_max_age_s)
+        with self.latency:
+            result = self.slam.add_scan(
+                stamp,
+                scan.ranges,
+                scan.angles,
+                odom_pose=odom,
+                range_min=scan.range_min,
+                range_max=scan.range_max,
+                sensor_pose=self._sensor_pose(scan.frame_id),
+            )
+        if result.pose is None:
+            self.rejected += 1
+            return
+        if odom is not None:
+            self.map_to_odom = compose(result.pose, inverse(odom))
+        self._publish_pose(result, msg)
+        rebuilt = self.slam.map_rebuilds != self._rebuilds_published
+        if result.accepted:
+            self._publish_path()
+        if rebuilt or stamp - self._last_map_stamp >= self.slam_config.map_update_interval:
+            self._last_map_stamp = stamp
+            self._rebuilds_published = self.slam.map_rebuilds
+            self._publish_map(msg)
+
+    # --- outputs ---------------------------------------------------------------------------------
+    def _publish_pose(self, result, scan_msg: LaserScan) -> None:
+        stamp = scan_msg.header.stamp
+        self.tf_pub.publish(
+            TFMessage(transforms=[pose_to_transform(self.map_to_odom, stamp, self.config.map_frame, self.config.odom_frame)])
+        )
+        msg = PoseWithCovarianceStamped()
+        msg.header.stamp, msg.header.frame_id = stamp, self.config.map_frame
+        msg.pose.pose.position.x, msg.pose.pose.position.y = float(result.pose[0]), float(result.pose[1])
+        msg.pose.pose.orientation = yaw_to_quaternion(float(result.pose[2]))
+        self.pose_pub.publish(msg)
+
+    def _publish_path(self) -> None:
+        stamps, poses = self.slam.path()
+        msg = PathMsg()
+        msg.header.frame_id = self.config.map_frame
+        msg.header.stamp = seconds_to_stamp(float(stamps[-1]))
+        msg.poses = [pose_to_pose_stamped(p, seconds_to_stamp(float(t)), self.config.map_frame) for t, p in zip(stamps, poses)]
+        self.path_pub.publish(msg)
+
+    def _publish_map(self, scan_msg: LaserScan) -> None:
+        grid = self.slam.occupancy_grid()
+        msg = OccupancyGrid()
+        msg.header.stamp, msg.header.frame_id = scan_msg.header.stamp, self.config.map_frame
+        info = msg.info
+        info.map_load_time = scan_msg.header.stamp
+        info.resolution = float(grid.resolution)
+        info.height, info.width = (int(n) for n in grid.log_odds.shape)
+        info.origin.position.x, info.origin.position.y = float(grid.origin[0]), float(grid.origin[1])
+        info.origin.orientation.w = 1.0
+        msg.data = grid.occupancy_values().ravel()
+        self.map_pub.publish(msg)
+        self.map_meta_pub.publish(info)
+        self.publish_diagnostics(
+            {
+                **self.latency.summary(),
+                "keyframes": len(self.slam.keyframes),
+                "map_rebuilds": self.slam.map_rebuilds,
+                "rejected_scans": self.rejected,
+            }
+        )
+
+    # --- saving ----------------------------------------------------------------------------------
+    def _service(self, action):
+        def handle(request, response):
+            try:
+                response.message = str(action())
+                response.success = True
+            except (OSError, ValueError, RuntimeError) as err:
+                response.success, response.message = False, str(err)
+            return response
+
+        return handle
+
+    def _output(self, name: str) -> Path:
+        out = Path(self.config.output_directory)
+        out.mkdir(parents=True, exist_ok=True)
+        return out / name
+
+    def save_map(self) -> Path:
+        pgm, meta = write_map_server(self.slam.occupancy_grid(), self._output("map"))
+        return meta
+
+    def save_trajectory(self) -> Path:
+        stamps, poses = self.slam.path()
+        return write_tum(self._output("trajectory.tum"), stamps, poses)
+
+    def save_state(self) -> Path:
+        path = self._output("state.npz")
+        self.slam.save_state(path)
+        return path
+
+
+def main(args=None) -> None:
+    run_node(SlamNode, args)
