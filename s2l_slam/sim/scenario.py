@@ -179,3 +179,33 @@ class Scenario:
             frame = self.step()
             if frame.scan is not None:
                 yield frame
+
+
+def smoke_return_fractions(sigma: float, config: SimConfig = SimConfig(), seed: int = 0, every: int = 10) -> dict[str, float]:
+    """How the LiDAR fares in smoke of extinction coefficient `sigma` (1/m).
+
+    The configured world (the office by default) with every smoke region set to `sigma`; the
+    robot drives one lap of its route and scans at every `every`-th LiDAR tick. Counted are the
+    beams that pass through smoke on the way to a surface within range; the result gives the
+    fractions of them that return from the surface ("true"), from the smoke ("false"), or not at
+    all ("missing"), and the number of such beams ("beams").
+    """
+    base = load_world(config.world.path or default_world_path())
+    world = dataclasses.replace(base.with_smoke_sigma(sigma), laps=1)
+    robot_rng, lidar_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+    robot = Robot(world, config.robot, robot_rng)
+    lidar = Lidar(world, config.lidar, config.smoke, lidar_rng)
+    ticks = every * round(config.robot.control_rate_hz / config.lidar.rate_hz)
+    counts = np.zeros(3, dtype=np.int64)
+    tick = 0
+    while not robot.done:
+        robot.step(1.0 / config.robot.control_rate_hz)
+        tick += 1
+        if tick % ticks:
+            continue
+        scan = lidar.scan(robot.pose)
+        counted = (scan.optical_depth > 0.0) & np.isfinite(scan.surface_ranges)
+        counts += [np.count_nonzero(m & counted) for m in (scan.true_return, scan.false_return, scan.missing_return)]
+    total = int(counts.sum())
+    fractions = counts / max(total, 1)
+    return {"true": float(fractions[0]), "false": float(fractions[1]), "missing": float(fractions[2]), "beams": total}
