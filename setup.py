@@ -23,6 +23,8 @@ setup(
     entry_points={
         "console_scripts": [
             "s2l = s2l_slam.cli:main",
+            "sim_node = s2l_slam.nodes.sim_node:main",
+            "slam_node = s2l_slam.nodes.slam_node:main",
             "recorder = s2l_slam.nodes.recorder_node:main",
             "player = s2l_slam.nodes.player_node:main",
         ],

@@ -1,4 +1,6 @@
-"""SE(2) helpers on (x, y, theta) arrays; theta in radians, counter-clockwise positive."""
+"""SE(2) helpers on (x, y, theta) arrays; theta in radians, counter-clockwise positive.
+
+Each function takes single poses (3,) or stacks (N, 3) on either side (numpy broadcasting)."""
 
 from __future__ import annotations
 
@@ -12,13 +14,18 @@ def wrap_angle(a):
 
 def compose(a, b) -> np.ndarray:
     """a (+) b: pose b, given in the frame of a, expressed in a's parent frame."""
-    c, s = np.cos(a[2]), np.sin(a[2])
-    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], wrap_angle(a[2] + b[2])])
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    return np.stack(
+        [a[..., 0] + c * b[..., 0] - s * b[..., 1], a[..., 1] + s * b[..., 0] + c * b[..., 1], wrap_angle(a[..., 2] + b[..., 2])],
+        axis=-1,
+    )
 
 
 def inverse(a) -> np.ndarray:
-    c, s = np.cos(a[2]), np.sin(a[2])
-    return np.array([-c * a[0] - s * a[1], s * a[0] - c * a[1], wrap_angle(-a[2])])
+    a = np.asarray(a, dtype=float)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    return np.stack([-c * a[..., 0] - s * a[..., 1], s * a[..., 0] - c * a[..., 1], wrap_angle(-a[..., 2])], axis=-1)
 
 
 def between(a, b) -> np.ndarray:

@@ -1,0 +1,38 @@
+"""`s2l demo`: the main job — the smoke-room scenario on the default office world, recorded."""
+
+from __future__ import annotations
+
+DEFAULT_CONFIGURATION = "lidar_smoke"
+
+
+def register(sub) -> None:
+    from s2l_slam.pipeline import CONFIGURATIONS
+
+    p = sub.add_parser("demo", help="the smoke-room scenario on the office world: bag, map, trajectory, metrics, figure")
+    p.add_argument("--out", default="out/demo", help="output directory (default out/demo)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--config", default=DEFAULT_CONFIGURATION, choices=list(CONFIGURATIONS))
+    p.add_argument("--no-bag", action="store_true", help="do not record the rosbag2 bag")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import shutil
+    from pathlib import Path
+
+    from s2l_slam.evaluation.figures import plot_runs
+    from s2l_slam.pipeline import run as run_once
+    from s2l_slam.sim.world import default_world_path, load_world
+
+    out = Path(args.out)
+    if (out / "bag").exists():
+        shutil.rmtree(out / "bag")  # a demo run replaces the previous one
+    result = run_once(args.config, seed=args.seed, out_dir=out, record=not args.no_bag)
+    plot_runs([result], load_world(default_world_path()), out / "figure.png")
+    m = result.metrics
+    print(f"{args.config}: {result.scans} scans in {result.wall_s:.0f} s")
+    print(f"  online ATE {m['ate_rmse_m']:.3f} m, final ATE {m['final_ate_rmse_m']:.3f} m, "
+          f"max error in smoke {m['max_error_in_smoke_m']:.3f} m")
+    print(f"  map F1 {m['map_f1']:.3f} (precision {m['map_precision']:.3f}, recall {m['map_recall']:.3f})")
+    print(f"  wrote {out}/: bag/, map.pgm, map.yaml, map.png, trajectory.tum, metrics.json, figure.png")
+    return 0

@@ -1,0 +1,59 @@
+"""Figures of runs: the paper's Fig. 3 layout, one panel per configuration with the occupancy
+map, the estimated and true paths and the smoke region."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def plot_runs(results, world, path: str | Path, title: str = "") -> Path:
+    """results: RunResults of one seed (one panel each); world: the simulated World. Everything
+    is drawn in the map frame, which is anchored at the robot's true start pose."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon
+
+    from s2l_slam.slam.pose import inverse, transform_points
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    n = len(results)
+    cols = min(n, 3)
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.4 * rows), squeeze=False)
+    start = np.asarray(world.start, float)
+    for ax, result in zip(axes.flat, results):
+        grid = result.grid
+        extent = (
+            grid.origin[0],
+            grid.origin[0] + grid.log_odds.shape[1] * grid.resolution,
+            grid.origin[1],
+            grid.origin[1] + grid.log_odds.shape[0] * grid.resolution,
+        )
+        shade = np.where(grid.observed, 1.0 - grid.probabilities(), 0.85)
+        ax.imshow(shade, origin="lower", extent=extent, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
+        for region in world.smoke if result.smoke else []:
+            polygon = transform_points(inverse(start), np.asarray(region.polygon))  # into the map frame
+            ax.add_patch(Polygon(polygon, closed=True, color="tab:orange", alpha=0.3, label="smoke"))
+        ax.plot(result.truth_anchored[:, 0], result.truth_anchored[:, 1], color="tab:green", lw=1.0, label="ground truth")
+        ax.plot(result.final_poses[:, 0], result.final_poses[:, 1], color="tab:red", lw=1.0, label="SLAM path")
+        m = result.metrics
+        ax.set_title(f"{result.configuration}\nATE {m['ate_rmse_m']:.3f} m, map F1 {m['map_f1']:.2f}", fontsize=10)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, frameon=False)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+

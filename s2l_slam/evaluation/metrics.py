@@ -1,0 +1,151 @@
+"""Trajectory and map accuracy of a run against the simulator's ground truth (ROS-free).
+
+Frames: the SLAM's map frame is anchored at the robot's true start pose (the odometry starts
+there at zero), so a ground-truth pose in `world` is compared in that frame as
+between(start, truth).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from s2l_slam import conventions
+from s2l_slam.sim.geometry import points_in_polygon, ray_cast
+from s2l_slam.slam.pose import between, compose
+
+OCCUPIED_P = 0.65
+MAP_TOLERANCE_M = 0.10
+RECOVERED_M = 0.1
+
+
+def match_by_stamp(stamps_a, stamps_b, tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (ia, ib) of the stamps present in both (within tol)."""
+    stamps_a, stamps_b = np.asarray(stamps_a, float), np.asarray(stamps_b, float)
+    j = np.clip(np.searchsorted(stamps_b, stamps_a), 0, max(len(stamps_b) - 1, 0))
+    best = j.copy()
+    left = np.clip(j - 1, 0, None)
+    closer = np.abs(stamps_b[left] - stamps_a) < np.abs(stamps_b[j] - stamps_a)
+    best[closer] = left[closer]
+    ok = np.abs(stamps_b[best] - stamps_a) <= tol
+    return np.flatnonzero(ok), best[ok]
+
+
+def anchor(start_pose, truth_poses) -> np.ndarray:
+    """Ground-truth poses (world) in the map frame anchored at the true start pose."""
+    return between(np.asarray(start_pose, float), np.asarray(truth_poses, float))
+
+
+def position_errors(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(np.asarray(estimate)[:, :2] - np.asarray(truth)[:, :2], axis=1)
+
+
+def rmse(errors: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(errors)))) if len(errors) else float("nan")
+
+
+def align_se2(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """The estimate moved by the SE(2) transform that best fits its positions to the truth
+    (least squares, Umeyama without scale)."""
+    p, q = np.asarray(estimate)[:, :2], np.asarray(truth)[:, :2]
+    mp, mq = p.mean(0), q.mean(0)
+    h = (p - mp).T @ (q - mq)
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    r = vt.T @ np.diag([1.0, d]) @ u.T
+    yaw = np.arctan2(r[1, 0], r[0, 0])
+    t = mq - r @ mp
+    return compose(np.array([t[0], t[1], yaw]), estimate)
+
+
+@dataclass(frozen=True)
+class TrajectoryMetrics:
+    ate_rmse_m: float
+    final_ate_rmse_m: float
+    ate_rmse_aligned_m: float
+    max_error_in_smoke_m: float
+    time_to_recover_s: float
+
+
+def trajectory_metrics(
+    truth_stamps,
+    truth_world,
+    start_pose,
+    online_stamps,
+    online_poses,
+    final_stamps,
+    final_poses,
+    smoke_polygons: list[np.ndarray],
+) -> TrajectoryMetrics:
+    """Online = the estimate at the time of each scan; final = the optimised path at the end.
+    max_error_in_smoke_m: largest online error while the robot is inside a smoke polygon (0 if it
+    never is); time_to_recover_s: after the robot last leaves smoke, the time until the online
+    error is back under 0.1 m (NaN if it never is, 0 if it never entered smoke)."""
+    truth = anchor(start_pose, truth_world)
+    truth_stamps = np.asarray(truth_stamps, float)
+    io, it = match_by_stamp(online_stamps, truth_stamps)
+    online_err = position_errors(np.asarray(online_poses)[io], truth[it])
+    fo, ft = match_by_stamp(final_stamps, truth_stamps)
+    final = np.asarray(final_poses)[fo]
+    inside = np.zeros(len(it), bool)
+    for polygon in smoke_polygons:
+        inside |= points_in_polygon(np.asarray(truth_world)[it, :2], polygon)
+    in_smoke_err = online_err[inside]
+    recover = 0.0
+    if inside.any():
+        last_in = np.flatnonzero(inside)[-1]
+        after = np.flatnonzero(online_err[last_in + 1 :] < RECOVERED_M)
+        t_exit = truth_stamps[it[last_in]]
+        recover = float(truth_stamps[it[last_in + 1 + after[0]]] - t_exit) if len(after) else float("nan")
+    return TrajectoryMetrics(
+        ate_rmse_m=rmse(online_err),
+        final_ate_rmse_m=rmse(position_errors(final, truth[ft])),
+        ate_rmse_aligned_m=rmse(position_errors(align_se2(final, truth[ft]), truth[ft])),
+        max_error_in_smoke_m=float(in_smoke_err.max()) if len(in_smoke_err) else 0.0,
+        time_to_recover_s=recover,
+    )
+
+
+@dataclass(frozen=True)
+class MapMetrics:
+    map_f1: float
+    map_precision: float
+    map_recall: float
+
+
+def visible_wall_points(segments: np.ndarray, truth_world: np.ndarray, lidar_mount, max_range: float) -> np.ndarray:
+    """The wall points a clean LiDAR sees from the true path (world frame)."""
+    sensors = compose(np.asarray(truth_world, float), np.asarray(lidar_mount, float))
+    points = []
+    for x, y, yaw in sensors:
+        angles = yaw + conventions.azimuths()
+        r, _ = ray_cast(segments, np.array([x, y]), angles, max_range)
+        hit = np.isfinite(r)
+        points.append(np.column_stack([x + r[hit] * np.cos(angles[hit]), y + r[hit] * np.sin(angles[hit])]))
+    return np.unique(np.round(np.vstack(points), 3), axis=0) if points else np.zeros((0, 2))
+
+
+def occupied_points(probabilities: np.ndarray, observed: np.ndarray, origin, resolution: float) -> np.ndarray:
+    """Centres (map frame) of the cells with p >= 0.65."""
+    rows, cols = np.nonzero(observed & (probabilities >= OCCUPIED_P))
+    return np.column_stack([origin[0] + (cols + 0.5) * resolution, origin[1] + (rows + 0.5) * resolution])
+
+
+def map_metrics(occupied_map: np.ndarray, start_pose, wall_points_world: np.ndarray, tolerance: float = MAP_TOLERANCE_M) -> MapMetrics:
+    """Occupied cells (map frame, moved into the world with the start-pose anchoring) against
+    the visible walls: precision = share of occupied cells within `tolerance` of a wall point,
+    recall = share of wall points within `tolerance` of an occupied cell."""
+    if len(occupied_map) == 0 or len(wall_points_world) == 0:
+        return MapMetrics(0.0, 0.0, 0.0)
+    start = np.asarray(start_pose, float)
+    c, s = np.cos(start[2]), np.sin(start[2])
+    occupied = occupied_map @ np.array([[c, s], [-s, c]]) + start[:2]
+    d_occ, _ = cKDTree(wall_points_world).query(occupied, distance_upper_bound=tolerance)
+    d_wall, _ = cKDTree(occupied).query(wall_points_world, distance_upper_bound=tolerance)
+    precision = float(np.mean(np.isfinite(d_occ)))
+    recall = float(np.mean(np.isfinite(d_wall)))
+    f1 = 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
+    return MapMetrics(map_f1=f1, map_precision=precision, map_recall=recall)
+

@@ -1,0 +1,145 @@
+"""One run of the whole graph in the lock-step harness: simulator, (predictor, selector,) SLAM,
+optionally the recorder; then its outputs (map, trajectory) and metrics against ground truth.
+
+The nodes never see ground truth: /ground_truth/odom is collected here, by the evaluation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from nav_msgs.msg import Odometry
+
+from s2l_slam import conventions
+from s2l_slam.evaluation.metrics import (
+    anchor,
+    map_metrics,
+    occupied_points,
+    trajectory_metrics,
+    visible_wall_points,
+)
+from s2l_slam.harness import Harness
+from s2l_slam.nodes.messages import odometry_to_pose, quaternion_to_yaw, stamp_to_seconds
+from s2l_slam.nodes.recorder_node import RecorderNode
+from s2l_slam.nodes.sim_node import SimNode
+from s2l_slam.nodes.slam_node import SlamNode
+from s2l_slam.sim.world import default_world_path, load_world
+from s2l_slam.slam.io import write_map_png, write_map_server, write_tum
+
+
+@dataclass(frozen=True)
+class Configuration:
+    """What feeds the SLAM in one experiment configuration."""
+
+    name: str
+    smoke: bool
+    scan_topic: str
+    description: str
+
+
+CONFIGURATIONS = {
+    c.name: c
+    for c in (
+        Configuration("lidar_clean", False, conventions.TOPIC_LIDAR_SCAN, "no smoke, LiDAR only"),
+        Configuration("lidar_smoke", True, conventions.TOPIC_LIDAR_SCAN, "smoke, LiDAR only"),
+    )
+}
+
+
+@dataclass
+class RunResult:
+    configuration: str
+    seed: int
+    smoke: bool
+    scans: int
+    wall_s: float
+    metrics: dict
+    final_stamps: np.ndarray
+    final_poses: np.ndarray
+    online_poses: np.ndarray
+    truth_anchored: np.ndarray
+    grid: object
+
+
+def run(
+    configuration: str,
+    *,
+    world_path: str | Path | None = None,
+    seed: int = 0,
+    out_dir: str | Path | None = None,
+    record: bool = False,
+    max_steps: int | None = None,
+    progress: bool = True,
+) -> RunResult:
+    cfg = CONFIGURATIONS[configuration]
+    world_path = str(world_path or default_world_path())
+    world = load_world(world_path)
+    out = Path(out_dir) if out_dir else None
+    t0 = time.perf_counter()
+    with Harness() as h:
+        sim = h.add(SimNode, seed=seed, smoke=cfg.smoke, **{"world.path": world_path})
+        slam = h.add(SlamNode, scan_topic=cfg.scan_topic)
+        if record:
+            if out is None:
+                raise ValueError("recording needs an output directory")
+            h.add(RecorderNode, output=str(out / "bag"))
+        truth = h.collect(conventions.TOPIC_GROUND_TRUTH, Odometry)
+        online = h.collect(conventions.TOPIC_POSE, PoseWithCovarianceStamped)
+        bar = _progress(configuration, seed) if progress else None
+        h.run(steps=max_steps, progress=bar.update_to if bar is not None else None)
+        if bar is not None:
+            bar.close()
+        final_stamps, final_poses = slam.slam.path()
+        grid = slam.slam.occupancy_grid()
+        scans = sim.scans
+    wall_s = time.perf_counter() - t0
+
+    truth_stamps = np.array([stamp_to_seconds(m.header.stamp) for m in truth])
+    truth_world = np.array([odometry_to_pose(m) for m in truth])
+    online_stamps = np.array([stamp_to_seconds(m.header.stamp) for m in online])
+    online_poses = np.array([_pose2(m) for m in online]).reshape(-1, 3)
+    smoke = [region.polygon for region in world.smoke] if cfg.smoke else []
+    traj = trajectory_metrics(
+        truth_stamps, truth_world, world.start, online_stamps, online_poses, final_stamps, final_poses, smoke
+    )
+    walls = visible_wall_points(world.segments, truth_world, sim.lidar_mount, sim.sim_config.lidar.max_range)
+    occupied = occupied_points(grid.probabilities(), grid.observed, grid.origin, grid.resolution)
+    mapm = map_metrics(occupied, world.start, walls)
+    metrics = {**dataclasses.asdict(traj), **dataclasses.asdict(mapm), "scans_total": scans}
+    result = RunResult(
+        configuration, seed, cfg.smoke, scans, wall_s, metrics, final_stamps, final_poses, online_poses,
+        anchor(world.start, truth_world), grid,
+    )
+    if out is not None:
+        write_outputs(result, out)
+    return result
+
+
+def write_outputs(result: RunResult, out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    write_map_server(result.grid, out / "map")
+    write_map_png(result.grid, out / "map.png")
+    write_tum(out / "trajectory.tum", result.final_stamps, result.final_poses)
+    (out / "metrics.json").write_text(json.dumps({"configuration": result.configuration, "seed": result.seed,
+                                                   "wall_s": result.wall_s, **result.metrics}, indent=2) + "\n")
+
+
+def _pose2(msg: PoseWithCovarianceStamped) -> np.ndarray:
+    p = msg.pose.pose
+    return np.array([p.position.x, p.position.y, quaternion_to_yaw(p.orientation)])
+
+
+def _progress(configuration: str, seed: int):
+    from tqdm import tqdm
+
+    class Bar(tqdm):
+        def update_to(self, n: int) -> None:
+            self.update(n - self.n)
+
+    return Bar(desc=f"{configuration} seed {seed}", unit=" scans", leave=False)

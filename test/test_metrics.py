@@ -1,0 +1,43 @@
+"""Trajectory and map metrics on hand-made cases with known answers."""
+
+import numpy as np
+
+from s2l_slam.evaluation.metrics import align_se2, map_metrics, match_by_stamp, trajectory_metrics
+from s2l_slam.slam.pose import compose
+
+
+def test_match_by_stamp_pairs_only_equal_stamps():
+    ia, ib = match_by_stamp([0.1, 0.2, 0.35], [0.0, 0.1, 0.2, 0.3])
+    assert ia.tolist() == [0, 1] and ib.tolist() == [1, 2]
+
+
+def test_se2_alignment_removes_a_rigid_offset():
+    truth = np.column_stack([np.linspace(0, 5, 20), np.sin(np.linspace(0, 3, 20)), np.zeros(20)])
+    moved = compose(np.array([1.0, -2.0, 0.3]), truth)
+    assert np.allclose(align_se2(moved, truth)[:, :2], truth[:, :2], atol=1e-9)
+
+
+def test_trajectory_metrics_anchor_smoke_and_recovery():
+    start = np.array([2.0, 1.0, np.pi / 2])
+    t = np.arange(10) * 1.0
+    local = np.column_stack([t, np.zeros(10), np.zeros(10)])  # driving along the start heading
+    world = compose(start, local)
+    online = local.copy()
+    online[4:7, 1] = [0.3, 0.5, 0.2]  # off while in smoke (steps 4..6), back at step 8
+    online[7, 1] = 0.15
+    smoke = [np.array([[-1, 5.5], [5, 5.5], [5, 7.5], [-1, 7.5]])]  # world y 5.5..7.5 = local x 4.5..6.5
+    m = trajectory_metrics(t, world, start, t, online, t, local, smoke)
+    assert np.isclose(m.max_error_in_smoke_m, 0.5)
+    assert np.isclose(m.time_to_recover_s, 2.0)  # leaves smoke after step 6; error < 0.1 at step 8
+    assert np.isclose(m.ate_rmse_m, np.sqrt((0.09 + 0.25 + 0.04 + 0.0225) / 10))
+    assert np.isclose(m.final_ate_rmse_m, 0.0)
+
+
+def test_map_metrics_precision_recall():
+    walls = np.column_stack([np.linspace(0, 1, 21), np.zeros(21)])
+    start = np.array([0.0, 0.0, 0.0])
+    half = walls[:11] + [0.0, 0.05]  # half the wall, 5 cm off: within tolerance
+    clutter = np.array([[0.5, 1.0], [0.5, 2.0]])
+    m = map_metrics(np.vstack([half, clutter]), start, walls)
+    assert np.isclose(m.map_precision, 11 / 13)
+    assert np.isclose(m.map_recall, 12 / 21)  # wall points up to x = 0.55 are within 0.1 m of it
