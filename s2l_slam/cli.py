@@ -12,6 +12,8 @@ COMMAND_MODULES = [
     "bench",
     "slam_log",
     "bag",
+    "demo",
+    "experiment",
 ]
 
 
