@@ -11,7 +11,7 @@ robot:
   waypoint_radius: 0.25        # m
   control_rate_hz: 50.0        # kinematics/odometry rate; a whole multiple of lidar.rate_hz
   distance_scale_error: 0.02   # systematic: measured distance = true * (1 + this)
-  heading_bias: 0.002          # systematic heading drift (rad per metre driven)
+  heading_bias: 0.004          # systematic heading drift (rad per metre driven)
   distance_noise: 0.01         # random (m per sqrt(m))
   heading_noise: 0.005         # random (rad per sqrt(m))
   turn_noise: 0.01             # random (rad per sqrt(rad) turned)

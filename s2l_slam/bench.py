@@ -18,6 +18,7 @@ import numpy as np
 # component -> "module:function"; the function takes `quick: bool` and returns
 # {metric: list of milliseconds} or {metric: float} for scalar results.
 BENCHMARKS: dict[str, str] = {
+    "sim": "s2l_slam.sim.bench:run",
 }
 
 

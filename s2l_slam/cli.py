@@ -14,6 +14,7 @@ COMMAND_MODULES = [
     "bag",
     "demo",
     "experiment",
+    "figure",
 ]
 
 

@@ -39,7 +39,7 @@ class RobotConfig:
     """Rate of the kinematics and odometry integration (Hz)."""
     distance_scale_error: float = 0.02
     """Systematic relative error of measured distance (wheel radius off by this fraction)."""
-    heading_bias: float = 0.002
+    heading_bias: float = 0.004
     """Systematic heading drift per metre driven (rad/m): unequal wheel radii."""
     distance_noise: float = 0.01
     """Random distance error (m per sqrt(m) driven)."""

@@ -51,7 +51,7 @@ def load_sim_config(path: str | Path) -> SimConfig:
 
 def _from_dict(cls, data, source: str, prefix: str):
     if not isinstance(data, dict):
-        raise ValueError(f"{source}: {prefix or '(top level)'}: must be a mapping")
+        raise ValueError(f"{source}: {prefix.rstrip('.') or '(top level)'}: must be a mapping")
     defaults = cls()
     names = [f.name for f in dataclasses.fields(cls)]
     values = {}

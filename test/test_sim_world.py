@@ -1,0 +1,151 @@
+"""World files, validation, hashing, the shipped worlds and the generator."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from s2l_slam.sim.generator import generate_world
+from s2l_slam.sim.robot import Robot, RobotConfig
+from s2l_slam.sim.scenario import Scenario
+from s2l_slam.sim.world import check_route, default_world_path, load_world, world_hash
+
+WORLDS = default_world_path().parent
+OFFICE_TEXT = default_world_path().read_text()
+
+
+def write_world(tmp_path: Path, data) -> Path:
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def office_data() -> dict:
+    return yaml.safe_load(OFFICE_TEXT)
+
+
+def test_office_world_layout():
+    world = load_world(default_world_path())
+    xmin, ymin, xmax, ymax = world.bounds()
+    assert (xmax - xmin, ymax - ymin) == (20.0, 15.0)
+    assert len(world.smoke) == 1 and 1.0 <= world.smoke[0].sigma <= 3.0
+    assert world.laps >= 2
+
+
+def test_office_route_passes_through_smoke_on_every_lap():
+    world = load_world(default_world_path())
+    robot = Robot(world, RobotConfig(), np.random.default_rng(0))
+    smoky_laps = set()
+    while not robot.done:
+        robot.step(0.02)
+        if world.smoke_density(robot.pose[:2])[0] > 0.0:
+            smoky_laps.add(robot.lap)
+    assert smoky_laps == set(range(world.laps))
+    np.testing.assert_allclose(robot.pose[:2], world.waypoints[-1], atol=RobotConfig().waypoint_radius)
+
+
+def test_office_default_run_scan_count_and_smoke_share():
+    scans = smoky = 0
+    for frame in Scenario(seed=0).scans():
+        scans += 1
+        smoky += frame.smoke_density > 0.0 or np.mean(frame.scan.optical_depth > 0.0) >= 0.1
+    assert 1400 <= scans <= 1650
+    assert 0.28 <= smoky / scans <= 0.40
+
+
+@pytest.mark.parametrize("name", ["eval_lab", "eval_hall"])
+def test_evaluation_worlds_load_and_differ_from_the_office(name):
+    world = load_world(WORLDS / f"{name}.yaml")
+    assert world.name == name and world.smoke
+    assert world_hash(world) != world_hash(load_world(default_world_path()))
+
+
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        (lambda d: d.pop("walls"), "walls: is required"),
+        (lambda d: d.update(wals=[]), "wals: unknown field"),
+        (lambda d: d["walls"].__setitem__(1, [[0, 6.5]]), "walls[1]: needs at least 2 points"),
+        (lambda d: d["walls"][2].__setitem__(0, [3.5, "x"]), "walls[2][0][1]: must be a finite number"),
+        (lambda d: d["blocks"].__setitem__(0, [[0, 0], [1, 1]]), "blocks[0]: needs at least 3 points"),
+        (lambda d: d["columns"][0].update(radius=-1), "columns[0].radius: must be > 0"),
+        (lambda d: d["arcs"][0].pop("to_deg"), "arcs[0].to_deg: is required"),
+        (lambda d: d["smoke"][0].update(sigma=-2), "smoke[0].sigma: must be >= 0"),
+        (lambda d: d["smoke"][0].update(density=1), "smoke[0].density: unknown field"),
+        (lambda d: d["start"].pop("heading_deg"), "start.heading_deg: is required"),
+        (lambda d: d.update(laps=0), "laps: must be a whole number >= 1"),
+        (lambda d: d.update(waypoints=[[8, 7.5]]), "waypoints: needs at least 2 points"),
+        (lambda d: d["waypoints"].__setitem__(1, [8.0, 5.0]) or d["waypoints"].__setitem__(2, [1.0, 5.0]), "waypoints: the leg waypoints[1] -> waypoints[2]"),
+        (lambda d: d["start"].update(x=50), "start: (50.0, 7.5) lies outside the walls"),
+    ],
+)
+def test_malformed_world_names_file_and_field(tmp_path, edit, field):
+    data = office_data()
+    edit(data)
+    path = write_world(tmp_path, data)
+    with pytest.raises(ValueError) as err:
+        load_world(path)
+    assert str(path) in str(err.value) and field in str(err.value)
+
+
+def test_not_yaml_and_not_a_mapping(tmp_path):
+    for text, message in (("walls: [[0, 0]", "not valid YAML"), ("- 1\n- 2\n", "must be a mapping")):
+        path = tmp_path / "w.yaml"
+        path.write_text(text)
+        with pytest.raises(ValueError, match=message):
+            load_world(path)
+
+
+def test_world_hash_is_stable_and_follows_geometry(tmp_path):
+    office = load_world(default_world_path())
+    assert world_hash(office) == world_hash(load_world(default_world_path()))
+    renamed = office_data()
+    renamed["name"] = "other"
+    renamed["laps"] = 5
+    assert world_hash(load_world(write_world(tmp_path, renamed))) == world_hash(office)
+    moved = office_data()
+    moved["blocks"][0][0] = [0.6, 0.5]
+    assert world_hash(load_world(write_world(tmp_path, moved))) != world_hash(office)
+    assert world_hash(office.with_smoke_sigma(0.3)) != world_hash(office)
+
+
+def test_generator_is_deterministic_by_seed():
+    a, b = generate_world(7), generate_world(7)
+    assert world_hash(a) == world_hash(b)
+    np.testing.assert_array_equal(a.waypoints, b.waypoints)
+    assert a.start == b.start
+
+
+def test_generator_makes_many_different_valid_office_worlds():
+    worlds = [generate_world(seed) for seed in range(40)]
+    assert len({world_hash(w) for w in worlds}) == 40
+    extents = []
+    oblique = curved = smoky = 0
+    for w in worlds:
+        check_route(w, w.name)  # the route is clear of walls
+        xmin, ymin, xmax, ymax = w.bounds()
+        extents.append((xmax - xmin) * (ymax - ymin))
+        # Orientation of every wall relative to the corridor (the first wall), modulo 90 deg.
+        seg = w.segments
+        angles = np.arctan2(seg[:, 3] - seg[:, 1], seg[:, 2] - seg[:, 0])
+        relative = np.degrees((angles - angles[0]) % (math.pi / 2))
+        off_grid = np.minimum(relative, 90.0 - relative) > 2.0
+        oblique += np.any(off_grid)
+        # An arc is flattened to chords of 0.1-0.2 m; columns have shorter sides, walls longer.
+        lengths = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])
+        curved += np.count_nonzero((lengths > 0.12) & (lengths <= 0.2 + 1e-9)) >= 5
+        smoky += bool(w.smoke)
+        assert len(w.waypoints) >= 2 and w.laps == 1
+    assert 10 <= smoky <= 30
+    assert oblique >= 20 and curved >= 10
+    assert max(extents) > 2.0 * min(extents)
+    # Walls point every which way across worlds, not along the axes.
+    headings = [w.start[2] for w in worlds]
+    assert np.std(np.cos(headings)) > 0.5 and np.std(np.sin(headings)) > 0.5
+
+
+def test_generator_smoke_switch():
+    assert generate_world(3, smoke=True).smoke
+    assert not generate_world(3, smoke=False).smoke
