@@ -77,7 +77,7 @@ def test_evaluation_worlds_load_and_differ_from_the_office(name):
         (lambda d: d["start"].pop("heading_deg"), "start.heading_deg: is required"),
         (lambda d: d.update(laps=0), "laps: must be a whole number >= 1"),
         (lambda d: d.update(waypoints=[[8, 7.5]]), "waypoints: needs at least 2 points"),
-        (lambda d: d["waypoints"].__setitem__(1, [8.0, 5.0]) or d["waypoints"].__setitem__(2, [1.0, 5.0]), "waypoints: the leg waypoints[1] -> waypoints[2]"),
+        (lambda d: d["waypoints"].__setitem__(2, [1.0, 3.5]), "waypoints: the leg waypoints[1] -> waypoints[2]"),
         (lambda d: d["start"].update(x=50), "start: (50.0, 7.5) lies outside the walls"),
     ],
 )

@@ -41,11 +41,13 @@ def _axes_world(ax, world, alpha: float = 1.0) -> None:
 
     for region in (r for r in world.smoke if r.sigma > 0.0):
         outline = np.vstack([region.polygon, region.polygon[:1]])
-        ax.fill(outline[:, 0], outline[:, 1], color="0.55", alpha=min(0.6, 0.15 + 0.15 * region.sigma) * alpha, lw=0)
+        shade = min(0.6, 0.15 + 0.15 * region.sigma)  # denser smoke is darker
+        ax.fill(outline[:, 0], outline[:, 1], color="0.55", alpha=shade * alpha, lw=0)
         (xmin, ymin), (xmax, ymax) = region.polygon.min(axis=0), region.polygon.max(axis=0)
         label_at = ((xmin + xmax) / 2, ymax - 0.1 * (ymax - ymin))  # near the top, off the route
         ax.text(*label_at, f"smoke σ = {region.sigma:g} /m", ha="center", va="center", fontsize=8, alpha=alpha)
-    ax.add_collection(LineCollection(world.segments.reshape(-1, 2, 2), colors="k", linewidths=1.2, alpha=alpha))
+    walls = LineCollection(world.segments.reshape(-1, 2, 2), colors="k", linewidths=1.2, alpha=alpha)
+    ax.add_collection(walls)
     ax.set_aspect("equal")
     ax.autoscale_view()
     ax.set_xlabel("x (m)")
@@ -64,7 +66,10 @@ def run_world(args) -> int:
     from s2l_slam.sim.scenario import Scenario, SimConfig
     from s2l_slam.sim.world import default_world_path, load_world
 
-    world = generate_world(args.generated) if args.generated is not None else load_world(args.world or default_world_path())
+    if args.generated is not None:
+        world = generate_world(args.generated)
+    else:
+        world = load_world(args.world or default_world_path())
     scenario = Scenario(SimConfig(), world=world, seed=args.seed)
     truth, odom, smoky = [], [], []
     for frame in scenario.scans():

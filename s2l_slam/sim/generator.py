@@ -52,7 +52,9 @@ class _Room:
         return min(self.far0, self.far1)
 
 
-def generate_world(seed: int, config: GeneratorConfig = GeneratorConfig(), smoke: bool | None = None) -> World:
+def generate_world(
+    seed: int, config: GeneratorConfig = GeneratorConfig(), smoke: bool | None = None
+) -> World:
     """A random office-like world, the same for the same seed and config.
 
     `smoke` forces a smoke room on (True) or off (False); None draws it with
@@ -93,7 +95,8 @@ def _layout(rng: np.random.Generator, cfg: GeneratorConfig, smoke: bool | None, 
         for x in np.arange(rng.uniform(2.0, 4.0), length - 1.0, rng.uniform(3.0, 5.0)):
             if np.min(np.abs(doors - x)) < 1.2:  # keep doorways free
                 continue
-            segments.append(polygon_segments(circle_polygon((x, side * (half - 0.45)), rng.uniform(0.12, 0.22))))
+            column = circle_polygon((x, side * (half - 0.45)), rng.uniform(0.12, 0.22))
+            segments.append(polygon_segments(column))
 
     waypoints = []
     for sign, order in ((1.0, 1), (-1.0, -1)):
@@ -108,7 +111,8 @@ def _layout(rng: np.random.Generator, cfg: GeneratorConfig, smoke: bool | None, 
     if smoke if smoke is not None else rng.random() < cfg.smoke_probability:
         sign = rng.choice([-1.0, 1.0])
         room = sides[sign][rng.integers(len(sides[sign]))]
-        box = np.array([[room.x0, half], [room.x1, half], [room.x1, half + room.clear_depth], [room.x0, half + room.clear_depth]])
+        far = half + room.clear_depth
+        box = np.array([[room.x0, half], [room.x1, half], [room.x1, far], [room.x0, far]])
         sigma = math.exp(rng.uniform(*np.log(cfg.smoke_sigma)))
         smoke_regions.append(SmokeRegion(_mirror_points(box, sign), sigma))
 
@@ -193,7 +197,7 @@ def _furniture(rng: np.random.Generator, cfg: GeneratorConfig, room: _Room, half
         extent = corners.max(axis=0)
         if inner[2] - inner[0] <= 2 * extent[0] or inner[3] - inner[1] <= 2 * extent[1]:
             continue
-        centre = rng.uniform([inner[0] + extent[0], inner[1] + extent[1]], [inner[2] - extent[0], inner[3] - extent[1]])
+        centre = rng.uniform(np.array(inner[:2]) + extent, np.array(inner[2:]) - extent)
         box = (*(centre - extent), *(centre + extent))
         if _overlaps(box, path) or any(_overlaps(box, b, gap=0.3) for b in boxes):
             continue

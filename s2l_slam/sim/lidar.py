@@ -100,7 +100,10 @@ class Lidar:
     def __init__(self, world: World, config: LidarConfig, smoke: SmokeConfig, rng: np.random.Generator):
         cells = smoke.pulse_length / smoke.step
         if abs(cells - round(cells)) > 1e-9 or round(cells) < 1:
-            raise ValueError(f"smoke.pulse_length ({smoke.pulse_length}) must be a whole number of smoke.step ({smoke.step})")
+            raise ValueError(
+                f"smoke.pulse_length ({smoke.pulse_length}) must be a whole number of "
+                f"smoke.step ({smoke.step})"
+            )
         self.world = world
         self.config = config
         self.smoke = smoke

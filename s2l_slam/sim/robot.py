@@ -52,7 +52,8 @@ class RobotConfig:
 def integrate(pose: np.ndarray, ds: float, dtheta: float) -> np.ndarray:
     """Pose (x, y, theta) after driving ds along an arc that turns by dtheta (midpoint rule)."""
     mid = pose[2] + 0.5 * dtheta
-    return np.array([pose[0] + ds * math.cos(mid), pose[1] + ds * math.sin(mid), float(wrap_angle(pose[2] + dtheta))])
+    heading = float(wrap_angle(pose[2] + dtheta))
+    return np.array([pose[0] + ds * math.cos(mid), pose[1] + ds * math.sin(mid), heading])
 
 
 class Odometry:
@@ -101,10 +102,13 @@ class Robot:
         """The lap being driven (0-based; equals laps once done)."""
         return min(self.target, len(self.route)) // (len(self.route) // self.laps)
 
+    def _distance_to_target(self) -> float:
+        return float(np.hypot(*(self.route[self.target] - self.pose[:2])))
+
     def step(self, dt: float) -> None:
         """Advance kinematics and odometry by dt seconds (standing still once the route is done)."""
         v = omega = 0.0
-        while not self.done and np.hypot(*(self.route[self.target] - self.pose[:2])) < self.config.waypoint_radius:
+        while not self.done and self._distance_to_target() < self.config.waypoint_radius:
             self.target += 1
         if not self.done:
             c = self.config

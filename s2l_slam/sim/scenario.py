@@ -181,7 +181,9 @@ class Scenario:
                 yield frame
 
 
-def smoke_return_fractions(sigma: float, config: SimConfig = SimConfig(), seed: int = 0, every: int = 10) -> dict[str, float]:
+def smoke_return_fractions(
+    sigma: float, config: SimConfig = SimConfig(), seed: int = 0, every: int = 10
+) -> dict[str, float]:
     """How the LiDAR fares in smoke of extinction coefficient `sigma` (1/m).
 
     The configured world (the office by default) with every smoke region set to `sigma`; the
@@ -196,7 +198,8 @@ def smoke_return_fractions(sigma: float, config: SimConfig = SimConfig(), seed: 
     robot = Robot(world, config.robot, robot_rng)
     lidar = Lidar(world, config.lidar, config.smoke, lidar_rng)
     ticks = every * round(config.robot.control_rate_hz / config.lidar.rate_hz)
-    counts = np.zeros(3, dtype=np.int64)
+    kinds = ("true", "false", "missing")
+    counts = np.zeros(len(kinds), dtype=np.int64)
     tick = 0
     while not robot.done:
         robot.step(1.0 / config.robot.control_rate_hz)
@@ -205,7 +208,7 @@ def smoke_return_fractions(sigma: float, config: SimConfig = SimConfig(), seed: 
             continue
         scan = lidar.scan(robot.pose)
         counted = (scan.optical_depth > 0.0) & np.isfinite(scan.surface_ranges)
-        counts += [np.count_nonzero(m & counted) for m in (scan.true_return, scan.false_return, scan.missing_return)]
+        masks = (scan.true_return, scan.false_return, scan.missing_return)
+        counts += [np.count_nonzero(mask & counted) for mask in masks]
     total = int(counts.sum())
-    fractions = counts / max(total, 1)
-    return {"true": float(fractions[0]), "false": float(fractions[1]), "missing": float(fractions[2]), "beams": total}
+    return {**{k: float(n / max(total, 1)) for k, n in zip(kinds, counts)}, "beams": total}

@@ -139,13 +139,15 @@ def world_from_dict(data, source: str = "<world>", default_name: str = "world") 
         if key not in data:
             p.fail(key, "is required")
 
-    segments = [polyline_segments(p.points(w, f"walls[{i}]", 2)) for i, w in enumerate(p.list(data["walls"], "walls"))]
+    walls = p.list(data["walls"], "walls")
+    segments = [polyline_segments(p.points(w, f"walls[{i}]", 2)) for i, w in enumerate(walls)]
     for i, b in enumerate(p.list(data.get("blocks", []), "blocks")):
         segments.append(polygon_segments(p.points(b, f"blocks[{i}]", 3)))
     for i, c in enumerate(p.list(data.get("columns", []), "columns")):
         where = f"columns[{i}]"
         p.keys(c, where, {"centre", "radius"})
-        segments.append(polygon_segments(circle_polygon(p.point(c["centre"], f"{where}.centre"), p.positive(c["radius"], f"{where}.radius"))))
+        centre = p.point(c["centre"], f"{where}.centre")
+        segments.append(polygon_segments(circle_polygon(centre, p.positive(c["radius"], f"{where}.radius"))))
     for i, a in enumerate(p.list(data.get("arcs", []), "arcs")):
         where = f"arcs[{i}]"
         p.keys(a, where, {"centre", "radius", "from_deg", "to_deg"})
