@@ -7,4 +7,5 @@ player:
     topics: []
     exclude: []
     publish_clock: true
+    exclude_transforms_from: []
     start_delay_s: 0.5

@@ -26,9 +26,11 @@ from s2l_slam.evaluation.metrics import (
 )
 from s2l_slam.harness import Harness
 from s2l_slam.nodes.messages import odometry_to_pose, quaternion_to_yaw, stamp_to_seconds
+from s2l_slam.nodes.player_node import PlayerNode
 from s2l_slam.nodes.recorder_node import RecorderNode
 from s2l_slam.nodes.sim_node import SimNode
 from s2l_slam.nodes.slam_node import SlamNode
+from s2l_slam.sim.scenario import SimConfig
 from s2l_slam.sim.world import default_world_path, load_world
 from s2l_slam.slam.io import write_map_png, write_map_server, write_tum
 
@@ -67,6 +69,19 @@ class RunResult:
     grid: object
 
 
+# What a replay publishes from a recorded bag: the sensors, odometry and static TF (and ground
+# truth, for the evaluation only) -- never the old /clock, /scan, /map, /path or map->odom.
+REPLAYED_TOPICS = (
+    conventions.TOPIC_LIDAR_SCAN,
+    conventions.TOPIC_ENERGYSCAPE,
+    conventions.TOPIC_SMOKE,
+    conventions.TOPIC_ODOM,
+    conventions.TOPIC_TF,
+    conventions.TOPIC_TF_STATIC,
+    conventions.TOPIC_GROUND_TRUTH,
+)
+
+
 def run(
     configuration: str,
     *,
@@ -77,13 +92,51 @@ def run(
     max_steps: int | None = None,
     progress: bool = True,
 ) -> RunResult:
+    """Simulate `configuration` on a world and evaluate it."""
     cfg = CONFIGURATIONS[configuration]
     world_path = str(world_path or default_world_path())
+
+    def source(h: Harness) -> SimNode:
+        return h.add(SimNode, seed=seed, smoke=cfg.smoke, **{"world.path": world_path})
+
+    result = _execute(cfg, world_path, seed, source, out_dir, record, max_steps, progress)
+    if out_dir is not None:
+        info = {"configuration": configuration, "seed": seed, "world": world_path}
+        (Path(out_dir) / "run.json").write_text(json.dumps(info, indent=2) + "\n")
+    return result
+
+
+def replay(
+    bag: str | Path,
+    *,
+    configuration: str | None = None,
+    world_path: str | Path | None = None,
+    out_dir: str | Path | None = None,
+    progress: bool = True,
+) -> RunResult:
+    """Replay a recorded run's sensor data into fresh processing nodes and evaluate it. The
+    configuration, seed and world default to the run.json written beside the bag."""
+    bag = Path(bag)
+    info_file = bag.parent / "run.json"
+    info = json.loads(info_file.read_text()) if info_file.exists() else {}
+    configuration = configuration or info.get("configuration")
+    if configuration is None:
+        raise ValueError(f"no run.json beside {bag}: say which configuration to replay (--config)")
+    cfg = CONFIGURATIONS[configuration]
+    world_path = str(world_path or info.get("world") or default_world_path())
+
+    def source(h: Harness) -> PlayerNode:
+        return h.add(PlayerNode, bag=str(bag), topics=list(REPLAYED_TOPICS), exclude_transforms_from=[conventions.FRAME_MAP])
+
+    return _execute(cfg, world_path, info.get("seed", 0), source, out_dir, False, None, progress)
+
+
+def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, progress) -> RunResult:
     world = load_world(world_path)
     out = Path(out_dir) if out_dir else None
     t0 = time.perf_counter()
     with Harness() as h:
-        sim = h.add(SimNode, seed=seed, smoke=cfg.smoke, **{"world.path": world_path})
+        add_source(h)
         slam = h.add(SlamNode, scan_topic=cfg.scan_topic)
         if record:
             if out is None:
@@ -91,29 +144,29 @@ def run(
             h.add(RecorderNode, output=str(out / "bag"))
         truth = h.collect(conventions.TOPIC_GROUND_TRUTH, Odometry)
         online = h.collect(conventions.TOPIC_POSE, PoseWithCovarianceStamped)
-        bar = _progress(configuration, seed) if progress else None
+        bar = _progress(cfg.name, seed) if progress else None
         h.run(steps=max_steps, progress=bar.update_to if bar is not None else None)
         if bar is not None:
             bar.close()
         final_stamps, final_poses = slam.slam.path()
         grid = slam.slam.occupancy_grid()
-        scans = sim.scans
     wall_s = time.perf_counter() - t0
 
+    sim_config = SimConfig()
     truth_stamps = np.array([stamp_to_seconds(m.header.stamp) for m in truth])
-    truth_world = np.array([odometry_to_pose(m) for m in truth])
+    truth_world = np.array([odometry_to_pose(m) for m in truth]).reshape(-1, 3)
     online_stamps = np.array([stamp_to_seconds(m.header.stamp) for m in online])
     online_poses = np.array([_pose2(m) for m in online]).reshape(-1, 3)
     smoke = [region.polygon for region in world.smoke] if cfg.smoke else []
     traj = trajectory_metrics(
         truth_stamps, truth_world, world.start, online_stamps, online_poses, final_stamps, final_poses, smoke
     )
-    walls = visible_wall_points(world.segments, truth_world, sim.lidar_mount, sim.sim_config.lidar.max_range)
+    walls = visible_wall_points(world.segments, truth_world, sim_config.lidar.mount, sim_config.lidar.max_range)
     occupied = occupied_points(grid.probabilities(), grid.observed, grid.origin, grid.resolution)
     mapm = map_metrics(occupied, world.start, walls)
-    metrics = {**dataclasses.asdict(traj), **dataclasses.asdict(mapm), "scans_total": scans}
+    metrics = {**dataclasses.asdict(traj), **dataclasses.asdict(mapm), "scans_total": len(truth)}
     result = RunResult(
-        configuration, seed, cfg.smoke, scans, wall_s, metrics, final_stamps, final_poses, online_poses,
+        cfg.name, seed, cfg.smoke, len(truth), wall_s, metrics, final_stamps, final_poses, online_poses,
         anchor(world.start, truth_world), grid,
     )
     if out is not None:

@@ -17,7 +17,9 @@ from dataclasses import dataclass
 
 from rclpy.clock import Clock, ClockType
 from rclpy.time import Time
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
+from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
 from s2l_slam.bag.io import BagContents, BagMessage, bag_topics, read_bag
@@ -40,6 +42,9 @@ class PlayerConfig:
     """Never publish these topics."""
     publish_clock: bool = True
     """Publish the bag's time on /clock (the recorded /clock itself is then never replayed)."""
+    exclude_transforms_from: tuple[str, ...] = ()
+    """Drop /tf transforms whose parent frame is one of these (e.g. map: the old SLAM's
+    map->odom), keeping the rest (odom->base_link)."""
     start_delay_s: float = 0.5
     """Wall-clock wait before the first message, so that subscribers can match."""
 
@@ -100,9 +105,17 @@ class PlayerNode(S2LNode):
 
     def _publish(self, msg: BagMessage) -> None:
         pub = self._publisher_for(msg.topic)
-        if pub is not None:
-            pub.publish(msg.data)
-            self.published += 1
+        if pub is None:
+            return
+        data = msg.data
+        if msg.topic == conventions.TOPIC_TF and self.config.exclude_transforms_from:
+            tf = deserialize_message(data, TFMessage)
+            kept = [t for t in tf.transforms if t.header.frame_id not in self.config.exclude_transforms_from]
+            if not kept:
+                return
+            data = serialize_message(TFMessage(transforms=kept))
+        pub.publish(data)
+        self.published += 1
 
     def _publish_clock(self, stamp_ns: int) -> None:
         if self._clock_pub is not None:

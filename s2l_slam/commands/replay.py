@@ -1,0 +1,29 @@
+"""`s2l replay BAG`: run recorded sensor data through fresh processing nodes again."""
+
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    from s2l_slam.pipeline import CONFIGURATIONS
+
+    p = sub.add_parser(
+        "replay",
+        help="publish a bag's sensors, odometry and static TF (not its /clock, /scan, /map, /path or map->odom) "
+        "into fresh nodes, lock-step, and evaluate",
+    )
+    p.add_argument("bag", help="a bag recorded by `s2l demo` (or any bag with the simulator's topics)")
+    p.add_argument("--config", choices=list(CONFIGURATIONS), help="configuration (default: from run.json beside the bag)")
+    p.add_argument("--world", help="world YAML of the evaluation (default: from run.json, else the office world)")
+    p.add_argument("--out", default="out/replay", help="output directory")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import json
+
+    from s2l_slam.pipeline import replay
+
+    result = replay(args.bag, configuration=args.config, world_path=args.world, out_dir=args.out)
+    print(json.dumps({"configuration": result.configuration, **result.metrics}, indent=2))
+    print(f"wrote {args.out}/")
+    return 0

@@ -1,0 +1,43 @@
+"""The whole graph in lock-step: a recorded run replays to the same poses and metrics, and the
+nodes' outputs do not depend on ground truth being published."""
+
+import numpy as np
+
+from s2l_slam.bag.io import read_bag
+from s2l_slam.pipeline import run, replay
+
+STEPS = 60
+
+
+def test_replay_reproduces_the_live_run_exactly(tmp_path):
+    live = run("lidar_smoke", seed=3, out_dir=tmp_path / "live", record=True, max_steps=STEPS, progress=False)
+    again = replay(tmp_path / "live" / "bag", out_dir=tmp_path / "replay", progress=False)
+    assert live.scans == again.scans == STEPS
+    assert np.array_equal(live.final_poses, again.final_poses)
+    assert np.array_equal(live.online_poses, again.online_poses)
+    assert live.metrics == again.metrics
+    topics = {m.topic for m in read_bag(tmp_path / "live" / "bag")}
+    assert {"/lidar/scan", "/odom", "/tf", "/tf_static", "/map", "/path", "/pose", "/clock"} <= topics
+
+
+def test_node_outputs_are_byte_identical_with_and_without_ground_truth():
+    from nav_msgs.msg import OccupancyGrid, Path
+    from tf2_msgs.msg import TFMessage
+
+    from s2l_slam import conventions
+    from s2l_slam.harness import Harness
+    from s2l_slam.nodes.sim_node import SimNode
+    from s2l_slam.nodes.slam_node import SlamNode
+
+    def outputs(publish_truth: bool):
+        with Harness() as h:
+            h.add(SimNode, seed=2, smoke=True, publish_ground_truth=publish_truth)
+            h.add(SlamNode, scan_topic=conventions.TOPIC_LIDAR_SCAN)
+            got = {t: h.collect(t, m, raw=True) for t, m in
+                   [(conventions.TOPIC_MAP, OccupancyGrid), (conventions.TOPIC_PATH, Path), (conventions.TOPIC_TF, TFMessage)]}
+            h.run(steps=STEPS)
+        return got
+
+    with_truth, without = outputs(True), outputs(False)
+    assert all(len(v) > 0 for v in with_truth.values())
+    assert with_truth == without
