@@ -14,7 +14,7 @@ COMMAND_MODULES = [
     "bag",
     "demo",
     "experiment",
-    "figure",
+    "replay",
 ]
 
 
