@@ -18,7 +18,10 @@ import numpy as np
 # component -> "module:function"; the function takes `quick: bool` and returns
 # {metric: list of milliseconds} or {metric: float} for scalar results.
 BENCHMARKS: dict[str, str] = {
+    "bag": "s2l_slam.bag.bench:run",
+    "graph": "s2l_slam.pipeline:bench",
     "sim": "s2l_slam.sim.bench:run",
+    "net": "s2l_slam.net.bench:run",
 }
 
 

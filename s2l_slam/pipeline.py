@@ -196,3 +196,11 @@ def _progress(configuration: str, seed: int):
             self.update(n - self.n)
 
     return Bar(desc=f"{configuration} seed {seed}", unit=" scans", leave=False)
+
+
+def bench(quick: bool = False) -> dict:
+    """graph.realtime_factor: simulated seconds per wall-clock second of the whole default
+    scenario in lock-step (quick: its first 100 scans)."""
+    result = run("lidar_smoke", max_steps=100 if quick else None, progress=False)
+    sim_seconds = result.scans / SimConfig().lidar.rate_hz
+    return {"realtime_factor": sim_seconds / result.wall_s}
