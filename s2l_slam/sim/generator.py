@@ -32,6 +32,7 @@ class GeneratorConfig:
     angled_wall_probability: float = 0.25  # a room's far wall is tilted
     curved_wall_probability: float = 0.15  # a room's far wall is an arc bulging outward
     blocks_per_room: tuple[int, int] = (0, 3)
+    room_columns_probability: float = 0.5  # a room at least 5 m x 5 m gets a grid of columns
     smoke_probability: float = 0.5  # one room is filled with smoke
     smoke_sigma: tuple[float, float] = (0.05, 3.0)  # extinction coefficient (1/m), log-uniform
 
@@ -184,12 +185,23 @@ def _side_walls(rooms: list[_Room], half: float, length: float) -> list[np.ndarr
 
 
 def _furniture(rng: np.random.Generator, cfg: GeneratorConfig, room: _Room, half: float) -> list[np.ndarray]:
-    """Rectangular blocks (desks, cabinets) in a room, clear of the path from the door to the
-    room's waypoint and of each other."""
+    """Outlines of the obstacles in a room: a grid of columns in some large rooms, rectangular
+    blocks (desks, cabinets); all clear of the path from the door to the room's waypoint and of
+    each other."""
     blocks = []
-    boxes = []  # axis-aligned bounds of placed blocks, for the overlap test
+    boxes = []  # axis-aligned bounds of placed obstacles, for the overlap test
     inner = (room.x0 + 0.1, half + 0.1, room.x1 - 0.1, half + room.clear_depth - 0.1)
     path = (room.door_x - 0.8, half - 1.0, room.door_x + 0.8, half + 0.6 * room.clear_depth + 0.7)
+    large = room.x1 - room.x0 >= 5.0 and room.clear_depth >= 5.0
+    if large and rng.random() < cfg.room_columns_probability:
+        spacing, radius = rng.uniform(1.8, 3.0), rng.uniform(0.15, 0.35)
+        sides = rng.choice([4, 12])  # square or round
+        for x in np.arange(room.x0 + spacing / 2, room.x1 - spacing / 3, spacing):
+            for y in np.arange(half + spacing / 2, half + room.clear_depth - spacing / 3, spacing):
+                box = (x - radius, y - radius, x + radius, y + radius)
+                if not _overlaps(box, path, gap=0.2):
+                    boxes.append(box)
+                    blocks.append(circle_polygon((x, y), radius * (1.0 if sides > 4 else 0.8), sides))
     for _ in range(rng.integers(cfg.blocks_per_room[0], cfg.blocks_per_room[1] + 1)):
         size = np.array([rng.uniform(0.5, 2.0), rng.uniform(0.4, 1.0)])
         angle = rng.choice([0.0, math.pi / 2, rng.uniform(-0.5, 0.5)])
