@@ -69,7 +69,7 @@ class SmokeConfig:
     """Response delay of the smoke detector (s)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LidarScan:
     """One scan on the shared grid, with the simulator's knowledge of what each beam saw."""
 

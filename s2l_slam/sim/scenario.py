@@ -104,7 +104,7 @@ class SmokeDetector:
         return self._state
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SimFrame:
     """The state of the simulation after one control tick."""
 
@@ -194,15 +194,14 @@ def smoke_return_fractions(
     """
     base = load_world(config.world.path or default_world_path())
     world = dataclasses.replace(base.with_smoke_sigma(sigma), laps=1)
-    robot_rng, lidar_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
-    robot = Robot(world, config.robot, robot_rng)
-    lidar = Lidar(world, config.lidar, config.smoke, lidar_rng)
-    ticks = every * round(config.robot.control_rate_hz / config.lidar.rate_hz)
+    scenario = Scenario(dataclasses.replace(config, world=WorldConfig()), world=world, seed=seed)
+    robot, lidar = scenario.robot, scenario.lidar  # driven directly: most ticks need no scan
+    ticks = every * scenario.ticks_per_scan
     kinds = ("true", "false", "missing")
     counts = np.zeros(len(kinds), dtype=np.int64)
     tick = 0
     while not robot.done:
-        robot.step(1.0 / config.robot.control_rate_hz)
+        robot.step(scenario.dt)
         tick += 1
         if tick % ticks:
             continue

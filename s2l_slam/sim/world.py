@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib.resources import files
 from pathlib import Path
 
@@ -46,7 +46,7 @@ from s2l_slam.sim.geometry import (
 _KEYS = {"name", "laps", "start", "walls", "blocks", "columns", "arcs", "smoke", "waypoints"}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays inside: compare worlds with world_hash
 class SmokeRegion:
     """A region filled with smoke of uniform density."""
 
@@ -54,7 +54,7 @@ class SmokeRegion:
     sigma: float  # extinction coefficient, 1/m (visibility is about 3 / sigma)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class World:
     """Everything the simulator needs to know about one environment."""
 
@@ -98,8 +98,7 @@ class World:
 
     def with_smoke_sigma(self, sigma: float) -> World:
         """The same world with every smoke region set to extinction coefficient `sigma`."""
-        regions = [SmokeRegion(r.polygon, float(sigma)) for r in self.smoke]
-        return World(self.name, self.segments, self.start, self.waypoints, self.laps, regions)
+        return replace(self, smoke=[SmokeRegion(r.polygon, float(sigma)) for r in self.smoke])
 
 
 def default_world_path() -> Path:
