@@ -1,0 +1,40 @@
+"""`s2l train --data DIR --out FILE`: train S2L-Net on a dataset from `s2l dataset`.
+
+Options left out take the defaults of s2l_slam.net.train.TrainConfig (mirrored in
+config/net.yaml). Runs unchanged under torchrun (one process per GPU or CPU share), e.g.
+`torchrun --nproc-per-node 2 -m s2l_slam.cli train --data DIR --out FILE`.
+"""
+
+from __future__ import annotations
+
+# option -> TrainConfig field
+OPTIONS = {
+    "model": str, "epochs": int, "batch_size": int, "lr": float, "threads": int, "seed": int,
+    "validation_fraction": float, "device": str,
+}
+
+
+def register(sub) -> None:
+    p = sub.add_parser("train", help="train S2L-Net on a dataset (CPU by default, GPU if present)")
+    p.add_argument("--data", required=True, metavar="DIR", help="dataset directory (manifest.json)")
+    p.add_argument("--out", required=True, metavar="FILE", help="output weights (.safetensors)")
+    choices = {"model": ("paper", "improved"), "device": ("auto", "cpu", "cuda")}
+    for field, kind in OPTIONS.items():
+        p.add_argument("--" + field.replace("_", "-"), dest=field, type=kind,
+                       choices=choices.get(field), help=f"default: TrainConfig.{field}")
+    p.add_argument("--resume", action="store_true", help="continue from FILE.ckpt")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import dataclasses
+    import json
+
+    from s2l_slam.net.train import TrainConfig, train
+
+    given = {f: getattr(args, f) for f in OPTIONS if getattr(args, f) is not None}
+    record = train(args.data, args.out, dataclasses.replace(TrainConfig(), **given),
+                   resume=args.resume)
+    if record["history"]:
+        print(json.dumps(record["history"][-1]))
+    return 0

@@ -1,0 +1,25 @@
+"""`s2l bench` entry for S2L-Net: predict_ms, one energyscape (batch 1) on the CPU with 2
+threads, energyscape -> scan, the default (improved) model with random weights."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from s2l_slam.bench import timed
+from s2l_slam.conventions import AZIMUTH_COUNT, ENERGYSCAPE_RANGE_BINS
+from s2l_slam.net.model import build_model, improved_config, parameter_count
+from s2l_slam.net.predict import Predictor
+
+THREADS = 2
+
+
+def run(quick: bool = False) -> dict:
+    torch.set_num_threads(THREADS)
+    torch.manual_seed(0)
+    model = build_model(improved_config())
+    predictor = Predictor(model)
+    energyscape = np.random.default_rng(0).normal(
+        -40.0, 10.0, (AZIMUTH_COUNT, ENERGYSCAPE_RANGE_BINS)).astype(np.float32)
+    samples = timed(lambda: predictor(energyscape), repeats=20 if quick else 200, warmup=5)
+    return {"predict": samples, "parameters": float(parameter_count(model))}

@@ -1,0 +1,256 @@
+"""Training S2L-Net: seeded, resumable, on CPU by default, on a GPU when there is one, and
+unchanged under torchrun (DistributedDataParallel: gloo on CPU, nccl on GPUs).
+
+Validation uses whole held-out worlds (s2l_slam.net.data.split_worlds) after every epoch; the
+best epoch by validation loss is written to the output weights file, with the training record
+(the dataset, its training and validation worlds with their hashes, configs, history) in its
+metadata. A checkpoint (`<out>.ckpt`, torch tensors and plain data, loaded weights-only) is
+written after every epoch; `resume=True` continues from it.
+
+Under torchrun (or any launcher that sets MASTER_ADDR, MASTER_PORT, RANK, WORLD_SIZE,
+LOCAL_RANK) the process group comes from the environment; see _init_process_group for how a
+single-machine run keeps every socket on 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import ipaddress
+import json
+import math
+import os
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from s2l_slam.evaluation.net_metrics import scan_metrics
+from s2l_slam.net.convert import ConvertConfig, range_image_to_scan
+from s2l_slam.net.data import (
+    ShardDataset,
+    ShardWindowSampler,
+    energyscape_statistics,
+    read_manifest,
+    split_worlds,
+)
+from s2l_slam.net.loss import LossConfig, s2l_loss
+from s2l_slam.net.model import MODEL_NAMES, ModelConfig, build_model, config_by_name
+from s2l_slam.net.weights import save_weights
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    model: str = "improved"
+    """Model preset: "paper" or "improved" (s2l_slam.net.model)."""
+    epochs: int = 30
+    """Passes over the training worlds."""
+    batch_size: int = 32
+    """Samples per optimiser step and process."""
+    lr: float = 2e-3
+    """Peak AdamW learning rate (linear warm-up over the first 1% of the steps, then cosine
+    decay to zero at the last step)."""
+    weight_decay: float = 1e-4
+    """AdamW weight decay."""
+    threads: int = 2
+    """torch CPU threads per process (fixed, so timings are comparable)."""
+    seed: int = 0
+    """Seeds the model's initialisation, the world split and the sample order."""
+    validation_fraction: float = 0.1
+    """Fraction of the dataset's worlds held out for validation."""
+    shard_window: int = 4
+    """Shards shuffled together (more mixing, more memory: about 90 MB per 500-sample shard)."""
+    device: str = "auto"
+    """"auto" (a GPU when present), "cpu" or "cuda"."""
+
+
+def checkpoint_path(out: Path) -> Path:
+    return out.with_name(out.name + ".ckpt")
+
+
+def _cosine_schedule(total_steps: int):
+    warmup = max(1, total_steps // 100)
+
+    def factor(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / warmup
+        return 0.5 * (1.0 + math.cos(math.pi * min(step, total_steps) / total_steps))
+
+    return factor
+
+
+def _device(config: TrainConfig, local_rank: int) -> torch.device:
+    if config.device not in ("auto", "cpu", "cuda"):
+        raise ValueError(f"train config: device must be auto, cpu or cuda, got {config.device!r}")
+    if config.device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("train: --device cuda asked for, but torch sees no GPU")
+    if config.device != "cpu" and torch.cuda.is_available():
+        return torch.device("cuda", local_rank)
+    return torch.device("cpu")
+
+
+def _is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return host == "localhost"
+
+
+def _init_process_group(backend: str) -> None:
+    """Join the process group described by the environment (torchrun's variables).
+
+    torch's TCP rendezvous store listens on every interface, so when the master is this very
+    machine (a loopback MASTER_ADDR) the rendezvous goes through a file instead and gloo is
+    kept on the loopback interface: nothing then listens beyond 127.0.0.1."""
+    if not _is_loopback(os.environ.get("MASTER_ADDR", "")):
+        dist.init_process_group(backend)
+        return
+    os.environ.setdefault("GLOO_SOCKET_IFNAME", "lo")
+    rendezvous = Path(tempfile.gettempdir()) / f"s2l-train-rendezvous-{os.environ['MASTER_PORT']}"
+    dist.init_process_group(backend, init_method=rendezvous.as_uri(),
+                            rank=int(os.environ["RANK"]), world_size=int(os.environ["WORLD_SIZE"]))
+
+
+def validate(model, loader, device, loss_config: LossConfig, convert: ConvertConfig) -> dict:
+    """Mean loss and scan metrics of `model` over `loader`."""
+    model.eval()
+    losses, predicted, true = [], [], []
+    with torch.no_grad():
+        for energyscape, classes, ranges in loader:
+            logits = model(energyscape.to(device).float())
+            losses.append(s2l_loss(logits, classes.to(device), loss_config)[0].item())
+            probabilities = logits.softmax(-1).cpu().numpy()
+            predicted.append(range_image_to_scan(probabilities, convert)[0])
+            true.append(ranges.numpy())
+    model.train()
+    metrics = scan_metrics(np.concatenate(predicted), np.concatenate(true))
+    return {"loss": float(np.mean(losses)), **{k: metrics[k] for k in (
+        "within_5cm", "within_10cm", "mae_m", "detect_f1", "no_return_recall", "chamfer_m")}}
+
+
+def train(
+    data_dir: str | Path,
+    out: str | Path,
+    config: TrainConfig = TrainConfig(),
+    loss_config: LossConfig = LossConfig(),
+    convert: ConvertConfig = ConvertConfig(),
+    resume: bool = False,
+    log=print,
+) -> dict:
+    """Train on the dataset in data_dir, write the best weights to `out`; returns the record."""
+    if config.model not in MODEL_NAMES:
+        raise ValueError(f"train: unknown model {config.model!r}; choose {', '.join(MODEL_NAMES)}")
+    out = Path(out)
+    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+    device = _device(config, local_rank)
+    if distributed:
+        _init_process_group("nccl" if device.type == "cuda" else "gloo")
+    rank, world_size = (dist.get_rank(), dist.get_world_size()) if distributed else (0, 1)
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
+    lead = rank == 0
+    say = log if lead else (lambda *_: None)
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    say(f"train: {torch.get_num_threads()} CPU threads per process, device {device}, "
+        f"{world_size} process(es)")
+
+    manifest = read_manifest(data_dir)
+    train_worlds, val_worlds = split_worlds(manifest, config.validation_fraction, config.seed)
+    train_set = ShardDataset(manifest, train_worlds)
+    val_set = ShardDataset(manifest, val_worlds, cache_shards=1) if val_worlds else None
+    say(f"train: {len(train_set)} training samples from {len(train_worlds)} worlds, "
+        f"{len(val_set) if val_set else 0} validation samples from {len(val_worlds)} worlds")
+
+    ckpt_file = checkpoint_path(out)
+    checkpoint = None
+    if resume:
+        if not ckpt_file.is_file():
+            raise FileNotFoundError(f"{ckpt_file}: no checkpoint to resume from")
+        checkpoint = torch.load(ckpt_file, map_location="cpu", weights_only=True)
+        model_config = ModelConfig.from_json(checkpoint["model_config"])
+    else:
+        offset, scale = energyscape_statistics(train_set, seed=config.seed)
+        model_config = config_by_name(config.model, input_offset_db=offset, input_scale_db=scale)
+    model = build_model(model_config).to(device)
+    sampler = ShardWindowSampler(train_set, config.shard_window, config.seed, rank=rank,
+                                 world_size=world_size)
+    loader = DataLoader(train_set, batch_size=config.batch_size, sampler=sampler)
+    # an upper bound: with several processes a rank's share of the shards varies by epoch
+    steps_per_epoch = math.ceil(len(train_set) / (world_size * config.batch_size))
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr,
+                                  weight_decay=config.weight_decay)
+    schedule = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, _cosine_schedule(config.epochs * steps_per_epoch))
+    history, best, start_epoch, elapsed = [], None, 0, 0.0
+    if checkpoint is not None:
+        model.load_state_dict(checkpoint["model"])
+        optimizer.load_state_dict(checkpoint["optimizer"])
+        schedule.load_state_dict(checkpoint["schedule"])
+        history = json.loads(checkpoint["history"])
+        best, start_epoch, elapsed = checkpoint["best"], checkpoint["epoch"], checkpoint["elapsed_s"]
+        say(f"train: resumed from {ckpt_file} after epoch {start_epoch}")
+    net = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda"
+                                  else None) if distributed else model
+    val_loader = DataLoader(val_set, batch_size=config.batch_size) if val_set else None
+
+    record = {
+        "dataset": str(Path(data_dir).resolve()),
+        "dataset_seed": manifest.seed,
+        "training_worlds": [w for w in manifest.worlds if int(w["seed"]) in train_worlds],
+        "validation_worlds": [w for w in manifest.worlds if int(w["seed"]) in val_worlds],
+        "train_config": dataclasses.asdict(config),
+        "loss_config": dataclasses.asdict(loss_config),
+        "convert_config": dataclasses.asdict(convert),
+        "processes": world_size,
+        "device": device.type,
+        "threads": torch.get_num_threads(),
+    }
+    for epoch in range(start_epoch, config.epochs):
+        started = time.perf_counter()
+        sampler.set_epoch(epoch)
+        net.train()
+        total, count = 0.0, 0
+        progress = tqdm(loader, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not lead,
+                        leave=False)
+        for energyscape, classes, _ in progress:
+            logits = net(energyscape.to(device, non_blocking=True).float())
+            loss, parts = s2l_loss(logits, classes.to(device), loss_config)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            schedule.step()
+            total, count = total + loss.item(), count + 1
+            progress.set_postfix(loss=f"{loss.item():.3f}", ce=f"{parts['ce']:.3f}")
+        entry = {"epoch": epoch + 1, "train_loss": total / max(count, 1)}
+        if lead:
+            if val_loader is not None:
+                entry.update({f"val_{k}": v for k, v in
+                              validate(model, val_loader, device, loss_config, convert).items()})
+            elapsed += time.perf_counter() - started
+            entry["elapsed_s"] = elapsed
+            history.append(entry)
+            score = entry.get("val_loss", entry["train_loss"])
+            if best is None or score < best:
+                best = score
+                save_weights(out, model, {**record, "epoch": epoch + 1, "history": history})
+            torch.save({
+                "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                "schedule": schedule.state_dict(), "epoch": epoch + 1, "best": best,
+                "elapsed_s": elapsed, "history": json.dumps(history),
+                "model_config": model_config.to_json(),
+            }, ckpt_file)
+            say("train: " + " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                                     for k, v in entry.items()))
+        if distributed:
+            dist.barrier()
+    if distributed:
+        dist.destroy_process_group()
+    return {**record, "history": history, "best_score": best, "weights": str(out)}

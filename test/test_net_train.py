@@ -1,0 +1,124 @@
+"""S2L-Net data loading, training (single process, resumed, two-process DDP) and evaluate()."""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from s2l_slam.cli import build_parser
+from s2l_slam.net.data import ShardDataset, ShardWindowSampler, read_manifest, split_worlds
+from s2l_slam.net.evaluate import evaluate
+from s2l_slam.net.model import build_model, improved_config
+from s2l_slam.net.synthetic import write_toy_dataset
+from s2l_slam.net.train import TrainConfig, train
+from s2l_slam.net.weights import load_weights
+
+TINY = TrainConfig(epochs=2, batch_size=8, lr=3e-3, threads=2, validation_fraction=0.25)
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory):
+    return write_toy_dataset(tmp_path_factory.mktemp("toy"), worlds=4, samples_per_world=12,
+                             shard_size=10, seed=3)
+
+
+def test_manifest_problems_name_the_file(tmp_path, toy):
+    with pytest.raises(FileNotFoundError, match="manifest.json"):
+        read_manifest(tmp_path)
+    manifest = json.loads((toy / "manifest.json").read_text())
+    manifest["energyscape"]["range_count"] = 250
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match="manifest.json.*range_count"):
+        read_manifest(tmp_path)
+    (tmp_path / "manifest.json").write_text(json.dumps({"format": "other"}))
+    with pytest.raises(ValueError, match="manifest.json.*format"):
+        read_manifest(tmp_path)
+
+
+def test_dataset_samples_and_world_split(toy):
+    manifest = read_manifest(toy)
+    train_worlds, val_worlds = split_worlds(manifest, 0.25, seed=0)
+    assert len(val_worlds) == 1 and not train_worlds & val_worlds
+    assert train_worlds | val_worlds == {int(w["seed"]) for w in manifest.worlds}
+    held_out = ShardDataset(manifest, val_worlds)
+    assert len(held_out) == 12 and len(ShardDataset(manifest)) == 48
+    energyscape, classes, ranges = held_out[0]
+    assert energyscape.shape == (181, 500) and energyscape.dtype == torch.float16
+    assert classes.shape == (181,) and classes.dtype == torch.int64
+    finite = torch.isfinite(ranges)
+    assert torch.equal(classes[~finite], torch.full_like(classes[~finite], -1))
+    assert torch.equal(classes[finite], (ranges[finite] * 100).floor().long())
+
+
+def test_sampler_splits_shards_evenly_over_ranks(toy):
+    dataset = ShardDataset(read_manifest(toy))
+    ranks = [list(ShardWindowSampler(dataset, window=2, seed=1, rank=r, world_size=2))
+             for r in range(2)]
+    assert len(ranks[0]) == len(ranks[1]) == len(ShardWindowSampler(dataset, 2, 1, rank=1,
+                                                                     world_size=2))
+    assert not set(ranks[0]) & set(ranks[1])
+    whole = list(ShardWindowSampler(dataset, window=2, seed=1))
+    assert sorted(whole) == list(range(48))
+
+
+def test_short_training_lowers_the_loss_and_resumes(tmp_path, toy):
+    out = tmp_path / "net.safetensors"
+    record = train(toy, out, TINY, log=lambda *_: None)
+    losses = [e["train_loss"] for e in record["history"]]
+    assert len(losses) == 2 and losses[-1] < losses[0]
+    model, training = load_weights(out)
+    assert training["validation_worlds"] and training["training_worlds"]
+    assert {w["seed"] for w in training["validation_worlds"]}.isdisjoint(
+        w["seed"] for w in training["training_worlds"])
+    resumed = train(toy, out, TrainConfig(**{**TINY.__dict__, "epochs": 3}), resume=True,
+                    log=lambda *_: None)
+    assert [e["train_loss"] for e in resumed["history"][:2]] == losses
+    assert len(resumed["history"]) == 3
+
+
+def _free_local_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_two_process_ddp_training_on_cpu(tmp_path, toy):
+    out = tmp_path / "ddp.safetensors"
+    env = {**os.environ, "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(_free_local_port()),
+           "GLOO_SOCKET_IFNAME": "lo", "WORLD_SIZE": "2"}
+    command = [sys.executable, "-m", "s2l_slam.cli", "train", "--data", str(toy), "--out",
+               str(out), "--epochs", "1", "--batch-size", "4", "--threads", "1"]
+    workers = [subprocess.Popen(command, env={**env, "RANK": str(r), "LOCAL_RANK": str(r)},
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+               for r in range(2)]
+    logs = [w.communicate(timeout=120)[0] for w in workers]
+    assert [w.returncode for w in workers] == [0, 0], logs
+    assert "2 process(es)" in logs[0]
+    _, training = load_weights(out)
+    assert training["processes"] == 2
+
+
+def test_train_command_is_registered():
+    args = build_parser().parse_args(["train", "--data", "D", "--out", "F", "--model", "paper"])
+    assert args.model == "paper" and args.epochs is None
+
+
+def test_evaluate_reports_net_baseline_and_latency(toy):
+    shard = np.load(toy / read_manifest(toy).shards[0]["file"])
+    torch.manual_seed(0)
+    model = build_model(improved_config(input_offset_db=-50, input_scale_db=10))
+    metrics = evaluate(model, shard["energyscape"], shard["ranges"], latency_repeats=5)
+    for key in ("within_5cm", "within_10cm", "mae_m", "misses", "detect_f1", "detect_mcc",
+                "no_return_recall", "return_fraction", "chamfer_m", "latency_ms_p50",
+                "latency_ms_p99"):
+        assert key in metrics
+    for key in ("within_10cm", "detect_f1", "no_return_recall", "chamfer_m", "threshold_db"):
+        assert f"baseline_{key}" in metrics
+    assert metrics["baseline_return_fraction"] == metrics["return_fraction"]
+    assert 0 < metrics["latency_ms_p50"] <= metrics["latency_ms_p99"]
+    assert metrics["samples"] == 10
