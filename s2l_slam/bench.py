@@ -21,6 +21,7 @@ BENCHMARKS: dict[str, str] = {
     "bag": "s2l_slam.bag.bench:run",
     "graph": "s2l_slam.pipeline:bench",
     "sim": "s2l_slam.sim.bench:run",
+    "net": "s2l_slam.net.bench:run",
 }
 
 
