@@ -20,10 +20,10 @@ slam_node:
     search_levels: 4
     search_beam_width: 24
     search_max_points: 150
-    refine_iterations: 12
-    refine_max_correspondence: 0.25
-    match_point_sigma: 0.05
-    match_independent_points: 10.0
+    refine_iterations: 8
+    refine_max_correspondence: 0.15
+    match_point_sigma: 0.03
+    match_independent_points: 100.0
     search_prior_weight: 0.05
     minimum_match_response: 0.25
     odometry_translation_sigma: 0.05
@@ -33,11 +33,13 @@ slam_node:
     do_loop_closing: true
     loop_search_maximum_distance: 3.0
     loop_minimum_travel_distance: 6.0
-    loop_max_candidates: 3
+    loop_max_candidates: 2
     loop_search_linear_window: 1.5
     loop_search_angular_window: 0.5
     loop_match_minimum_response: 0.55
     loop_match_minimum_inliers: 0.7
+    loop_max_correction: 0.3
+    loop_max_correction_per_meter: 0.05
     loop_consistency_translation: 0.3
     loop_consistency_rotation: 0.06
     loop_robust_kernel_scale: 1.0

@@ -63,13 +63,13 @@ class SlamConfig:
     """Candidates kept per pyramid level (more is more robust and slower)."""
     search_max_points: int = 150
     """Scan points used by the correlative search (evenly subsampled)."""
-    refine_iterations: int = 12
+    refine_iterations: int = 8
     """Point-to-line refinement iterations after the correlative search."""
-    refine_max_correspondence: float = 0.25
+    refine_max_correspondence: float = 0.15
     """Largest point-to-map distance that counts as a correspondence in the refinement (m)."""
-    match_point_sigma: float = 0.05
+    match_point_sigma: float = 0.03
     """Per-point noise (m) that scales the match covariance."""
-    match_independent_points: float = 10.0
+    match_independent_points: float = 100.0
     """Correlated scan points count as this many independent measurements in the covariance."""
     search_prior_weight: float = 0.05
     """Score penalty at the edge of the search window, so ties go to the predicted pose."""
@@ -93,7 +93,7 @@ class SlamConfig:
     """Keyframes within this distance of the current estimate are loop-closure candidates."""
     loop_minimum_travel_distance: float = 6.0
     """A candidate must lie at least this far back along the trajectory."""
-    loop_max_candidates: int = 3
+    loop_max_candidates: int = 2
     """At most this many candidates are tried per keyframe, so revisits stay cheap."""
     loop_search_linear_window: float = 1.5
     """Half-width of the translational loop-closure search (m)."""
@@ -103,6 +103,11 @@ class SlamConfig:
     """Correlative score a loop closure needs."""
     loop_match_minimum_inliers: float = 0.7
     """Fraction of scan points a loop closure must explain after refinement."""
+    loop_max_correction: float = 0.3
+    """A loop closure may move a keyframe this far from where the local matching put it..."""
+    loop_max_correction_per_meter: float = 0.05
+    """... plus this much per metre travelled since the last accepted loop closure (the drift the
+    front end can have built up); larger corrections are taken for perceptual aliasing."""
     loop_consistency_translation: float = 0.3
     """Loop closures of one keyframe must agree on its pose within this (m)."""
     loop_consistency_rotation: float = 0.06

@@ -167,8 +167,8 @@ def refine(
         lever = q - pose[:2]
         jac = np.column_stack([n[:, 0], n[:, 1], n[:, 1] * lever[:, 0] - n[:, 0] * lever[:, 1]])
         w = np.minimum(1.0, point_sigma / np.maximum(np.abs(err), 1e-12))
-        h = (jac * w[:, None]).T @ jac
-        delta = -np.linalg.solve(h + 1e-9 * np.eye(3), (jac * w[:, None]).T @ err)
+        wj = jac * w[:, None]
+        delta = -np.linalg.solve(wj.T @ jac + 1e-9 * np.eye(3), wj.T @ err)
         pose = pose + delta
         pose[2] = wrap_angle(pose[2])
         if np.abs(delta[:2]).max() < 1e-4 and abs(delta[2]) < 1e-5:
@@ -199,13 +199,20 @@ class ScanMatcher:
             map_points, config.search_resolution, config.correlation_search_space_smear_deviation, margin, config.search_levels
         )
 
-    def match(self, points: np.ndarray, prediction, linear_window: float, angular_window: float, prior_weight: float) -> MatchResult:
+    def match(
+        self, points: np.ndarray, prediction, linear_window: float, angular_window: float, prior_weight: float,
+        minimum_response: float = 0.0,
+    ) -> MatchResult:
+        """Correlative search around `prediction`, then refinement unless the search scored
+        below `minimum_response` (then the lattice pose comes back with a prior covariance)."""
         cfg = self.config
         stride = max(1, int(math.ceil(len(points) / cfg.search_max_points)))
         coarse, response = correlative_search(
             self.field, points[::stride], np.asarray(prediction, dtype=np.float64),
             linear_window, angular_window, cfg.search_beam_width, prior_weight,
         )
+        if response < minimum_response:
+            return MatchResult(pose=coarse, response=response, inlier_fraction=0.0, covariance=np.linalg.inv(INFORMATION_PRIOR))
         pose, covariance, inliers = refine(
             points, self.map_points, self.map_normals, self.tree, coarse,
             cfg.refine_iterations, cfg.refine_max_correspondence, cfg.match_point_sigma, cfg.match_independent_points,

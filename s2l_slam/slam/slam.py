@@ -79,6 +79,7 @@ class Slam:
         self._path_rel: list[np.ndarray] = []
         self._last_odom: np.ndarray | None = None
         self._last_motion = np.zeros(3)
+        self._closure_travel = 0.0  # trajectory length at the last accepted loop closure
         self._local: ScanMatcher | None = None
         self._submaps: dict[int, _Submap] = {}
         cfg = self.config
@@ -278,13 +279,21 @@ class Slam:
     def _close_loops(self, j: int, scan: Scan, pose: np.ndarray) -> tuple[LoopClosure, ...]:
         cfg = self.config
         verified = []
+        travel = self._keyframe_travel[j]
+        max_correction = cfg.loop_max_correction + cfg.loop_max_correction_per_meter * (travel - self._closure_travel)
         for chunk in self._loop_candidates(j, pose):
             anchor = chunk * cfg.scan_buffer_size
             submap = self._submap(chunk)
             prediction = between(self.graph.poses[anchor], pose)
-            m = submap.matcher.match(scan.points, prediction, cfg.loop_search_linear_window, cfg.loop_search_angular_window, 0.0)
-            if m.response >= cfg.loop_match_minimum_response and m.inlier_fraction >= cfg.loop_match_minimum_inliers:
-                verified.append((anchor, m, compose(self.graph.poses[anchor], m.pose)))
+            m = submap.matcher.match(scan.points, prediction, cfg.loop_search_linear_window, cfg.loop_search_angular_window,
+                                     0.0, minimum_response=cfg.loop_match_minimum_response)
+            if m.response < cfg.loop_match_minimum_response or m.inlier_fraction < cfg.loop_match_minimum_inliers:
+                continue
+            world = compose(self.graph.poses[anchor], m.pose)
+            if np.hypot(*(world[:2] - pose[:2])) > max_correction:
+                log.debug("loop closure %d -> %d rejected: correction beyond the drift bound", anchor, j)
+                continue
+            verified.append((anchor, m, world))
         if not verified:
             return ()
         # Consistency: the closures must agree on where this keyframe is; the best match and
@@ -299,6 +308,7 @@ class Slam:
                 continue
             self.graph.add_between(LOOP, anchor, j, m.pose, _body_covariance(m.covariance, world[2]), cfg.loop_robust_kernel_scale)
             closures.append(LoopClosure(j, anchor, m.response, float(np.hypot(*(world[:2] - pose[:2])))))
+        self._closure_travel = travel
         return tuple(closures)
 
     # --- persistence ---------------------------------------------------------------------------
@@ -325,6 +335,7 @@ class Slam:
             "path_rel": np.array(self._path_rel, dtype=np.float64).reshape(-1, 3),
             "last_odom": nan3 if self._last_odom is None else self._last_odom,
             "last_motion": self._last_motion,
+            "closure_travel": np.array(self._closure_travel),
             "submap_chunks": np.array(sorted(self._submaps), dtype=np.int64),
             "submap_poses": np.array([self._submaps[c].relative_poses for c in sorted(self._submaps)]).reshape(
                 -1, self.config.scan_buffer_size, 3),
@@ -358,6 +369,7 @@ class Slam:
         slam._path_rel = list(a["path_rel"])
         slam._last_odom = None if np.isnan(a["last_odom"]).any() else a["last_odom"]
         slam._last_motion = a["last_motion"]
+        slam._closure_travel = float(a["closure_travel"])
         slam.graph = PoseGraph.from_arrays(a)
         for chunk, rel in zip(a["submap_chunks"], a["submap_poses"]):
             members = range(chunk * len(rel), (chunk + 1) * len(rel))
