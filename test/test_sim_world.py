@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from scipy import ndimage
 
 from s2l_slam.sim.generator import generate_world
 from s2l_slam.sim.robot import Robot, RobotConfig
@@ -144,6 +145,27 @@ def test_generator_makes_many_different_valid_office_worlds():
     # Walls point every which way across worlds, not along the axes.
     headings = [w.start[2] for w in worlds]
     assert np.std(np.cos(headings)) > 0.5 and np.std(np.sin(headings)) > 0.5
+
+
+def reaches_outside(world, resolution: float = 0.04) -> bool:
+    """Whether free space connects the start to the outside of the walls (a leaky building)."""
+    xmin, ymin, xmax, ymax = world.bounds()
+    origin = np.array([xmin - 1.0, ymin - 1.0])
+    shape = np.ceil((np.array([ymax - ymin, xmax - xmin]) + 2.0) / resolution).astype(int) + 1
+    walls = np.zeros(shape, dtype=bool)
+    for x1, y1, x2, y2 in world.segments:
+        t = np.linspace(0.0, 1.0, int(np.hypot(x2 - x1, y2 - y1) / resolution * 3) + 2)
+        cells = np.round((np.stack([x1 + (x2 - x1) * t, y1 + (y2 - y1) * t], 1) - origin) / resolution)
+        walls[cells[:, 1].astype(int), cells[:, 0].astype(int)] = True
+    labels, _ = ndimage.label(~ndimage.binary_dilation(walls))
+    start = np.round((np.array(world.start[:2]) - origin) / resolution).astype(int)
+    return labels[start[1], start[0]] == labels[0, 0]
+
+
+def test_all_worlds_are_closed():
+    shipped = [load_world(p) for p in sorted(WORLDS.glob("*.yaml"))]
+    for world in shipped + [generate_world(seed) for seed in range(30)]:
+        assert not reaches_outside(world), world.name
 
 
 def test_generator_smoke_switch():

@@ -87,6 +87,7 @@ class Robot:
         self.config = config
         self.route = np.tile(world.waypoints, (world.laps, 1))
         self.laps = world.laps
+        self._waypoints_per_lap = len(world.waypoints)
         self.pose = np.array(world.start, dtype=np.float64)  # ground truth, world frame
         self.odometry = Odometry(config, rng)
         self.target = 0  # index into route
@@ -100,7 +101,7 @@ class Robot:
     @property
     def lap(self) -> int:
         """The lap being driven (0-based; equals laps once done)."""
-        return min(self.target, len(self.route)) // (len(self.route) // self.laps)
+        return min(self.target // self._waypoints_per_lap, self.laps)
 
     def _distance_to_target(self) -> float:
         return float(np.hypot(*(self.route[self.target] - self.pose[:2])))
