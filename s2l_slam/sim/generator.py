@@ -1,10 +1,10 @@
 """Procedural office-like worlds for training: rooms off a corridor, deterministic by seed.
 
-Each world is a corridor with rooms on both sides. Rooms vary in width and depth; their far
-walls are flat, angled or curved; each has a doorway onto the corridor; furniture blocks stand
-in the rooms, columns in wide corridors and large rooms; the whole building is rotated by a
-random angle. The route starts at one end of the corridor, visits some rooms on the way out and
-others on the way back. The shipped evaluation worlds are hand-made, never produced here.
+Each world is a corridor (or a wide hall) with rooms on both sides. Rooms vary in width and
+depth; their far walls are flat, angled or curved; each has a doorway onto the corridor;
+furniture blocks stand in the rooms, columns in wide corridors, halls and large rooms; the whole
+building is rotated by a random angle. The route starts at one end of the corridor, visits some
+rooms on the way out and others on the way back. The shipped evaluation worlds are hand-made, never produced here.
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ class GeneratorConfig:
 
     corridor_length: tuple[float, float] = (10.0, 26.0)
     corridor_width: tuple[float, float] = (1.6, 3.0)
+    hall_probability: float = 0.25  # the corridor is a wide hall with two rows of columns
+    hall_width: tuple[float, float] = (4.0, 8.0)
     room_width: tuple[float, float] = (2.8, 6.5)
     room_depth: tuple[float, float] = (3.0, 7.0)
     door_width: tuple[float, float] = (0.8, 1.4)
@@ -74,7 +76,8 @@ def generate_world(
 
 def _layout(rng: np.random.Generator, cfg: GeneratorConfig, smoke: bool | None, name: str) -> World:
     length = rng.uniform(*cfg.corridor_length)
-    width = rng.uniform(*cfg.corridor_width)
+    hall = rng.random() < cfg.hall_probability
+    width = rng.uniform(*(cfg.hall_width if hall else cfg.corridor_width))
     half = width / 2.0
     segments: list[np.ndarray] = []
     sides = {}
@@ -90,14 +93,7 @@ def _layout(rng: np.random.Generator, cfg: GeneratorConfig, smoke: bool | None, 
         top = north.far0 if end == 0 else north.far1
         bottom = south.far0 if end == 0 else south.far1
         segments.append(polyline_segments(np.array([[x, -half - bottom], [x, half + top]])))
-    if width >= 2.4:  # columns along one side of a wide corridor, clear of the centre line
-        side = rng.choice([-1.0, 1.0])
-        doors = np.array([r.door_x for r in sides[side]])
-        for x in np.arange(rng.uniform(2.0, 4.0), length - 1.0, rng.uniform(3.0, 5.0)):
-            if np.min(np.abs(doors - x)) < 1.2:  # keep doorways free
-                continue
-            column = circle_polygon((x, side * (half - 0.45)), rng.uniform(0.12, 0.22))
-            segments.append(polygon_segments(column))
+    segments += _corridor_columns(rng, sides, length, half)
 
     waypoints = []
     for sign, order in ((1.0, 1), (-1.0, -1)):
@@ -130,6 +126,22 @@ def _layout(rng: np.random.Generator, cfg: GeneratorConfig, smoke: bool | None, 
         laps=1,
         smoke=[SmokeRegion(r.polygon @ rot.T, r.sigma) for r in smoke_regions],
     )
+
+
+def _corridor_columns(rng: np.random.Generator, sides: dict, length: float, half: float) -> list[np.ndarray]:
+    """Round columns: one row beside the centre line of a wide corridor, or a row on each side
+    of a hall, halfway to its walls; clear of the centre line (the route) and of the doorways."""
+    if half < 1.2:
+        return []
+    rows = [rng.choice([-1.0, 1.0]) * (half - 0.45)] if half < 2.0 else [half / 2.0, -half / 2.0]
+    columns = []
+    for y in rows:
+        doors = np.array([room.door_x for room in sides[math.copysign(1.0, y)]])
+        radius = rng.uniform(0.12, 0.22) if half < 2.0 else rng.uniform(0.15, 0.35)
+        for x in np.arange(rng.uniform(2.0, 4.0), length - 1.0, rng.uniform(3.0, 5.0)):
+            if np.min(np.abs(doors - x)) >= 1.2:
+                columns.append(polygon_segments(circle_polygon((x, y), radius)))
+    return columns
 
 
 def _rooms_along(rng: np.random.Generator, cfg: GeneratorConfig, length: float) -> list[_Room]:
