@@ -171,3 +171,18 @@ def test_all_worlds_are_closed():
 def test_generator_smoke_switch():
     assert generate_world(3, smoke=True).smoke
     assert not generate_world(3, smoke=False).smoke
+
+
+def test_smoke_along_rays_agrees_with_point_tests():
+    world = load_world(WORLDS / "eval_hall.yaml")  # two smoke regions, one thin, one dense
+    rng = np.random.default_rng(0)
+    step, count = 0.05, 200
+    ranges = (np.arange(count) + 0.5) * step
+    for _ in range(20):
+        origin = rng.uniform([0.0, 0.0], [22.0, 12.0])
+        angles = rng.uniform(-math.pi, math.pi, size=50)
+        along = world.smoke_along_rays(origin, angles, step, count)
+        unit = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        points = origin + ranges[None, :, None] * unit[:, None, :]
+        expected = world.smoke_density(points.reshape(-1, 2)).reshape(along.shape)
+        assert np.count_nonzero(along != expected) <= 2  # a sample exactly on an edge may differ

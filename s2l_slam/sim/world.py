@@ -88,11 +88,12 @@ class World:
             crossings = ray_hits(polygon_segments(region.polygon), origin, theta)  # (K, M)
             # Sample i lies beyond a crossing at t when (i + 0.5) * step > t.
             first_beyond = np.floor(crossings / step + 0.5)
-            keep = first_beyond < count
-            flips = np.zeros((len(theta), count), dtype=np.int64)
-            np.add.at(flips, (np.nonzero(keep)[0], first_beyond[keep].astype(np.int64)), 1)
-            starts_inside = points_in_polygon(np.reshape(origin, (1, 2)), region.polygon)[0]
-            inside = (np.cumsum(flips, axis=1) + starts_inside) % 2 == 1
+            rays, _ = np.nonzero(first_beyond < count)
+            flat = rays * count + first_beyond[first_beyond < count].astype(np.int64)
+            flips = np.bincount(flat, minlength=len(theta) * count).reshape(len(theta), count) % 2 == 1
+            inside = np.logical_xor.accumulate(flips, axis=1)  # parity of the crossings so far
+            if points_in_polygon(np.reshape(origin, (1, 2)), region.polygon)[0]:
+                inside = ~inside
             sigma += region.sigma * inside
         return sigma
 
