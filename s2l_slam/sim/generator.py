@@ -121,7 +121,7 @@ def _layout(rng: np.random.Generator, cfg: GeneratorConfig, smoke: bool | None, 
     return World(
         name=name,
         segments=rotated,
-        start=(*(rot @ start), turn),
+        start=(*(float(v) for v in rot @ start), float(turn)),
         waypoints=np.array(waypoints) @ rot.T,
         laps=1,
         smoke=[SmokeRegion(r.polygon @ rot.T, r.sigma) for r in smoke_regions],
