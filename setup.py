@@ -25,6 +25,7 @@ setup(
             "s2l = s2l_slam.cli:main",
             "sim_node = s2l_slam.nodes.sim_node:main",
             "slam_node = s2l_slam.nodes.slam_node:main",
+            "s2l_predictor = s2l_slam.nodes.predictor_node:main",
             "recorder = s2l_slam.nodes.recorder_node:main",
             "player = s2l_slam.nodes.player_node:main",
         ],

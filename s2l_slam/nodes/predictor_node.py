@@ -1,0 +1,101 @@
+"""`s2l_predictor`: S2L-Net on ROS topics — /sonar/energyscape in, /s2l/scan out.
+
+The predicted scan keeps the energyscape's stamp and frame (sonar_link), lies on the shared
+181-direction grid, holds +inf where the network sees no return (REP-117) and the confidences
+as intensities. An energyscape whose axes or energy scale differ from what the model was
+trained on is reported once, clearly, and such messages are dropped. The model loads once, at
+start; a missing or incompatible weights file stops the node with an error naming the file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from sensor_msgs.msg import LaserScan
+
+from s2l_interfaces.msg import Energyscape
+from s2l_slam import conventions
+from s2l_slam.net.convert import ConvertConfig
+from s2l_slam.net.predict import Predictor
+from s2l_slam.net.weights import load_weights
+from s2l_slam.nodes.base import SENSOR_QOS, LatencyMeter, S2LNode, run_node
+from s2l_slam.nodes.messages import EnergyscapeAxes, energyscape_arrays, make_scan
+
+SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "data" / "models" / "s2l_net.safetensors"
+
+
+@dataclass
+class PredictorConfig:
+    model: str = ""
+    """S2L-Net weights (safetensors); empty: the model shipped with the package."""
+    confidence_threshold: float = -1.0
+    """Minimum confidence for a return; negative: the threshold stored with the model."""
+    diagnostics_every: int = 50
+    """Publish /diagnostics every this many predictions."""
+
+
+def expected_axes(training: dict) -> EnergyscapeAxes:
+    """The energyscape layout and scale the model was trained on (from its training record)."""
+    recorded = training.get("energyscape", {})
+    defaults = EnergyscapeAxes()
+    return EnergyscapeAxes(
+        **{name: recorded.get(name, getattr(defaults, name)) for name in EnergyscapeAxes.__dataclass_fields__}
+    )
+
+
+class PredictorNode(S2LNode):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("s2l_predictor", **kwargs)
+        self.config: PredictorConfig = self.declare_config(PredictorConfig)
+        path = Path(self.config.model) if self.config.model else SHIPPED_MODEL
+        model, training = load_weights(path)  # FileNotFoundError / ValueError name the file
+        threshold = self.config.confidence_threshold
+        convert = ConvertConfig(**training.get("convert", {}))
+        if threshold >= 0:
+            convert = ConvertConfig(threshold=threshold, window_bins=convert.window_bins)
+        self.predictor = Predictor(model, convert)
+        self.axes = expected_axes(training)
+        self.get_logger().info(f"S2L-Net from {path} (confidence threshold {convert.threshold:g})")
+        self.latency = LatencyMeter()
+        self.dropped = 0
+        self._reported: set[str] = set()
+        self.scan_pub = self.create_publisher(LaserScan, conventions.TOPIC_PREDICTED_SCAN, SENSOR_QOS)
+        self.create_subscription(Energyscape, conventions.TOPIC_ENERGYSCAPE, self.on_energyscape, SENSOR_QOS)
+
+    def _drop(self, why: str) -> None:
+        self.dropped += 1
+        if why not in self._reported:  # one clear error per kind of mismatch, not one per message
+            self._reported.add(why)
+            self.get_logger().error(f"dropping energyscapes: {why}")
+
+    def on_energyscape(self, msg: Energyscape) -> None:
+        try:
+            image, axes = energyscape_arrays(msg)
+        except ValueError as err:
+            self._drop(str(err))
+            return
+        mismatch = self.axes.mismatch(axes)
+        if mismatch:
+            self._drop(f"{mismatch} (the model was trained on other energyscapes)")
+            return
+        with self.latency:
+            ranges, confidences = self.predictor(image)
+        self.scan_pub.publish(
+            make_scan(
+                ranges,
+                msg.header.stamp,
+                msg.header.frame_id or conventions.FRAME_SONAR,
+                range_min=0.0,
+                range_max=conventions.RANGE_CLASS_MAX,
+                intensities=confidences,
+                angle_min=axes.azimuth_min,
+                angle_increment=(axes.azimuth_max - axes.azimuth_min) / (axes.azimuth_count - 1),
+            )
+        )
+        if self.latency.count % self.config.diagnostics_every == 0:
+            self.publish_diagnostics({**self.latency.summary(), "dropped": self.dropped})
+
+
+def main(args=None) -> None:
+    run_node(PredictorNode, args)
