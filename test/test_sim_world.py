@@ -51,7 +51,7 @@ def test_office_default_run_scan_count_and_smoke_share():
     scans = smoky = 0
     for frame in Scenario(seed=0).scans():
         scans += 1
-        smoky += frame.smoke_density > 0.0 or np.mean(frame.scan.optical_depth > 0.0) >= 0.1
+        smoky += frame.smoke_density > 0.0 or frame.scan.looks_into_smoke
     assert 1400 <= scans <= 1650
     assert 0.28 <= smoky / scans <= 0.40
 

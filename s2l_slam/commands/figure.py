@@ -75,7 +75,7 @@ def run_world(args) -> int:
     for frame in scenario.scans():
         truth.append(frame.true_pose)
         odom.append(compose(world.start, frame.odom_pose))
-        smoky.append(frame.smoke_density > 0.0 or np.mean(frame.scan.optical_depth > 0.0) >= 0.1)
+        smoky.append(frame.smoke_density > 0.0 or frame.scan.looks_into_smoke)
     truth, odom, smoky = np.array(truth), np.array(odom), np.array(smoky)
     drift = float(np.hypot(*(odom[-1, :2] - truth[-1, :2])))
 

@@ -89,6 +89,11 @@ class LidarScan:
         return np.isfinite(self.ranges) & ~self.false_return
 
     @property
+    def looks_into_smoke(self) -> bool:
+        """At least a tenth of the beams pass through smoke."""
+        return bool(np.mean(self.optical_depth > 0.0) >= 0.1)
+
+    @property
     def missing_return(self) -> np.ndarray:
         """A surface within range that gave no return."""
         return ~np.isfinite(self.ranges) & np.isfinite(self.surface_ranges)
