@@ -6,14 +6,22 @@ import pytest
 
 from s2l_slam.config import as_dict, from_dict, load_ros_yaml
 from s2l_slam.nodes.player_node import PlayerConfig
+from s2l_slam.nodes.predictor_node import PredictorConfig
 from s2l_slam.nodes.recorder_node import RecorderConfig
 
 CONFIG = Path(__file__).parents[1] / "config"
 
 
-@pytest.mark.parametrize("name, cls", [("recorder", RecorderConfig), ("player", PlayerConfig)])
-def test_yaml_mirrors_the_dataclass_defaults(name, cls):
-    assert as_dict(load_ros_yaml(cls, CONFIG / f"{name}.yaml", name)) == as_dict(cls())
+@pytest.mark.parametrize(
+    "file, node, cls",
+    [
+        ("recorder.yaml", "recorder", RecorderConfig),
+        ("player.yaml", "player", PlayerConfig),
+        ("predictor.yaml", "s2l_predictor", PredictorConfig),
+    ],
+)
+def test_yaml_mirrors_the_dataclass_defaults(file, node, cls):
+    assert as_dict(load_ros_yaml(cls, CONFIG / file, node)) == as_dict(cls())
 
 
 def test_unknown_field_and_wrong_type_name_the_field():

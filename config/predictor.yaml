@@ -1,0 +1,6 @@
+# s2l_predictor: S2L-Net inference (see s2l_slam/nodes/predictor_node.py, PredictorConfig)
+s2l_predictor:
+  ros__parameters:
+    model: ''
+    confidence_threshold: -1.0
+    diagnostics_every: 50
