@@ -26,15 +26,24 @@ def as_dict(config) -> dict:
     return out
 
 
-def from_dict(cls, data: dict | None, source: str = "config"):
-    """Build `cls` from a (partial) nested dict; unknown keys and wrong types raise ValueError
-    naming the source and the field."""
-    data = dict(data or {})
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - names)
+def field_names(cls) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls)}
+
+
+def from_dict(cls, data: dict | None, source: str = "config", *, tolerate: set[str] = frozenset()):
+    """Build `cls` from a (partial) nested dict; unknown keys (other than `tolerate`, the fields
+    of other configs sharing the same file) and wrong types raise ValueError naming the source
+    and the field."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: must be a mapping, got {data!r}")
+    names = field_names(cls)
+    unknown = sorted(set(data) - names - set(tolerate))
     if unknown:
         raise ValueError(f"{source}: unknown field(s) {', '.join(unknown)} (known: {', '.join(sorted(names))})")
+    data = {k: v for k, v in data.items() if k in names}
+    hints = typing.get_type_hints(cls)
     values = {}
     for name, value in data.items():
         hint = hints[name]
@@ -49,10 +58,12 @@ def from_dict(cls, data: dict | None, source: str = "config"):
 def _coerce(hint, value, where: str):
     origin = typing.get_origin(hint)
     if origin in (tuple, list):
-        if not isinstance(value, (list, tuple)):
-            raise ValueError(f"{where}: expected a list, got {value!r}")
-        (item,) = typing.get_args(hint)[:1]
-        return tuple(_coerce(item, v, where) for v in value)
+        args = typing.get_args(hint)
+        fixed = len(args) > 1 and args[1] is not Ellipsis
+        if not isinstance(value, (list, tuple)) or (fixed and len(value) != len(args)):
+            size = f"{len(args)} values" if fixed else "values"
+            raise ValueError(f"{where}: expected a list of {size}, got {value!r}")
+        return tuple(_coerce(args[0], v, where) for v in value)
     if hint is float and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
     if hint in (bool, int, float, str) and not (isinstance(value, hint) and not (hint is int and isinstance(value, bool))):
@@ -60,8 +71,9 @@ def _coerce(hint, value, where: str):
     return value
 
 
-def load_ros_yaml(cls, path: str | Path, node_name: str):
-    """The config of `node_name` in a ROS 2 parameter file (missing fields keep defaults)."""
+def load_ros_yaml(cls, path: str | Path, node_name: str, *, others: tuple = ()):
+    """The config of `node_name` in a ROS 2 parameter file (missing fields keep defaults);
+    `others`: the other config classes whose fields the same node's file also holds."""
     path = Path(path)
     try:
         doc = yaml.safe_load(path.read_text()) or {}
@@ -69,7 +81,8 @@ def load_ros_yaml(cls, path: str | Path, node_name: str):
         raise ValueError(f"{path}: not valid YAML: {err}") from None
     section = (doc.get(node_name) or doc.get(f"/{node_name}") or {}).get("ros__parameters", {})
     section = {k: v for k, v in section.items() if k != "use_sim_time"}
-    return from_dict(cls, _nest(section), f"{path}:{node_name}")
+    tolerate = set().union(*(field_names(c) for c in others)) if others else set()
+    return from_dict(cls, _nest(section), f"{path}:{node_name}", tolerate=tolerate)
 
 
 def _nest(params: dict) -> dict:
