@@ -1,7 +1,7 @@
 # S2L-Net defaults. The dataclasses are the source of truth; this file mirrors them
 # (test/test_net_model.py checks that they agree).
 model:  # s2l_slam.net.model.ModelConfig (the "improved" preset; "paper" turns off the last two)
-  channels: [16, 24, 32, 48]
+  channels: [16, 24, 32, 48, 64, 96]
   convs_per_level: 2
   range_fold: 4
   skip_connections: true
@@ -24,5 +24,5 @@ train:  # s2l_slam.net.train.TrainConfig
   threads: 2
   seed: 0
   validation_fraction: 0.1
-  shard_window: 4
+  shard_window: 8
   device: auto

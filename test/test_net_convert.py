@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from s2l_slam.conventions import AZIMUTH_COUNT, ENERGYSCAPE_RANGE_BINS, RANGE_CLASS_COUNT
-from s2l_slam.evaluation.net_metrics import scan_metrics
+from s2l_slam.evaluation.net_metrics import best_threshold, scan_metrics
 from s2l_slam.net.baseline import baseline_ranges, fit_threshold
 from s2l_slam.net.convert import ConvertConfig, range_image_to_scan
 
@@ -115,3 +115,12 @@ def test_baseline_threshold_fit_gets_the_most_beams_right():
     threshold = fit_threshold(e, true)
     assert -48.0 < threshold <= -12.0
     np.testing.assert_allclose(baseline_ranges(e, threshold), [[2.005, INF], [2.005, INF]])
+
+
+def test_best_threshold_gets_the_most_beams_right():
+    scores = np.array([[0.9, 0.8, 0.3, 0.1]])
+    ranges = np.array([[1.0, 2.0, 3.0, 4.0]])
+    true = np.array([[1.05, 2.02, INF, INF]])
+    # >= 0.8: the two returns found within 10 cm and the two empties left empty: all right;
+    # 0.9 misses a return, 0.3 adds a false one
+    assert best_threshold(scores, ranges, true) == 0.8

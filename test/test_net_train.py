@@ -16,15 +16,15 @@ from s2l_slam.net.evaluate import evaluate
 from s2l_slam.net.model import build_model, improved_config
 from s2l_slam.net.synthetic import write_toy_dataset
 from s2l_slam.net.train import TrainConfig, train
-from s2l_slam.net.weights import load_weights
+from s2l_slam.net.weights import convert_config_of, load_weights
 
 TINY = TrainConfig(epochs=2, batch_size=8, lr=3e-3, threads=2, validation_fraction=0.25)
 
 
 @pytest.fixture(scope="module")
 def toy(tmp_path_factory):
-    return write_toy_dataset(tmp_path_factory.mktemp("toy"), worlds=4, samples_per_world=12,
-                             shard_size=10, seed=3)
+    return write_toy_dataset(tmp_path_factory.mktemp("toy"), worlds=4, samples_per_world=8,
+                             shard_size=8, seed=3)
 
 
 def test_manifest_problems_name_the_file(tmp_path, toy):
@@ -46,7 +46,7 @@ def test_dataset_samples_and_world_split(toy):
     assert len(val_worlds) == 1 and not train_worlds & val_worlds
     assert train_worlds | val_worlds == {int(w["seed"]) for w in manifest.worlds}
     held_out = ShardDataset(manifest, val_worlds)
-    assert len(held_out) == 12 and len(ShardDataset(manifest)) == 48
+    assert len(held_out) == 8 and len(ShardDataset(manifest)) == 32
     energyscape, classes, ranges = held_out[0]
     assert energyscape.shape == (181, 500) and energyscape.dtype == torch.float16
     assert classes.shape == (181,) and classes.dtype == torch.int64
@@ -63,7 +63,7 @@ def test_sampler_splits_shards_evenly_over_ranks(toy):
                                                                      world_size=2))
     assert not set(ranks[0]) & set(ranks[1])
     whole = list(ShardWindowSampler(dataset, window=2, seed=1))
-    assert sorted(whole) == list(range(48))
+    assert sorted(whole) == list(range(32))
 
 
 def test_short_training_lowers_the_loss_and_resumes(tmp_path, toy):
@@ -72,6 +72,9 @@ def test_short_training_lowers_the_loss_and_resumes(tmp_path, toy):
     losses = [e["train_loss"] for e in record["history"]]
     assert len(losses) == 2 and losses[-1] < losses[0]
     model, training = load_weights(out)
+    best = min(record["history"], key=lambda e: e["val_loss"])  # the epoch that was kept
+    assert training["epoch"] == best["epoch"]
+    assert convert_config_of(training).threshold == best["val_threshold"]  # fitted there
     assert training["validation_worlds"] and training["training_worlds"]
     assert {w["seed"] for w in training["validation_worlds"]}.isdisjoint(
         w["seed"] for w in training["training_worlds"])
@@ -121,4 +124,4 @@ def test_evaluate_reports_net_baseline_and_latency(toy):
         assert f"baseline_{key}" in metrics
     assert metrics["baseline_return_fraction"] == metrics["return_fraction"]
     assert 0 < metrics["latency_ms_p50"] <= metrics["latency_ms_p99"]
-    assert metrics["samples"] == 10
+    assert metrics["samples"] == 8

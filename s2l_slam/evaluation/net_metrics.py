@@ -71,6 +71,22 @@ def scan_metrics(predicted: np.ndarray, true: np.ndarray) -> dict[str, float]:
     }
 
 
+def best_threshold(scores: np.ndarray, ranges: np.ndarray, true: np.ndarray,
+                   candidates: int = 64) -> float:
+    """The score threshold that gets the most beams right, among quantiles of the scores: a
+    beam is predicted as a return at `ranges` where its score reaches the threshold, and it is
+    right when it is a true return found within 10 cm or a true no-return left empty."""
+    scores = np.asarray(scores, dtype=np.float64)
+    returns = has_return(true)
+    close = returns & (np.abs(np.where(returns, ranges - true, np.inf)) <= 0.10)
+    thresholds = np.unique(np.quantile(scores, np.linspace(0.0, 1.0, candidates),
+                                       method="inverted_cdf"))  # actual scores
+    above = scores[None] >= thresholds.reshape((-1,) + (1,) * scores.ndim)
+    axes = tuple(range(1, above.ndim))
+    right = (above & close).sum(axes) + (~above & ~returns).sum(axes)
+    return float(thresholds[int(right.argmax())])
+
+
 def _points(ranges: np.ndarray) -> np.ndarray:
     """(N, A) ranges -> (N, A, 2) beam endpoints (NaN where there is no return)."""
     r = np.where(has_return(ranges), ranges, np.nan)

@@ -12,7 +12,7 @@ from s2l_slam.conventions import (
     ENERGYSCAPE_RANGE_MAX,
     ENERGYSCAPE_RANGE_MIN,
 )
-from s2l_slam.evaluation.net_metrics import has_return
+from s2l_slam.evaluation.net_metrics import best_threshold
 
 BIN_WIDTH = (ENERGYSCAPE_RANGE_MAX - ENERGYSCAPE_RANGE_MIN) / ENERGYSCAPE_RANGE_BINS
 
@@ -38,13 +38,7 @@ def baseline_ranges(energyscapes: np.ndarray, threshold_db: float) -> np.ndarray
     return np.where(peak >= threshold_db, ranges, np.inf)
 
 
-def fit_threshold(energyscapes: np.ndarray, true_ranges: np.ndarray, candidates: int = 64) -> float:
-    """The threshold (among quantiles of the column peaks) that gets the most beams right: a
-    true return found within 10 cm, or a true no-return left empty."""
+def fit_threshold(energyscapes: np.ndarray, true_ranges: np.ndarray) -> float:
+    """The peak threshold (dB) that gets the most beams right (net_metrics.best_threshold)."""
     ranges, peak = column_peaks(energyscapes)
-    returns = has_return(true_ranges)
-    close = returns & (np.abs(ranges - np.where(returns, true_ranges, 0.0)) <= 0.10)
-    thresholds = np.unique(np.quantile(peak, np.linspace(0.0, 1.0, candidates)))
-    above = peak[None] >= thresholds.reshape(-1, 1, 1)
-    right = (above & close).sum((1, 2)) + (~above & ~returns).sum((1, 2))
-    return float(thresholds[int(right.argmax())])
+    return best_threshold(peak, ranges, true_ranges)

@@ -35,9 +35,10 @@ MODEL_NAMES = ("paper", "improved")
 
 @dataclass(frozen=True)
 class ModelConfig:
-    channels: tuple[int, ...] = (16, 24, 32, 48)
+    channels: tuple[int, ...] = (16, 24, 32, 48, 64, 96)
     """Filters per level: level 0 is the folded full-azimuth image, each further level halves
-    both axes."""
+    both axes; six levels bring the whole 181 x 500 energyscape within one bottleneck cell's
+    reach (the sonar's echoes spread over all azimuths, so the scan needs global context)."""
     convs_per_level: int = 2
     """3x3 convolutions per encoder level below level 0 (the first of them strided)."""
     range_fold: int = 4

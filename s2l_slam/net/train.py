@@ -1,11 +1,12 @@
 """Training S2L-Net: seeded, resumable, on CPU by default, on a GPU when there is one, and
 unchanged under torchrun (DistributedDataParallel: gloo on CPU, nccl on GPUs).
 
-Validation uses whole held-out worlds (s2l_slam.net.data.split_worlds) after every epoch; the
-best epoch by validation loss is written to the output weights file, with the training record
-(the dataset, its training and validation worlds with their hashes, configs, history) in its
-metadata. A checkpoint (`<out>.ckpt`, torch tensors and plain data, loaded weights-only) is
-written after every epoch; `resume=True` continues from it.
+Validation uses whole held-out worlds (s2l_slam.net.data.split_worlds) after every epoch, and
+fits the return threshold there; the best epoch by validation loss is written to the output
+weights file, with the training record (the dataset, its training and validation worlds with
+their hashes, configs, the fitted convert config, history) in its metadata. A checkpoint
+(`<out>.ckpt`: tensors and plain data, loaded weights-only) is written after every epoch;
+`resume=True` continues from it.
 
 Under torchrun (or any launcher that sets MASTER_ADDR, MASTER_PORT, RANK, WORLD_SIZE,
 LOCAL_RANK) the process group comes from the environment; see _init_process_group for how a
@@ -31,7 +32,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from s2l_slam.evaluation.net_metrics import scan_metrics
+from s2l_slam.evaluation.net_metrics import best_threshold, scan_metrics
 from s2l_slam.net.convert import ConvertConfig, range_image_to_scan
 from s2l_slam.net.data import (
     ShardDataset,
@@ -64,7 +65,7 @@ class TrainConfig:
     """Seeds the model's initialisation, the world split and the sample order."""
     validation_fraction: float = 0.1
     """Fraction of the dataset's worlds held out for validation."""
-    shard_window: int = 4
+    shard_window: int = 8
     """Shards shuffled together (more mixing, more memory: about 90 MB per 500-sample shard)."""
     device: str = "auto"
     """"auto" (a GPU when present), "cpu" or "cuda"."""
@@ -117,21 +118,29 @@ def _init_process_group(backend: str) -> None:
                             rank=int(os.environ["RANK"]), world_size=int(os.environ["WORLD_SIZE"]))
 
 
-def validate(model, loader, device, loss_config: LossConfig, convert: ConvertConfig) -> dict:
-    """Mean loss and scan metrics of `model` over `loader`."""
+def validate(model, loader, device, loss_config: LossConfig,
+             convert: ConvertConfig) -> tuple[dict, ConvertConfig]:
+    """Mean loss and scan metrics of `model` over `loader`, with the return threshold fitted
+    on these samples (net_metrics.best_threshold); returns (metrics, the fitted convert)."""
     model.eval()
-    losses, predicted, true = [], [], []
+    losses, ranges, confidences, true = [], [], [], []
+    every_column = dataclasses.replace(convert, threshold=0.0)
     with torch.no_grad():
-        for energyscape, classes, ranges in loader:
+        for energyscape, classes, true_ranges in loader:
             logits = model(energyscape.to(device).float())
             losses.append(s2l_loss(logits, classes.to(device), loss_config)[0].item())
-            probabilities = logits.softmax(-1).cpu().numpy()
-            predicted.append(range_image_to_scan(probabilities, convert)[0])
-            true.append(ranges.numpy())
+            r, c = range_image_to_scan(logits.softmax(-1).cpu().numpy(), every_column)
+            ranges.append(r)
+            confidences.append(c)
+            true.append(true_ranges.numpy())
     model.train()
-    metrics = scan_metrics(np.concatenate(predicted), np.concatenate(true))
-    return {"loss": float(np.mean(losses)), **{k: metrics[k] for k in (
-        "within_5cm", "within_10cm", "mae_m", "detect_f1", "no_return_recall", "chamfer_m")}}
+    ranges, confidences, true = map(np.concatenate, (ranges, confidences, true))
+    fitted = dataclasses.replace(convert, threshold=best_threshold(confidences, ranges, true))
+    metrics = scan_metrics(np.where(confidences >= fitted.threshold, ranges, np.inf), true)
+    reported = ("within_5cm", "within_10cm", "mae_m", "detect_f1", "no_return_recall",
+                "chamfer_m")
+    return {"loss": float(np.mean(losses)), "threshold": fitted.threshold,
+            **{k: metrics[k] for k in reported}}, fitted
 
 
 def train(
@@ -208,7 +217,6 @@ def train(
         "validation_worlds": [w for w in manifest.worlds if int(w["seed"]) in val_worlds],
         "train_config": dataclasses.asdict(config),
         "loss_config": dataclasses.asdict(loss_config),
-        "convert_config": dataclasses.asdict(convert),
         "processes": world_size,
         "device": device.type,
         "threads": torch.get_num_threads(),
@@ -231,16 +239,18 @@ def train(
             progress.set_postfix(loss=f"{loss.item():.3f}", ce=f"{parts['ce']:.3f}")
         entry = {"epoch": epoch + 1, "train_loss": total / max(count, 1)}
         if lead:
+            fitted = convert
             if val_loader is not None:
-                entry.update({f"val_{k}": v for k, v in
-                              validate(model, val_loader, device, loss_config, convert).items()})
+                metrics, fitted = validate(model, val_loader, device, loss_config, convert)
+                entry.update({f"val_{k}": v for k, v in metrics.items()})
             elapsed += time.perf_counter() - started
             entry["elapsed_s"] = elapsed
             history.append(entry)
             score = entry.get("val_loss", entry["train_loss"])
             if best is None or score < best:
                 best = score
-                save_weights(out, model, {**record, "epoch": epoch + 1, "history": history})
+                save_weights(out, model, {**record, "epoch": epoch + 1, "history": history,
+                                          "convert_config": dataclasses.asdict(fitted)})
             torch.save({
                 "model": model.state_dict(), "optimizer": optimizer.state_dict(),
                 "schedule": schedule.state_dict(), "epoch": epoch + 1, "best": best,

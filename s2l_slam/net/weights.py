@@ -11,9 +11,15 @@ from pathlib import Path
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
+from s2l_slam.net.convert import ConvertConfig
 from s2l_slam.net.model import ModelConfig, S2LNet, build_model
 
 WEIGHTS_FORMAT = "s2l-net-1"
+
+
+def convert_config_of(training: dict) -> ConvertConfig:
+    """The range image -> scan rule a model was trained (and its threshold fitted) for."""
+    return ConvertConfig(**training.get("convert_config", {}))
 
 
 def save_weights(path: str | Path, model: S2LNet, training: dict | None = None) -> None:
