@@ -15,6 +15,7 @@ slam_node:
     scan_buffer_maximum_scan_distance: 10.0
     search_resolution: 0.1
     correlation_search_space_smear_deviation: 0.1
+    surface_max_point_gap: 0.5
     search_linear_window: 0.6
     search_angular_window: 0.4
     search_levels: 4
@@ -24,7 +25,8 @@ slam_node:
     refine_max_correspondence: 0.15
     match_point_sigma: 0.03
     match_independent_points: 100.0
-    search_prior_weight: 0.05
+    search_prior_weight: 0.2
+    search_minimum_gain: 0.1
     minimum_match_response: 0.25
     odometry_translation_sigma: 0.05
     odometry_translation_sigma_per_meter: 0.2
@@ -38,9 +40,11 @@ slam_node:
     loop_search_angular_window: 0.5
     loop_match_minimum_response: 0.55
     loop_match_minimum_inliers: 0.7
+    loop_match_maximum_sigma: 0.03
     loop_max_correction: 0.3
     loop_max_correction_per_meter: 0.05
     loop_consistency_translation: 0.3
     loop_consistency_rotation: 0.06
+    loop_confirmation_keyframes: 5
     loop_robust_kernel_scale: 1.0
     loop_closure_optimizer_iterations: 5

@@ -53,6 +53,9 @@ class SlamConfig:
     """Cell size of the likelihood field searched by the correlative matcher (m)."""
     correlation_search_space_smear_deviation: float = 0.1
     """Standard deviation of the Gaussian smear of map points in the likelihood field (m)."""
+    surface_max_point_gap: float = 0.5
+    """Neighbouring returns of a scan closer than this lie on one surface (normals, likelihood
+    field); farther ones are taken for a depth jump."""
     search_linear_window: float = 0.6
     """Half-width of the translational search around the predicted pose (m)."""
     search_angular_window: float = 0.4
@@ -71,8 +74,10 @@ class SlamConfig:
     """Per-point noise (m) that scales the match covariance."""
     match_independent_points: float = 100.0
     """Correlated scan points count as this many independent measurements in the covariance."""
-    search_prior_weight: float = 0.05
+    search_prior_weight: float = 0.2
     """Score penalty at the edge of the search window, so ties go to the predicted pose."""
+    search_minimum_gain: float = 0.1
+    """The search leaves the predicted pose only for one scoring at least this much higher."""
     minimum_match_response: float = 0.25
     """Below this correlative score a match is distrusted and odometry is used instead."""
 
@@ -103,15 +108,21 @@ class SlamConfig:
     """Correlative score a loop closure needs."""
     loop_match_minimum_inliers: float = 0.7
     """Fraction of scan points a loop closure must explain after refinement."""
+    loop_match_maximum_sigma: float = 0.03
+    """A loop closure whose match leaves a direction this uncertain (m, standard deviation) is
+    not trusted."""
     loop_max_correction: float = 0.3
     """A loop closure may move a keyframe this far from where the local matching put it..."""
     loop_max_correction_per_meter: float = 0.05
     """... plus this much per metre travelled since the last accepted loop closure (the drift the
     front end can have built up); larger corrections are taken for perceptual aliasing."""
     loop_consistency_translation: float = 0.3
-    """Loop closures of one keyframe must agree on its pose within this (m)."""
+    """Loop closures agree when the corrections they imply differ by at most this (m); a
+    correction beyond it must be confirmed by a closure of a recent keyframe."""
     loop_consistency_rotation: float = 0.06
-    """... and within this (rad)."""
+    """... and by at most this (rad)."""
+    loop_confirmation_keyframes: int = 5
+    """A loop closure waits this many keyframes for its confirmation."""
     loop_robust_kernel_scale: float = 1.0
     """Huber kernel scale (in standard deviations) of the loop-closure factors."""
     loop_closure_optimizer_iterations: int = 5

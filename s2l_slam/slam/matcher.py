@@ -26,6 +26,7 @@ MAX_ROTATION_STEP = math.radians(2.0)
 # Weak prior (1 m, 1 rad) that keeps the refinement's information matrix invertible when the
 # scene constrains a direction poorly (a featureless corridor); odometry factors then dominate it.
 INFORMATION_PRIOR = np.diag([1.0, 1.0, 1.0])
+REFINE_DAMPING = 1e-3
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,7 @@ def correlative_search(
     angular_window: float,
     beam_width: int,
     prior_weight: float,
+    min_gain: float = 0.0,
 ) -> tuple[np.ndarray, float]:
     """Best pose (on the search lattice) of `points` (robot frame) around `prediction`, and its score."""
     r = field.resolution
@@ -137,8 +139,13 @@ def correlative_search(
         cand_score = field.flat[level][idx].mean(axis=-1) - prior(cand_rot, cand_x, cand_y)
 
     best = int(np.argmax(cand_score))
-    pose = np.array([prediction[0] + cand_x[best] * r, prediction[1] + cand_y[best] * r, wrap_angle(thetas[cand_rot[best]])])
     exact = float(field.flat[0][base[cand_rot[best]] + cand_y[best] * cols + cand_x[best]].mean())
+    # Leave the prediction only for a clearly better pose: a scan that sees farther than the
+    # map (down a corridor) would otherwise be pulled back to where more of it lands on the map.
+    at_prediction = float(field.flat[0][base[n_rot]].mean())
+    if exact - at_prediction < min_gain:
+        return np.asarray(prediction, dtype=np.float64).copy(), at_prediction
+    pose = np.array([prediction[0] + cand_x[best] * r, prediction[1] + cand_y[best] * r, wrap_angle(thetas[cand_rot[best]])])
     return pose, exact
 
 
@@ -168,7 +175,10 @@ def refine(
         jac = np.column_stack([n[:, 0], n[:, 1], n[:, 1] * lever[:, 0] - n[:, 0] * lever[:, 1]])
         w = np.minimum(1.0, point_sigma / np.maximum(np.abs(err), 1e-12))
         wj = jac * w[:, None]
-        delta = -np.linalg.solve(wj.T @ jac + 1e-9 * np.eye(3), wj.T @ err)
+        h = wj.T @ jac
+        # Levenberg-style damping keeps a direction the scene does not constrain (along a
+        # featureless corridor) where it is instead of letting it wander.
+        delta = -np.linalg.solve(h + REFINE_DAMPING * np.trace(h) * np.eye(3), wj.T @ err)
         pose = pose + delta
         pose[2] = wrap_angle(pose[2])
         if np.abs(delta[:2]).max() < 1e-4 and abs(delta[2]) < 1e-5:
@@ -188,7 +198,10 @@ def refine(
 class ScanMatcher:
     """Matches scans against one fixed set of map points (a local map or a loop-closure submap)."""
 
-    def __init__(self, map_points: np.ndarray, map_normals: np.ndarray, config: SlamConfig, linear_window: float):
+    def __init__(self, map_points: np.ndarray, map_normals: np.ndarray, config: SlamConfig, linear_window: float,
+                 field_points: np.ndarray | None = None):
+        """map_points/map_normals: the refinement's target; field_points: what the likelihood
+        field is drawn from (default: map_points)."""
         self.config = config
         self.map_points = map_points
         self.map_normals = map_normals
@@ -196,12 +209,12 @@ class ScanMatcher:
         margin = linear_window + 2 ** config.search_levels * config.search_resolution
         margin += GAUSSIAN_TRUNCATE * config.correlation_search_space_smear_deviation + config.search_resolution
         self.field = LikelihoodField(
-            map_points, config.search_resolution, config.correlation_search_space_smear_deviation, margin, config.search_levels
+            map_points if field_points is None else field_points, config.search_resolution, config.correlation_search_space_smear_deviation, margin, config.search_levels
         )
 
     def match(
-        self, points: np.ndarray, prediction, linear_window: float, angular_window: float, prior_weight: float,
-        minimum_response: float = 0.0,
+        self, points: np.ndarray, prediction, linear_window: float, angular_window: float, prior_weight: float = 0.0,
+        min_gain: float = 0.0, minimum_response: float = 0.0,
     ) -> MatchResult:
         """Correlative search around `prediction`, then refinement unless the search scored
         below `minimum_response` (then the lattice pose comes back with a prior covariance)."""
@@ -209,7 +222,7 @@ class ScanMatcher:
         stride = max(1, int(math.ceil(len(points) / cfg.search_max_points)))
         coarse, response = correlative_search(
             self.field, points[::stride], np.asarray(prediction, dtype=np.float64),
-            linear_window, angular_window, cfg.search_beam_width, prior_weight,
+            linear_window, angular_window, cfg.search_beam_width, prior_weight, min_gain,
         )
         if response < minimum_response:
             return MatchResult(pose=coarse, response=response, inlier_fraction=0.0, covariance=np.linalg.inv(INFORMATION_PRIOR))

@@ -5,12 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from s2l_slam.slam.pose import transform_points
-
-NORMAL_NEIGHBOURS = 5
-
 
 @dataclass(frozen=True)
 class Scan:
@@ -18,7 +14,8 @@ class Scan:
 
     points: (N, 2) valid returns within max_laser_range; normals: (N, 2) unit surface normals
     of those points (from their neighbours in the same scan); free_ends: (M, 2) where beams that
-    saw nothing up to the clearing range stop; origin: the sensor position.
+    saw nothing up to the clearing range stop; origin: the sensor position. Points keep the
+    beam order, so neighbours in the array are neighbours on the sampled surface.
     """
 
     stamp: float
@@ -47,6 +44,7 @@ def make_scan(
     max_laser_range: float,
     range_min: float = 0.0,
     sensor_pose=(0.0, 0.0, 0.0),
+    max_point_gap: float = 0.5,
 ) -> Scan:
     """Valid readings become points; NaN, zero, negative, below range_min and finite readings
     beyond range_max are dropped. +inf (no return) and finite readings beyond max_laser_range
@@ -62,21 +60,41 @@ def make_scan(
     return Scan(
         stamp=float(stamp),
         points=points,
-        normals=surface_normals(points),
+        normals=surface_normals(points, max_point_gap),
         free_ends=free_ends,
         origin=np.asarray(sensor_pose[:2], dtype=np.float64),
     )
 
 
-def surface_normals(points: np.ndarray) -> np.ndarray:
-    """Unit normal of each point: the least-variance direction of its nearest neighbours."""
-    if len(points) < 3:
+def surface_normals(points: np.ndarray, max_gap: float) -> np.ndarray:
+    """Unit normal of each point (in beam order) from the chord between its neighbours in the
+    scan; one-sided where a neighbour is farther than `max_gap` (a depth jump); zero where both
+    are (an isolated return constrains nothing)."""
+    n = len(points)
+    if n < 2:
         return np.zeros_like(points)
-    k = min(NORMAL_NEIGHBOURS, len(points))
-    _, idx = cKDTree(points).query(points, k=k)
-    nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
-    sxx, syy = (nb[..., 0] ** 2).sum(1), (nb[..., 1] ** 2).sum(1)
-    sxy = (nb[..., 0] * nb[..., 1]).sum(1)
-    # Principal axis angle of the 2x2 scatter matrix; the normal is perpendicular to it.
-    phi = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-    return np.column_stack([-np.sin(phi), np.cos(phi)])
+    gap = np.linalg.norm(np.diff(points, axis=0), axis=1) <= max_gap
+    prev_ok = np.r_[False, gap]
+    next_ok = np.r_[gap, False]
+    idx = np.arange(n)
+    ahead = np.where(next_ok, np.minimum(idx + 1, n - 1), idx)
+    behind = np.where(prev_ok, np.maximum(idx - 1, 0), idx)
+    tangent = points[ahead] - points[behind]
+    length = np.linalg.norm(tangent, axis=1, keepdims=True)
+    normals = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+    return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
+
+
+def densify(points: np.ndarray, max_gap: float, spacing: float) -> np.ndarray:
+    """The points of one scan (in beam order) plus points every `spacing` along the gaps of at
+    most `max_gap` between neighbours: the surfaces the beams sampled, not just the samples, so
+    sparse far returns do not make a likelihood field of isolated blobs."""
+    if len(points) < 2:
+        return points
+    gap = points[1:] - points[:-1]
+    length = np.linalg.norm(gap, axis=1)
+    n = np.where(length <= max_gap, np.floor(length / spacing), 0).astype(np.int64)
+    seg = np.repeat(np.arange(len(n)), n)
+    k = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n) + 1
+    t = (k / (n[seg] + 1.0))[:, None]
+    return np.vstack([points, points[seg] + gap[seg] * t])

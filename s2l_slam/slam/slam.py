@@ -21,8 +21,8 @@ from s2l_slam.slam.config import SlamConfig
 from s2l_slam.slam.graph import LOOP, MATCH, ODOMETRY, OptimizationInfo, PoseGraph
 from s2l_slam.slam.grid import GridBuilder, OccupancyGrid
 from s2l_slam.slam.matcher import MatchResult, ScanMatcher
-from s2l_slam.slam.pose import between, compose, transform_points
-from s2l_slam.slam.scan import Scan, beam_angles, make_scan
+from s2l_slam.slam.pose import between, compose, inverse, transform_points, wrap_angle
+from s2l_slam.slam.scan import Scan, beam_angles, densify, make_scan
 
 log = logging.getLogger(__name__)
 
@@ -36,6 +36,8 @@ class LoopClosure:
     """The new keyframe."""
     anchor: int
     """First keyframe of the submap it was matched to."""
+    relative_pose: np.ndarray
+    """The keyframe's pose in the anchor's frame, as matched."""
     response: float
     """Correlative score of the match."""
     correction_m: float
@@ -61,6 +63,15 @@ class ScanResult:
         return self.status == "keyframe"
 
 
+@dataclass(frozen=True)
+class _PendingClosure:
+    keyframe: int
+    anchor: int
+    match: MatchResult
+    heading: float  # of the keyframe as matched
+    correction: np.ndarray
+
+
 @dataclass
 class _Submap:
     relative_poses: np.ndarray  # members' poses in the anchor's frame when it was built
@@ -80,6 +91,7 @@ class Slam:
         self._last_odom: np.ndarray | None = None
         self._last_motion = np.zeros(3)
         self._closure_travel = 0.0  # trajectory length at the last accepted loop closure
+        self._pending: list[_PendingClosure] = []
         self._local: ScanMatcher | None = None
         self._submaps: dict[int, _Submap] = {}
         cfg = self.config
@@ -112,7 +124,7 @@ class Slam:
         ranges = np.asarray(ranges, dtype=np.float64).ravel()
         angles = beam_angles(len(ranges), angles, angle_min, angle_increment)
         cfg = self.config
-        scan = make_scan(stamp, ranges, angles, range_max, cfg.max_laser_range, range_min, sensor_pose)
+        scan = make_scan(stamp, ranges, angles, range_max, cfg.max_laser_range, range_min, sensor_pose, cfg.surface_max_point_gap)
         odom = None if odom_pose is None else np.asarray(odom_pose, dtype=np.float64)
         prediction = self._predict(odom)
         previous = self._last_pose()
@@ -128,17 +140,26 @@ class Slam:
             return self._add_keyframe(scan, prediction, odom, previous, match=None)
 
         match = self._local_matcher().match(
-            scan.points, prediction, cfg.search_linear_window, cfg.search_angular_window, cfg.search_prior_weight
+            scan.points, prediction, cfg.search_linear_window, cfg.search_angular_window, cfg.search_prior_weight,
+            cfg.search_minimum_gain,
         )
         trusted = match.response >= cfg.minimum_match_response
         if not trusted:
             log.info("scan at %.6f: weak match (response %.2f); using the prediction", stamp, match.response)
         pose = match.pose if trusted else prediction
         last = len(self.keyframes) - 1
-        step = between(self.graph.poses[last], pose)
+        if trusted and odom is not None and self._keyframe_odom[last] is not None:
+            # Odometry since the last keyframe holds what the scan leaves open (along a corridor).
+            step = between(self._keyframe_odom[last], odom)
+            pose = _fuse(prediction, _world_covariance(self._odometry_covariance(step), prediction[2]), match.pose, match.covariance)
+        # Travel by the match or by odometry: a scan seeing too little to fix its pose along
+        # a corridor must not keep the keyframes (and so the local map) from moving on.
+        steps = [between(self.graph.poses[last], pose)]
+        if odom is not None and self._keyframe_odom[last] is not None:
+            steps.append(between(self._keyframe_odom[last], odom))
         if (
-            np.hypot(step[0], step[1]) >= cfg.minimum_travel_distance
-            or abs(step[2]) >= cfg.minimum_travel_heading
+            max(np.hypot(s[0], s[1]) for s in steps) >= cfg.minimum_travel_distance
+            or max(abs(s[2]) for s in steps) >= cfg.minimum_travel_heading
             or stamp - self.keyframes[last].stamp >= cfg.keyframe_time_interval
         ):
             return self._add_keyframe(scan, pose, odom, previous, match if trusted else None)
@@ -243,9 +264,11 @@ class Slam:
 
     def _matcher(self, members: list[int], poses, linear_window: float) -> ScanMatcher:
         """A matcher for the points of `members` drawn at `poses` (in whatever frame those are)."""
-        points = np.vstack([transform_points(p, self.keyframes[k].points) for k, p in zip(members, poses)])
+        cfg = self.config
+        points = [transform_points(p, self.keyframes[k].points) for k, p in zip(members, poses)]
         normals = np.vstack([transform_points((0.0, 0.0, p[2]), self.keyframes[k].normals) for k, p in zip(members, poses)])
-        return ScanMatcher(points, normals, self.config, linear_window)
+        surfaces = np.vstack([densify(q, cfg.surface_max_point_gap, cfg.search_resolution / 2) for q in points])
+        return ScanMatcher(np.vstack(points), normals, cfg, linear_window, field_points=surfaces)
 
     def _submap(self, chunk: int) -> _Submap:
         """Keyframes chunk*S .. chunk*S+S-1 in the frame of the first; rebuilt when their
@@ -286,30 +309,50 @@ class Slam:
             submap = self._submap(chunk)
             prediction = between(self.graph.poses[anchor], pose)
             m = submap.matcher.match(scan.points, prediction, cfg.loop_search_linear_window, cfg.loop_search_angular_window,
-                                     0.0, minimum_response=cfg.loop_match_minimum_response)
+                                     min_gain=cfg.search_minimum_gain, minimum_response=cfg.loop_match_minimum_response)
             if m.response < cfg.loop_match_minimum_response or m.inlier_fraction < cfg.loop_match_minimum_inliers:
                 continue
+            if np.sqrt(np.linalg.eigvalsh(m.covariance[:2, :2]).max()) > cfg.loop_match_maximum_sigma:
+                continue  # a direction the scan does not pin (a corridor): aliasing would go unseen
             world = compose(self.graph.poses[anchor], m.pose)
             if np.hypot(*(world[:2] - pose[:2])) > max_correction:
                 log.debug("loop closure %d -> %d rejected: correction beyond the drift bound", anchor, j)
                 continue
             verified.append((anchor, m, world))
+        # Consistency: closures of one keyframe must agree on the correction they imply (the
+        # best match and those agreeing with it are kept). A correction larger than the
+        # consistency bounds must also be confirmed by a pending closure of a recent keyframe
+        # implying the same correction: aliasing rarely repeats consistently.
+        self._pending = [p for p in self._pending if j - p.keyframe <= cfg.loop_confirmation_keyframes]
         if not verified:
             return ()
-        # Consistency: the closures must agree on where this keyframe is; the best match and
-        # those agreeing with it are kept.
         verified.sort(key=lambda v: -v[1].response)
-        best = verified[0][2]
+        best = _correction(verified[0][2], pose)
+        agreeing = [
+            _PendingClosure(j, anchor, m, world[2], _correction(world, pose))
+            for anchor, m, world in verified
+            if self._consistent(best, _correction(world, pose))
+        ]
+        if not self._consistent(best, np.zeros(3)):
+            confirming = [p for p in self._pending if self._consistent(best, p.correction)]
+            if not confirming:
+                log.debug("loop closure of keyframe %d pending: correction %.2f m needs confirmation", j, np.hypot(*best[:2]))
+                self._pending += agreeing
+                return ()
+            agreeing = confirming + agreeing
+        self._pending = []
         closures = []
-        for anchor, m, world in verified:
-            diff = between(best, world)
-            if np.hypot(diff[0], diff[1]) > cfg.loop_consistency_translation or abs(diff[2]) > cfg.loop_consistency_rotation:
-                log.info("loop closure %d -> %d rejected: inconsistent with the best one", anchor, j)
-                continue
-            self.graph.add_between(LOOP, anchor, j, m.pose, _body_covariance(m.covariance, world[2]), cfg.loop_robust_kernel_scale)
-            closures.append(LoopClosure(j, anchor, m.response, float(np.hypot(*(world[:2] - pose[:2])))))
+        for p in agreeing:
+            m = p.match
+            self.graph.add_between(LOOP, p.anchor, p.keyframe, m.pose, _body_covariance(m.covariance, p.heading),
+                                   cfg.loop_robust_kernel_scale)
+            closures.append(LoopClosure(p.keyframe, p.anchor, m.pose, m.response, float(np.hypot(*p.correction[:2]))))
         self._closure_travel = travel
         return tuple(closures)
+
+    def _consistent(self, a: np.ndarray, b: np.ndarray) -> bool:
+        d = compose(a, inverse(b))
+        return np.hypot(d[0], d[1]) <= self.config.loop_consistency_translation and abs(d[2]) <= self.config.loop_consistency_rotation
 
     # --- persistence ---------------------------------------------------------------------------
     def save_state(self, path: str | Path) -> None:
@@ -336,6 +379,11 @@ class Slam:
             "last_odom": nan3 if self._last_odom is None else self._last_odom,
             "last_motion": self._last_motion,
             "closure_travel": np.array(self._closure_travel),
+            "pending_ints": np.array([(p.keyframe, p.anchor) for p in self._pending], dtype=np.int64).reshape(-1, 2),
+            "pending_pose": np.array([p.match.pose for p in self._pending]).reshape(-1, 3),
+            "pending_covariance": np.array([p.match.covariance for p in self._pending]).reshape(-1, 3, 3),
+            "pending_score": np.array([(p.match.response, p.match.inlier_fraction, p.heading) for p in self._pending]).reshape(-1, 3),
+            "pending_correction": np.array([p.correction for p in self._pending]).reshape(-1, 3),
             "submap_chunks": np.array(sorted(self._submaps), dtype=np.int64),
             "submap_poses": np.array([self._submaps[c].relative_poses for c in sorted(self._submaps)]).reshape(
                 -1, self.config.scan_buffer_size, 3),
@@ -370,6 +418,11 @@ class Slam:
         slam._last_odom = None if np.isnan(a["last_odom"]).any() else a["last_odom"]
         slam._last_motion = a["last_motion"]
         slam._closure_travel = float(a["closure_travel"])
+        slam._pending = [
+            _PendingClosure(int(k), int(anchor), MatchResult(pose, score[0], score[1], cov), score[2], corr)
+            for (k, anchor), pose, cov, score, corr in zip(
+                a["pending_ints"], a["pending_pose"], a["pending_covariance"], a["pending_score"], a["pending_correction"])
+        ]
         slam.graph = PoseGraph.from_arrays(a)
         for chunk, rel in zip(a["submap_chunks"], a["submap_poses"]):
             members = range(chunk * len(rel), (chunk + 1) * len(rel))
@@ -379,6 +432,26 @@ class Slam:
         slam._grid.drawn_poses = a["grid_drawn_poses"]
         slam._grid.rebuilds = int(a["grid_rebuilds"])
         return slam
+
+
+def _fuse(a: np.ndarray, cov_a: np.ndarray, b: np.ndarray, cov_b: np.ndarray) -> np.ndarray:
+    """Information-weighted mean of two pose estimates."""
+    info_a, info_b = np.linalg.inv(cov_a), np.linalg.inv(cov_b)
+    diff = a - b
+    diff[2] = wrap_angle(diff[2])
+    fused = b + np.linalg.solve(info_a + info_b, info_a @ diff)
+    fused[2] = wrap_angle(fused[2])
+    return fused
+
+
+def _world_covariance(covariance: np.ndarray, theta: float) -> np.ndarray:
+    """A covariance in the frame of a pose with heading theta, expressed in the map frame."""
+    return _body_covariance(covariance, -theta)
+
+
+def _correction(matched: np.ndarray, estimated: np.ndarray) -> np.ndarray:
+    """The map-frame transform that moves the estimated pose onto the matched one."""
+    return compose(matched, inverse(estimated))
 
 
 def _body_covariance(covariance: np.ndarray, theta: float) -> np.ndarray:
