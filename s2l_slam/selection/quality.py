@@ -1,0 +1,112 @@
+"""How far a LiDAR scan can be trusted, measured from the scan itself (and, when there is one,
+from the predicted scan on the same grid), so that no smoke detector is needed.
+
+Smoke fails a first-echo LiDAR in three ways (docs/SIMULATOR.md), and each has a measure:
+
+- valid fraction: beams with a return. In clean air every surface within the maximum range
+  returns, so indoors few beams are empty; dense smoke absorbs whole scans.
+- clutter fraction: beams returning closer than `clutter_range`. Seen from inside, smoke
+  backscatter forms a ring of false returns a few tenths of a metre around the sensor. A clean
+  scan has that many beams that close only when a surface fills the sensor's whole front within
+  clutter_range / sqrt(2) (a wall at distance d covers 2 acos(d / r) of the field of view within
+  range r), which a moving robot never has.
+- contradicted fraction: of the beams where the predicted scan has a return, those where the
+  LiDAR returns nearer by more than `agreement_tolerance`, or not at all. The sonar is not
+  blinded by smoke, so a LiDAR that sees a surface in front of the predicted one is seeing smoke
+  (seen from outside, smoke makes a pseudo-wall at its edge), and a LiDAR that misses a surface
+  the sonar sees within its few metres has had the echo absorbed. Only the prediction's returns
+  count: where it has none it says nothing (the network may simply be unsure).
+
+Each measure maps to a score in [0, 1] (1 at or better than its `good` level, 0 at or worse
+than its `bad` level, linear in between); the quality is the lowest score.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class QualityConfig:
+    """Levels of the LiDAR quality measures (fractions are of the scan's beams)."""
+
+    clutter_range: float = 0.8
+    """m: a return closer than this counts as clutter (the smoke backscatter ring lies within it)."""
+    clutter_fraction_good: float = 0.25
+    """Clutter fraction up to which the scan is fully trusted (a side wall at the robot's usual
+    clearance covers less than this)."""
+    clutter_fraction_bad: float = 0.5
+    """Clutter fraction from which the scan is not trusted at all (a surface across the whole
+    front within clutter_range / sqrt(2))."""
+    valid_fraction_good: float = 0.7
+    """Fraction of beams with a return from which the scan is fully trusted."""
+    valid_fraction_bad: float = 0.4
+    """Fraction of beams with a return up to which the scan is not trusted at all."""
+    agreement_tolerance: float = 0.3
+    """m: a LiDAR return within this of the predicted one agrees with it (the prediction's
+    range error is well under it)."""
+    contradicted_fraction_good: float = 0.2
+    """Contradicted fraction up to which the scan is fully trusted (the prediction's own errors)."""
+    contradicted_fraction_bad: float = 0.5
+    """Contradicted fraction from which the scan is not trusted at all."""
+    min_compared_beams: int = 20
+    """The contradicted fraction counts only with at least this many predicted returns."""
+
+
+@dataclass(frozen=True)
+class LidarQuality:
+    valid_fraction: float
+    clutter_fraction: float
+    contradicted_fraction: float
+    """NaN without a prediction with enough returns to compare."""
+    disagreement: float
+    """Mean |lidar - predicted| (m) over the beams where both return; NaN if there are none."""
+    quality: float
+    """The combined score in [0, 1]; 1 = trusted."""
+
+
+def contradicted(lidar: np.ndarray, predicted: np.ndarray, tolerance: float) -> np.ndarray:
+    """Per beam: the prediction has a return and the LiDAR returns nearer by more than
+    `tolerance`, or not at all."""
+    with np.errstate(invalid="ignore"):
+        nearer = lidar < predicted - tolerance
+    return np.isfinite(predicted) & (nearer | ~np.isfinite(lidar))
+
+
+def agrees(lidar: np.ndarray, predicted: np.ndarray, tolerance: float) -> np.ndarray:
+    """Per beam: both return, within `tolerance` of each other."""
+    with np.errstate(invalid="ignore"):
+        return np.abs(lidar - predicted) <= tolerance
+
+
+def _score(value: float, good: float, bad: float) -> float:
+    return float(np.clip((value - bad) / (good - bad), 0.0, 1.0))
+
+
+def measure(lidar: np.ndarray, predicted: np.ndarray | None, config: QualityConfig) -> LidarQuality:
+    """Quality of a LiDAR scan (ranges, +inf = no return, NaN = invalid), optionally against
+    the predicted scan on the same beams."""
+    lidar = np.asarray(lidar, dtype=np.float64)
+    valid = np.isfinite(lidar)
+    valid_fraction = float(valid.mean())
+    with np.errstate(invalid="ignore"):
+        clutter_fraction = float((lidar < config.clutter_range).mean())
+    scores = [
+        _score(valid_fraction, config.valid_fraction_good, config.valid_fraction_bad),
+        _score(clutter_fraction, config.clutter_fraction_good, config.clutter_fraction_bad),
+    ]
+    contradicted_fraction = disagreement = float("nan")
+    if predicted is not None:
+        predicted = np.asarray(predicted, dtype=np.float64)
+        both = valid & np.isfinite(predicted)
+        if both.any():
+            disagreement = float(np.abs(lidar[both] - predicted[both]).mean())
+        compared = int(np.isfinite(predicted).sum())
+        if compared >= config.min_compared_beams:
+            contradicted_fraction = float(contradicted(lidar, predicted, config.agreement_tolerance).sum() / compared)
+            scores.append(
+                _score(contradicted_fraction, config.contradicted_fraction_good, config.contradicted_fraction_bad)
+            )
+    return LidarQuality(valid_fraction, clutter_fraction, contradicted_fraction, disagreement, min(scores))

@@ -1,0 +1,380 @@
+"""The scan-source selector: LiDAR scans, predicted scans and smoke flags in; the scan the SLAM
+should use, and the selector's state, out. ROS-free; `selector_node` puts it on topics.
+
+Everything is decided on message stamps, never on arrival order or wall time, so that a run in
+lock-step (where a tick's predicted scan arrives one wave after its LiDAR scan) and a replay give
+the same output:
+
+- a LiDAR scan is decided once a prediction stamped at or after it has arrived (it is paired
+  with the prediction nearest in time within the timeout), or when the predictor is silent, or
+  when the next LiDAR scan or a clock `timeout` later shows that no prediction is coming;
+- a source is abandoned when its last message is `source_timeout_s` older than the stamp being
+  decided (or the clock); while the LiDAR is silent each prediction is published on its own;
+  when both are silent nothing is published and the state says why.
+
+Modes: "switch" (the paper's: the prediction while the LiDAR is degraded), "fusion" (per beam:
+the LiDAR where it is trusted, the prediction where it is not), "lidar" (always the LiDAR: the
+baselines) and "odom" (nothing while the LiDAR is degraded: the SLAM rides on odometry).
+Every output is in the LiDAR's frame on the LiDAR's angle grid: predictions are reprojected from
+the sonar's mounting.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from s2l_slam import conventions
+from s2l_slam.selection.policy import Hysteresis
+from s2l_slam.selection.quality import LidarQuality, QualityConfig, agrees, contradicted, measure
+from s2l_slam.selection.reprojection import AngleGrid, reproject
+
+MODES = ("switch", "fusion", "lidar", "odom")
+SOURCE_LIDAR, SOURCE_PREDICTED, SOURCE_FUSED, SOURCE_NONE = "lidar", "predicted", "fused", "none"
+
+DEFAULT_GRID = AngleGrid(conventions.AZIMUTH_MIN, conventions.AZIMUTH_INCREMENT, conventions.AZIMUTH_COUNT)
+
+
+@dataclass(frozen=True)
+class SelectorConfig:
+    """The selector (config/selector.yaml mirrors it)."""
+
+    mode: str = "switch"
+    """"switch", "fusion", "lidar" (always the LiDAR) or "odom" (nothing while degraded)."""
+    use_smoke_detector: bool = True
+    """A tripped smoke detector makes the LiDAR degraded (the quality measures work without it)."""
+    source_timeout_s: float = 0.5
+    """s (of message stamps / sim time): a source silent this long is abandoned."""
+    degrade_below: float = 0.5
+    """The LiDAR becomes degraded at the first scan with a quality below this."""
+    recover_above: float = 0.9
+    """... and trusted again after min_dwell_s of scans all at or above this."""
+    min_dwell_s: float = 1.0
+    """s: how long the LiDAR must look clean before it is trusted again."""
+    base_frame: str = conventions.FRAME_BASE
+    """Frame the mountings are given in (/tf_static base_frame -> sensor frame)."""
+    lidar_frame: str = conventions.FRAME_LIDAR
+    """Frame of the output until a LiDAR scan names its own."""
+    lidar_mount: tuple[float, ...] = (0.0, 0.0, 0.0)
+    """(x, y, yaw) of the LiDAR in base_frame (m, rad), used until /tf_static gives it."""
+    sonar_mount: tuple[float, ...] = (0.0, 0.0, 0.0)
+    """(x, y, yaw) of the predicted scan's frame (the sonar) in base_frame, used until
+    /tf_static gives it."""
+    quality: QualityConfig = field(default_factory=QualityConfig)
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"selector.mode: {self.mode!r} is not one of {', '.join(MODES)}")
+        if not self.source_timeout_s > 0.0:
+            raise ValueError(f"selector.source_timeout_s must be > 0, got {self.source_timeout_s}")
+        for name in ("lidar_mount", "sonar_mount"):
+            if len(getattr(self, name)) != 3:
+                raise ValueError(f"selector.{name} must be (x, y, yaw), got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class Scan:
+    """A scan as the selector sees it: ranges (+inf = no return, NaN = invalid) on a grid."""
+
+    stamp_ns: int
+    frame_id: str
+    ranges: np.ndarray
+    grid: AngleGrid
+    range_min: float
+    range_max: float
+    intensities: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class State:
+    """The selector's state after a decision (the fields of SelectorState)."""
+
+    stamp_ns: int
+    source: str
+    quality: LidarQuality | None
+    """Of the scan just decided; None when no LiDAR scan was."""
+    smoke_detected: bool
+    lidar_alive: bool
+    predicted_alive: bool
+    lidar_degraded: bool
+    reason: str
+    """Why the last switch happened (or why nothing is published)."""
+    switches: int
+    last_switch_delay: float
+    """s from the first evidence to the last switch."""
+    degraded_lidar_scans_published: int
+
+
+@dataclass(frozen=True)
+class Decision:
+    state: State
+    scan: Scan | None
+    """What to publish on /scan; None: nothing."""
+
+
+def check_scan(scan: Scan, what: str, allow_nan: bool) -> None:
+    """Raise ValueError naming `what` if no consumer can read the scan."""
+    for name in ("angle_min", "angle_increment"):
+        if not math.isfinite(getattr(scan.grid, name)):
+            raise ValueError(f"{what}: {name} is {getattr(scan.grid, name)}")
+    if scan.grid.angle_increment == 0.0:
+        raise ValueError(f"{what}: angle_increment is 0")
+    if not (math.isfinite(scan.range_max) and math.isfinite(scan.range_min) and 0.0 <= scan.range_min < scan.range_max):
+        raise ValueError(f"{what}: range limits [{scan.range_min}, {scan.range_max}] are not a valid interval")
+    if len(scan.ranges) != scan.grid.count or scan.grid.count == 0:
+        raise ValueError(f"{what}: {len(scan.ranges)} ranges on a grid of {scan.grid.count} beams")
+    if scan.intensities is not None and len(scan.intensities) != len(scan.ranges):
+        raise ValueError(f"{what}: {len(scan.ranges)} ranges but {len(scan.intensities)} intensities")
+    if not allow_nan and np.isnan(scan.ranges).any():
+        raise ValueError(f"{what}: NaN ranges (no return is +inf)")
+
+
+@dataclass
+class _PendingLidar:
+    scan: Scan
+    smoke_detected: bool
+
+
+class Selector:
+    def __init__(self, config: SelectorConfig = SelectorConfig()) -> None:
+        self.config = config
+        self.timeout_ns = round(config.source_timeout_s * 1e9)
+        self.hysteresis = Hysteresis(config.degrade_below, config.recover_above, config.min_dwell_s)
+        self.mounts: dict[str, np.ndarray] = {}
+        self._grid: AngleGrid | None = None  # the LiDAR's, from its first scan
+        self._lidar_frame = config.lidar_frame
+        self._lidar_range_min = 0.0
+        self._pending: deque[_PendingLidar] = deque()
+        self._predictions: deque[Scan] = deque()
+        self._last_lidar_ns: int | None = None
+        self._last_predicted_ns: int | None = None
+        self._last_published_ns: int | None = None
+        self._first_input_ns: int | None = None
+        self._silence_reported_ns: int | None = None
+        self._smoke = (False, None)  # (flag, time received)
+        self.source: str | None = None
+        self.reason = ""
+        self.switches = 0
+        self.last_switch_delay = 0.0
+        self.degraded_published = 0
+
+    # --- inputs ----------------------------------------------------------------------------------
+    def set_mount(self, frame_id: str, pose) -> None:
+        """A sensor frame's mounting (x, y, yaw) in base_frame, from /tf_static."""
+        self.mounts[frame_id] = np.asarray(pose, dtype=np.float64)
+
+    def smoke(self, time_ns: int, detected: bool) -> None:
+        self._smoke = (bool(detected), time_ns)
+
+    def lidar(self, scan: Scan) -> list[Decision]:
+        """A LiDAR scan; raises ValueError (and changes nothing) for one it cannot use."""
+        check_scan(scan, "lidar scan", allow_nan=True)
+        if self._grid is not None and scan.grid != self._grid:
+            raise ValueError(f"lidar scan: grid {scan.grid} differs from the LiDAR's {self._grid}")
+        self._check_order(scan.stamp_ns, self._last_lidar_ns, "lidar scan")
+        self._grid, self._lidar_frame, self._lidar_range_min = scan.grid, scan.frame_id, scan.range_min
+        self._last_lidar_ns = scan.stamp_ns
+        decisions = self._resolve(lambda p: True)  # their predictions will not come now
+        self._pending.append(_PendingLidar(scan, self._smoke_at(scan.stamp_ns)))
+        prediction_due = self._last_predicted_ns is None or self._last_predicted_ns < scan.stamp_ns
+        if self._dead(self._last_predicted_ns, scan.stamp_ns) or not prediction_due:
+            decisions += self._resolve(lambda p: True)
+        return decisions
+
+    def predicted(self, scan: Scan) -> list[Decision]:
+        """A predicted scan (in the sonar's frame); raises ValueError for one it cannot use."""
+        check_scan(scan, "predicted scan", allow_nan=False)
+        self._check_order(scan.stamp_ns, self._last_predicted_ns, "predicted scan")
+        self._last_predicted_ns = scan.stamp_ns
+        self._predictions.append(scan)
+        while self._predictions[0].stamp_ns <= scan.stamp_ns - self.timeout_ns:
+            self._predictions.popleft()
+        decisions = self._resolve(lambda p: p.scan.stamp_ns <= scan.stamp_ns)
+        if self._dead(self._last_lidar_ns, scan.stamp_ns):
+            decisions.append(self._decide_without_lidar(scan))
+        return decisions
+
+    def clock(self, time_ns: int) -> list[Decision]:
+        """The current (sim) time: settles scans whose prediction is overdue, and reports when
+        both sources have fallen silent."""
+        decisions = self._resolve(lambda p: time_ns - p.scan.stamp_ns >= self.timeout_ns)
+        seen = self._last_lidar_ns is not None or self._last_predicted_ns is not None
+        silent = self._dead(self._last_lidar_ns, time_ns) and self._dead(self._last_predicted_ns, time_ns)
+        if seen and silent and (
+            self._silence_reported_ns is None or time_ns - self._silence_reported_ns >= self.timeout_ns
+        ):
+            self._silence_reported_ns = time_ns
+            self.hysteresis.update(time_ns, 0.0, cause="lidar silent")
+            since = max(t for t in (self._last_lidar_ns, self._last_predicted_ns) if t is not None)
+            reason = f"lidar and predictor silent ({self._silence(self._last_lidar_ns, time_ns)}, {self._silence(self._last_predicted_ns, time_ns)})"
+            self._record(SOURCE_NONE, time_ns, since, reason)
+            decisions.append(Decision(self._state(time_ns, None, self._smoke[0]), None))
+        return decisions
+
+    # --- pairing ---------------------------------------------------------------------------------
+    def _check_order(self, stamp_ns: int, last_ns: int | None, what: str) -> None:
+        if last_ns is not None and stamp_ns <= last_ns:
+            raise ValueError(f"{what}: stamp {stamp_ns * 1e-9:.9f} s is not after the previous one ({last_ns * 1e-9:.9f} s)")
+        if self._first_input_ns is None:
+            self._first_input_ns = stamp_ns
+
+    def _dead(self, last_ns: int | None, now_ns: int) -> bool:
+        """Silent for the timeout; a source never heard counts from the first input of all."""
+        since = last_ns if last_ns is not None else self._first_input_ns
+        return since is None or now_ns - since >= self.timeout_ns
+
+    def _silence(self, last_ns: int | None, now_ns: int) -> str:
+        return "never heard" if last_ns is None else f"{(now_ns - last_ns) * 1e-9:.2f} s"
+
+    def _smoke_at(self, stamp_ns: int) -> bool:
+        """The detector's reading, if it is fresh."""
+        flag, received_ns = self._smoke
+        return flag and not self._dead(received_ns, stamp_ns)
+
+    def _resolve(self, ready) -> list[Decision]:
+        decisions = []
+        while self._pending and ready(self._pending[0]):
+            decisions.append(self._decide(self._pending.popleft()))
+        return decisions
+
+    def _prediction_near(self, stamp_ns: int) -> Scan | None:
+        near = [p for p in self._predictions if abs(p.stamp_ns - stamp_ns) < self.timeout_ns]
+        return min(near, key=lambda p: (abs(p.stamp_ns - stamp_ns), p.stamp_ns), default=None)
+
+    def _on_lidar_grid(self, prediction: Scan) -> tuple[np.ndarray, np.ndarray, float]:
+        """The prediction as seen from the LiDAR on its grid: (ranges, confidences, reach);
+        returns beyond `reach` (the prediction's range limit, shortened by the distance between
+        the two mountings) are dropped, so +inf means free up to it."""
+        lidar_mount = self._mount(self._lidar_frame, self.config.lidar_mount)
+        sonar_mount = self._mount(prediction.frame_id, self.config.sonar_mount)
+        values = prediction.intensities if prediction.intensities is not None else np.zeros(len(prediction.ranges))
+        ranges, confidences = reproject(
+            prediction.ranges, prediction.grid.angles(), sonar_mount, lidar_mount, self._grid or DEFAULT_GRID, values
+        )
+        reach = prediction.range_max - float(np.hypot(*(sonar_mount[:2] - lidar_mount[:2])))
+        beyond = ranges > reach
+        ranges[beyond], confidences[beyond] = np.inf, 0.0
+        return ranges, confidences, reach
+
+    def _mount(self, frame_id: str, fallback) -> np.ndarray:
+        return self.mounts.get(frame_id, np.asarray(fallback, dtype=np.float64))
+
+    # --- deciding --------------------------------------------------------------------------------
+    def _decide(self, pending: _PendingLidar) -> Decision:
+        lidar, smoke = pending.scan, pending.smoke_detected
+        t = lidar.stamp_ns
+        prediction = self._prediction_near(t)
+        predicted = self._on_lidar_grid(prediction) if prediction is not None else None
+        quality = measure(lidar.ranges, predicted[0] if predicted else None, self.config.quality)
+        detected = smoke and self.config.use_smoke_detector
+        transition = self.hysteresis.update(t, quality.quality, detected, _explain(quality))
+        source = self._source_for(self.hysteresis.degraded, prediction is not None)
+        if transition is not None:
+            self._record(source, t, transition.since_ns, transition.reason, transition=True)
+        else:
+            lidar_state = "degraded" if self.hysteresis.degraded else "trusted"
+            if prediction is None:
+                silent = self._silence(self._last_predicted_ns, t)
+                self._record(source, t, self._last_predicted_ns or t, f"lidar {lidar_state}, predictor silent ({silent})")
+            else:
+                self._record(source, t, t, f"lidar {lidar_state}, predictor heard")
+        if source == SOURCE_PREDICTED:
+            out = self._predicted_output(prediction, predicted)
+        elif source == SOURCE_NONE:
+            out = None
+        elif self.config.mode == "fusion" and predicted is not None:
+            out = self._fused_output(lidar, predicted, self.hysteresis.degraded)
+        else:
+            out = lidar
+        out = self._publishable(out)
+        if out is lidar and (quality.quality < self.config.degrade_below or detected):
+            self.degraded_published += 1
+        return Decision(self._state(t, quality, smoke, lidar_alive=True), out)
+
+    def _source_for(self, degraded: bool, have_prediction: bool) -> str:
+        mode = self.config.mode
+        if mode == "lidar" or not degraded:
+            return SOURCE_LIDAR
+        if mode == "odom" or not have_prediction:
+            return SOURCE_NONE
+        return SOURCE_PREDICTED if mode == "switch" else SOURCE_FUSED
+
+    def _decide_without_lidar(self, prediction: Scan) -> Decision:
+        """The LiDAR is silent: the prediction alone (where the mode allows it)."""
+        t = prediction.stamp_ns
+        silence = f"lidar silent ({self._silence(self._last_lidar_ns, t)})"
+        transition = self.hysteresis.update(t, 0.0, cause=silence)
+        if self.config.mode in ("switch", "fusion"):
+            source, out = SOURCE_PREDICTED, self._predicted_output(prediction, self._on_lidar_grid(prediction))
+        else:
+            source, out = SOURCE_NONE, None
+        self._record(source, t, self._last_lidar_ns or t, silence, transition=transition is not None)
+        return Decision(self._state(t, None, self._smoke[0], predicted_alive=True), self._publishable(out))
+
+    def _predicted_output(self, prediction: Scan, predicted) -> Scan:
+        ranges, confidences, reach = predicted
+        grid = self._grid or DEFAULT_GRID
+        return Scan(prediction.stamp_ns, self._lidar_frame, ranges, grid, self._lidar_range_min, reach, confidences)
+
+    def _fused_output(self, lidar: Scan, predicted, degraded: bool) -> Scan:
+        """Per beam, the LiDAR where it is trusted, else the prediction. A trusted (clean) LiDAR
+        loses only the beams the prediction contradicts; a degraded one keeps only the beams
+        that agree with the prediction. A beam neither trusts is NaN (no information)."""
+        ranges, confidences, _ = predicted
+        tolerance = self.config.quality.agreement_tolerance
+        if degraded:
+            use_lidar = agrees(lidar.ranges, ranges, tolerance)
+        else:
+            use_lidar = ~contradicted(lidar.ranges, ranges, tolerance)
+        fused = np.where(use_lidar, lidar.ranges, np.where(np.isfinite(ranges), ranges, np.nan))
+        intensities = None
+        if lidar.intensities is not None:
+            intensities = np.where(use_lidar, lidar.intensities, confidences)
+        return Scan(lidar.stamp_ns, lidar.frame_id, fused, lidar.grid, lidar.range_min, lidar.range_max, intensities)
+
+    def _publishable(self, out: Scan | None) -> Scan | None:
+        """Stamps on /scan only go forward (a prediction may serve two LiDAR stamps)."""
+        if out is None or (self._last_published_ns is not None and out.stamp_ns <= self._last_published_ns):
+            return None
+        self._last_published_ns = out.stamp_ns
+        return out
+
+    def _record(self, source: str, stamp_ns: int, since_ns: int, reason: str, transition: bool = False) -> None:
+        """Note the source now in use; a change is a switch, `since_ns` the first evidence for it."""
+        if transition or source != self.source:
+            self.reason = reason
+        if source == self.source:
+            return
+        if self.source is not None:
+            self.switches += 1
+            self.last_switch_delay = (stamp_ns - since_ns) * 1e-9
+        self.source = source
+        if source != SOURCE_NONE:
+            self._silence_reported_ns = None
+
+    def _state(
+        self, stamp_ns: int, quality: LidarQuality | None, smoke: bool, lidar_alive: bool = False, predicted_alive: bool = False
+    ) -> State:
+        return State(
+            stamp_ns=stamp_ns,
+            source=self.source,
+            quality=quality,
+            smoke_detected=smoke,
+            lidar_alive=lidar_alive or not self._dead(self._last_lidar_ns, stamp_ns),
+            predicted_alive=predicted_alive or not self._dead(self._last_predicted_ns, stamp_ns),
+            lidar_degraded=self.hysteresis.degraded,
+            reason=self.reason,
+            switches=self.switches,
+            last_switch_delay=self.last_switch_delay,
+            degraded_lidar_scans_published=self.degraded_published,
+        )
+
+
+def _explain(q: LidarQuality) -> str:
+    return (
+        f"valid {q.valid_fraction:.2f}, clutter {q.clutter_fraction:.2f}, "
+        f"contradicted {'n/a' if math.isnan(q.contradicted_fraction) else f'{q.contradicted_fraction:.2f}'}"
+    )

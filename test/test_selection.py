@@ -1,0 +1,313 @@
+"""The selector's core on hand-made scans: quality measures, hysteresis and dwell, reprojection,
+pairing on stamps, fusion, source timeouts and malformed input."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from s2l_slam import conventions
+from s2l_slam.config import as_dict, load_ros_yaml
+from s2l_slam.selection.policy import Hysteresis
+from s2l_slam.selection.quality import QualityConfig, measure
+from s2l_slam.selection.reprojection import AngleGrid, reproject
+from s2l_slam.selection.selector import DEFAULT_GRID, Scan, Selector, SelectorConfig
+
+N = conventions.AZIMUTH_COUNT
+MS = 1_000_000  # ns
+CONFIG = Path(__file__).parents[1] / "config"
+
+
+def lidar_scan(t_ms: int, ranges) -> Scan:
+    return Scan(t_ms * MS, conventions.FRAME_LIDAR, np.asarray(ranges, float), DEFAULT_GRID, 0.05, 10.0)
+
+
+def predicted_scan(t_ms: int, ranges) -> Scan:
+    return Scan(t_ms * MS, conventions.FRAME_SONAR, np.asarray(ranges, float), DEFAULT_GRID, 0.0, 5.0, np.full(N, 0.9))
+
+
+CLEAN = np.full(N, 3.0)
+RING = np.where(np.arange(N) % 4 == 0, 3.0, 0.4)  # smoke backscatter around the sensor: 75 % clutter
+
+
+def test_yaml_mirrors_the_dataclass_defaults():
+    assert as_dict(load_ros_yaml(SelectorConfig, CONFIG / "selector.yaml", "selector")) == as_dict(SelectorConfig())
+
+
+def test_bad_config_names_the_field():
+    with pytest.raises(ValueError, match="selector.mode"):
+        SelectorConfig(mode="paper")
+    with pytest.raises(ValueError, match="degrade_below"):
+        Selector(SelectorConfig(degrade_below=0.95, recover_above=0.9))
+
+
+# --- quality -----------------------------------------------------------------------------------
+def test_quality_of_a_clean_scan_is_one():
+    q = measure(CLEAN, CLEAN + 0.02, QualityConfig())
+    assert (q.valid_fraction, q.clutter_fraction, q.contradicted_fraction, q.quality) == (1.0, 0.0, 0.0, 1.0)
+    assert q.disagreement == pytest.approx(0.02)
+
+
+def test_clutter_ring_and_missing_returns_lower_the_quality():
+    cfg = QualityConfig()
+    ring = measure(RING, None, cfg)
+    assert ring.clutter_fraction == pytest.approx(135 / N) and ring.quality == 0.0
+    assert math.isnan(ring.contradicted_fraction) and math.isnan(ring.disagreement)
+    half_missing = np.where(np.arange(N) < 90, np.inf, 3.0)  # valid 91/181, between bad 0.4 and good 0.7
+    assert measure(half_missing, None, cfg).quality == pytest.approx((91 / N - 0.4) / 0.3)
+    # a third of the beams at 0.6 m: clutter 61/181, between good 0.25 and bad 0.5
+    near = np.where(np.arange(N) % 3 == 0, 0.6, 3.0)
+    assert measure(near, None, cfg).quality == pytest.approx((0.5 - 61 / N) / 0.25)
+
+
+def test_contradiction_with_the_prediction():
+    cfg = QualityConfig()
+    # a pseudo-wall at 1 m over 40 % of the beams where the sonar sees 3 m
+    wall = np.where(np.arange(N) < 72, 1.0, 3.0)
+    q = measure(wall, CLEAN, cfg)
+    assert q.contradicted_fraction == pytest.approx(72 / N)
+    assert q.quality == pytest.approx((0.5 - 72 / N) / 0.3)
+    # the LiDAR missing what the sonar sees counts; seeing beyond it, or where it sees nothing, does not
+    missing = np.where(np.arange(N) < 100, np.inf, 3.0)
+    assert measure(missing, CLEAN, cfg).contradicted_fraction == pytest.approx(100 / N)
+    assert measure(CLEAN + 2.0, CLEAN, cfg).contradicted_fraction == 0.0
+    sparse = np.full(N, np.inf)
+    sparse[:10] = 5.0  # fewer predicted returns than min_compared_beams: no verdict
+    assert math.isnan(measure(CLEAN, sparse, cfg).contradicted_fraction)
+
+
+# --- hysteresis --------------------------------------------------------------------------------
+def test_hysteresis_degrades_at_once_and_recovers_after_the_dwell():
+    h = Hysteresis(degrade_below=0.5, recover_above=0.9, min_dwell_s=1.0)
+    assert h.update(0, 1.0) is None
+    assert h.update(100 * MS, 0.7) is None  # doubtful, not degraded
+    change = h.update(200 * MS, 0.3)
+    assert change.degraded and change.since_ns == 100 * MS and h.degraded
+    assert h.update(300 * MS, 1.0) is None  # clean again, but not for long enough
+    assert h.update(400 * MS, 0.85) is None  # under recover_above: the clean run starts over
+    for t in range(500, 1500, 100):
+        assert h.update(t * MS, 1.0) is None
+    change = h.update(1500 * MS, 1.0)
+    assert not change.degraded and change.since_ns == 500 * MS and not h.degraded
+
+
+def test_hysteresis_never_flaps_on_a_noisy_quality():
+    h = Hysteresis(0.5, 0.9, 1.0)
+    rng = np.random.default_rng(0)
+    qualities = np.where(rng.random(1000) < 0.08, 0.3, 1.0)  # now and then a bad scan
+    changes = [(t * 100 * MS, h.update(t * 100 * MS, q)) for t, q in enumerate(qualities)]
+    degrades = [t for t, c in changes if c is not None and c.degraded]
+    recoveries = [t for t, c in changes if c is not None and not c.degraded]
+    assert len(degrades) >= 5 and len(recoveries) >= len(degrades) - 1
+    # each stay in the degraded state lasts at least the dwell time
+    assert all(r - d >= 1000 * MS for d, r in zip(degrades, recoveries))
+
+
+def test_smoke_detector_holds_the_lidar_degraded():
+    h = Hysteresis(0.5, 0.9, 0.5)
+    assert h.update(0, 1.0, smoke_detected=True).reason == "smoke detected"
+    for t in range(1, 20):
+        assert h.update(t * 100 * MS, 1.0, smoke_detected=True) is None
+    assert h.update(2000 * MS, 1.0) is None
+    assert h.update(2500 * MS, 1.0).degraded is False
+
+
+# --- reprojection ------------------------------------------------------------------------------
+def test_reprojection_onto_the_lidar_grid_is_exact():
+    grid = DEFAULT_GRID
+    ranges = np.full(N, np.inf)
+    ranges[90] = 1.0  # straight ahead of the sonar
+    ranges[180] = 1.0  # to the sonar's left
+    ranges[0] = 0.05  # to its right, close: behind the LiDAR's field of view
+    values = np.arange(N, dtype=float)
+    out, kept = reproject(ranges, grid.angles(), (0.3, 0.0, 0.0), (0.1, 0.0, 0.0), grid, values)
+    # ahead: (1.3, 0) in base_link is (1.2, 0) from the LiDAR
+    assert out[90] == pytest.approx(1.2) and kept[90] == 90
+    # left: (0.3, 1.0) in base_link is (0.2, 1.0) from the LiDAR: 78.69 deg -> beam 79 deg
+    assert out[90 + 79] == pytest.approx(math.hypot(0.2, 1.0)) and kept[90 + 79] == 180
+    # right, close: (0.3, -0.05) is (0.2, -0.05) from the LiDAR: -14.04 deg -> beam -14 deg
+    assert out[90 - 14] == pytest.approx(math.hypot(0.2, 0.05)) and kept[90 - 14] == 0
+    assert np.isinf(np.delete(out, [90, 169, 76])).all() and (np.delete(kept, [90, 169, 76]) == 0).all()
+
+
+def test_reprojection_keeps_the_nearest_return_and_turns_with_yaw():
+    grid = AngleGrid(-math.pi / 2, math.pi / 180, N)
+    ranges = np.full(N, np.inf)
+    ranges[90], ranges[89] = 2.0, 1.0  # both land in one coarse beam
+    coarse = AngleGrid(-math.pi / 2, math.pi / 18, 19)  # 10 deg beams
+    out, _ = reproject(ranges, grid.angles(), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), coarse)
+    assert out[9] == 1.0 and np.isinf(np.delete(out, 9)).all()
+    # a sonar turned 90 deg left sees its "ahead" on the LiDAR's left
+    out, _ = reproject(ranges, grid.angles(), (0.0, 0.0, math.pi / 2), (0.0, 0.0, 0.0), grid)
+    assert out[180] == pytest.approx(2.0) and out[179] == pytest.approx(1.0)
+
+
+def test_beams_outside_the_grid_are_dropped():
+    grid = AngleGrid(-0.1, 0.1, 3)
+    assert list(grid.beam_of(np.array([-0.149, -0.151, 0.149, 0.151, 2 * math.pi]))) == [0, -1, 2, -1, 1]
+
+
+# --- pairing, timeouts, fusion -----------------------------------------------------------------
+def published(decisions):
+    return [(d.scan.stamp_ns // MS, d.state.source) for d in decisions if d.scan is not None]
+
+
+def test_lidar_scan_waits_for_the_prediction_of_its_stamp():
+    s = Selector()
+    assert s.lidar(lidar_scan(100, CLEAN)) == []
+    assert published(s.predicted(predicted_scan(100, CLEAN))) == [(100, "lidar")]
+    assert s.lidar(lidar_scan(200, CLEAN)) == []
+    assert published(s.predicted(predicted_scan(200, CLEAN))) == [(200, "lidar")]
+    # in either arrival order
+    assert s.predicted(predicted_scan(300, CLEAN)) == []
+    assert published(s.lidar(lidar_scan(300, CLEAN))) == [(300, "lidar")]
+    # a missing prediction: the next LiDAR scan settles the waiting one with the latest prediction
+    assert s.lidar(lidar_scan(400, CLEAN)) == []
+    assert published(s.lidar(lidar_scan(500, CLEAN))) == [(400, "lidar")]
+    # a predictor that never speaks holds the LiDAR up for the timeout only
+    s = Selector()
+    assert published(s.lidar(lidar_scan(100, CLEAN)) + s.lidar(lidar_scan(200, CLEAN))) == [(100, "lidar")]
+    assert published(s.lidar(lidar_scan(600, CLEAN))) == [(200, "lidar"), (600, "lidar")]
+
+
+def run_arrivals(order: str, mode: str = "switch"):
+    s = Selector(SelectorConfig(mode=mode, min_dwell_s=0.3))
+    out = []
+    for k in range(1, 16):
+        lidar = lidar_scan(100 * k, RING if 5 <= k < 9 else CLEAN)
+        pred = predicted_scan(100 * k, CLEAN)
+        first, second = (s.lidar, s.predicted) if order == "lidar first" else (s.predicted, s.lidar)
+        args = (lidar, pred) if order == "lidar first" else (pred, lidar)
+        out += first(args[0]) + second(args[1])
+    return out
+
+
+def test_decisions_depend_on_stamps_not_arrival_order():
+    a, b = run_arrivals("lidar first"), run_arrivals("prediction first")
+    assert published(a) == published(b)
+    assert [d.state for d in a] == [d.state for d in b]
+    sources = dict(published(a))
+    assert [sources[t] for t in range(500, 900, 100)] == ["predicted"] * 4  # the smoke scans
+    assert sources[1100] == "predicted" and sources[1200] == "lidar"  # clean for 0.3 s first
+    assert a[-1].state.switches == 2 and a[-1].state.degraded_lidar_scans_published == 0
+
+
+def test_lidar_mode_publishes_and_counts_degraded_scans():
+    out = run_arrivals("lidar first", mode="lidar")
+    assert {src for _, src in published(out)} == {"lidar"}
+    assert out[-1].state.switches == 0 and out[-1].state.degraded_lidar_scans_published == 4
+
+
+def test_odom_mode_publishes_nothing_while_degraded():
+    sources = dict(published(run_arrivals("lidar first", mode="odom")))
+    assert not any(t in sources for t in range(500, 1200, 100)) and sources[1200] == "lidar"
+
+
+def test_fusion_takes_each_beam_from_the_source_it_trusts():
+    s = Selector(SelectorConfig(mode="fusion"))
+    truth = np.full(N, 3.0)
+    pseudo_wall = truth.copy()
+    pseudo_wall[:30] = 1.0  # smoke at a doorway, seen from outside: the LiDAR is still trusted
+    s.predicted(predicted_scan(100, truth + 0.1))
+    (d,) = s.lidar(lidar_scan(100, pseudo_wall))
+    assert d.state.source == "lidar"
+    np.testing.assert_allclose(d.scan.ranges[:30], 3.1)  # the contradicted beams from the prediction
+    np.testing.assert_array_equal(d.scan.ranges[30:], 3.0)  # the rest from the LiDAR
+    ring = RING.copy()
+    ring[100] = 3.05  # in the smoke, one beam still sees the wall
+    prediction = truth + 0.1
+    prediction[150:] = np.inf  # the prediction has nothing there
+    s.predicted(predicted_scan(200, prediction))
+    (d,) = s.lidar(lidar_scan(200, ring))
+    assert d.state.source == "fused"
+    assert d.scan.ranges[100] == 3.05 and d.scan.ranges[101] == pytest.approx(3.1)
+    assert np.isnan(d.scan.ranges[150:]).all() and d.scan.frame_id == conventions.FRAME_LIDAR
+
+
+def test_lidar_stops_the_prediction_takes_over_within_the_timeout():
+    s = Selector()
+    for k in range(1, 6):
+        s.lidar(lidar_scan(100 * k, CLEAN))
+        s.predicted(predicted_scan(100 * k, CLEAN))
+    out = []
+    for k in range(6, 12):
+        out += s.clock(100 * k * MS) + s.predicted(predicted_scan(100 * k, CLEAN))
+    assert published(out) == [(t, "predicted") for t in range(1000, 1200, 100)]
+    switch = next(d.state for d in out if d.state.switches)
+    assert switch.stamp_ns == 1000 * MS and switch.last_switch_delay == pytest.approx(0.5)
+    assert switch.reason == "lidar silent (0.50 s)" and not switch.lidar_alive and switch.predicted_alive
+    # predictions are moved into the LiDAR's frame and limited to what they can see from there
+    s.set_mount(conventions.FRAME_SONAR, (0.3, 0.0, 0.0))
+    (d,) = s.predicted(predicted_scan(1200, CLEAN))
+    assert d.scan.ranges[90] == pytest.approx(3.3) and d.scan.range_max == pytest.approx(4.7)
+    # the LiDAR comes back: trusted again once it has looked clean for the dwell time
+    back = []
+    for k in range(13, 30):
+        back += s.lidar(lidar_scan(100 * k, CLEAN)) + s.predicted(predicted_scan(100 * k, CLEAN))
+    assert dict(published(back))[2200] == "predicted" and dict(published(back))[2300] == "lidar"
+
+
+def test_predictor_stops_in_smoke_nothing_is_published_and_the_state_says_why():
+    s = Selector()
+    for k in range(1, 4):
+        s.lidar(lidar_scan(100 * k, CLEAN))
+        s.predicted(predicted_scan(100 * k, CLEAN))
+    s.lidar(lidar_scan(400, RING))
+    (d,) = s.predicted(predicted_scan(400, CLEAN))
+    assert d.state.source == "predicted" and d.state.lidar_degraded
+    out = []
+    for k in range(5, 15):  # the predictor is gone, the LiDAR sees only smoke
+        out += s.clock(100 * k * MS) + s.lidar(lidar_scan(100 * k, RING))
+    assert published(out) == []
+    last = out[-1].state
+    assert last.source == "none" and last.lidar_degraded and not last.predicted_alive
+    assert last.reason.startswith("lidar degraded, predictor silent")
+    assert last.degraded_lidar_scans_published == 0
+    # the LiDAR clears: it is used on its own after the dwell time, without a prediction
+    clear = []
+    for k in range(15, 30):
+        clear += s.lidar(lidar_scan(100 * k, CLEAN))
+    assert published(clear)[0] == (2500, "lidar")
+
+
+def test_both_stop_nothing_is_published_and_the_state_says_why():
+    s = Selector()
+    for k in range(1, 4):
+        s.lidar(lidar_scan(100 * k, CLEAN))
+        s.predicted(predicted_scan(100 * k, CLEAN))
+    assert s.clock(700 * MS) == []
+    (d,) = s.clock(800 * MS)
+    assert d.scan is None and d.state.source == "none"
+    assert d.state.reason == "lidar and predictor silent (0.50 s, 0.50 s)"
+    assert not d.state.lidar_alive and not d.state.predicted_alive
+    assert s.clock(900 * MS) == [] and len(s.clock(1300 * MS)) == 1  # reminded every timeout
+
+
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda: lidar_scan(100, CLEAN[:100]), "100 ranges on a grid of 181"),
+        (lambda: Scan(100 * MS, "lidar_link", CLEAN, AngleGrid(-1.5, 0.0, N), 0.05, 10.0), "angle_increment is 0"),
+        (lambda: Scan(100 * MS, "lidar_link", CLEAN, AngleGrid(math.nan, 0.01, N), 0.05, 10.0), "angle_min is nan"),
+        (lambda: Scan(100 * MS, "lidar_link", CLEAN, DEFAULT_GRID, 0.05, math.nan), "range limits"),
+        (lambda: Scan(100 * MS, "lidar_link", CLEAN, DEFAULT_GRID, 0.05, 10.0, np.ones(3)), "3 intensities"),
+        (lambda: Scan(100 * MS, "lidar_link", CLEAN[:90], AngleGrid(-1.5, 0.02, 90), 0.05, 10.0), "differs from the LiDAR"),
+    ],
+)
+def test_malformed_lidar_scans_are_refused_and_change_nothing(make, match):
+    s = Selector()
+    s.lidar(lidar_scan(50, CLEAN))
+    with pytest.raises(ValueError, match=match):
+        s.lidar(make())
+    assert published(s.lidar(lidar_scan(600, CLEAN))) == [(50, "lidar"), (600, "lidar")]
+
+
+def test_malformed_predictions_and_stale_stamps_are_refused():
+    s = Selector()
+    with pytest.raises(ValueError, match="NaN ranges"):
+        s.predicted(predicted_scan(100, np.where(np.arange(N) == 3, np.nan, 3.0)))
+    s.lidar(lidar_scan(100, np.where(np.arange(N) == 3, np.nan, 3.0)))  # a NaN LiDAR reading is just invalid
+    with pytest.raises(ValueError, match="not after the previous one"):
+        s.lidar(lidar_scan(100, CLEAN))
+    assert published(s.lidar(lidar_scan(600, CLEAN))) == [(100, "lidar"), (600, "lidar")]
