@@ -28,6 +28,7 @@ setup(
             "s2l_predictor = s2l_slam.nodes.predictor_node:main",
             "recorder = s2l_slam.nodes.recorder_node:main",
             "player = s2l_slam.nodes.player_node:main",
+            "selector = s2l_slam.nodes.selector_node:main",
         ],
     },
 )

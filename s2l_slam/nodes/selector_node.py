@@ -1,0 +1,156 @@
+"""`selector`: the scan-source selector (s2l_slam.selection) on ROS topics.
+
+Subscribes /lidar/scan and /s2l/scan (sensor-data QoS), /smoke_detected (std_msgs/Bool) and the
+mountings on /tf_static (base_link -> lidar_link, base_link -> sonar_link; parameters until they
+arrive). Publishes /scan (always in the LiDAR's frame on the LiDAR's angle grid), /selector/state
+(s2l_interfaces/SelectorState) after every decision, and /diagnostics. Parameters:
+config/selector.yaml (SelectorConfig). Timeouts run on message stamps and the node's clock (sim
+time under /clock), so a lock-step run is deterministic; malformed messages are logged and
+dropped.
+"""
+
+from __future__ import annotations
+
+import math
+
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import Bool
+from tf2_msgs.msg import TFMessage
+
+from s2l_interfaces.msg import SelectorState
+from s2l_slam import conventions
+from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, LatencyMeter, S2LNode, run_node
+from s2l_slam.nodes.messages import make_scan, ns_to_stamp, scan_arrays, transform_to_pose
+from s2l_slam.selection.reprojection import AngleGrid
+from s2l_slam.selection.selector import Decision, Scan, Selector, SelectorConfig
+
+DIAGNOSTICS_EVERY = 50  # decisions between two /diagnostics reports
+
+
+def scan_from_message(msg: LaserScan) -> Scan:
+    """The selector's view of a LaserScan; ValueError if its fields do not fit together."""
+    arrays = scan_arrays(msg)
+    n = len(arrays.ranges)
+    grid = AngleGrid(float(msg.angle_min), float(msg.angle_increment), n)
+    expected_max = grid.angle_min + (n - 1) * grid.angle_increment
+    if not abs(expected_max - msg.angle_max) <= 0.5 * abs(grid.angle_increment):
+        raise ValueError(f"LaserScan has {n} ranges, but its angles say {1 + round((msg.angle_max - msg.angle_min) / msg.angle_increment)}")
+    return Scan(arrays.stamp_ns, arrays.frame_id, arrays.ranges, grid, arrays.range_min, arrays.range_max, arrays.intensities)
+
+
+class SelectorNode(S2LNode):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("selector", **kwargs)
+        self.config: SelectorConfig = self.declare_config(SelectorConfig)
+        self.selector = Selector(self.config)
+        self.latency = LatencyMeter()
+        self.rejected = {"lidar": 0, "predicted": 0}
+        self.decisions = 0
+        self.scan_pub = self.create_publisher(LaserScan, conventions.TOPIC_SCAN, SENSOR_QOS)
+        self.state_pub = self.create_publisher(SelectorState, conventions.TOPIC_SELECTOR_STATE, RELIABLE_QOS)
+        self.create_subscription(LaserScan, conventions.TOPIC_LIDAR_SCAN, self.on_lidar, SENSOR_QOS)
+        self.create_subscription(LaserScan, conventions.TOPIC_PREDICTED_SCAN, self.on_predicted, SENSOR_QOS)
+        self.create_subscription(Bool, conventions.TOPIC_SMOKE, self.on_smoke, RELIABLE_QOS)
+        self.create_subscription(TFMessage, conventions.TOPIC_TF_STATIC, self.on_tf_static, LATCHED_QOS)
+        # Silence is noticed on the clock: on every /clock message in simulation (deterministic
+        # in lock-step), else on a timer of the node's clock.
+        if self.get_parameter("use_sim_time").value:
+            self.create_subscription(ClockMsg, conventions.TOPIC_CLOCK, self.on_clock, RELIABLE_QOS)
+        else:
+            self.create_timer(self.config.source_timeout_s / 5.0, self.on_timer)
+
+    # --- inputs ----------------------------------------------------------------------------------
+    def on_lidar(self, msg: LaserScan) -> None:
+        self._feed(msg, "lidar", self.selector.lidar)
+
+    def on_predicted(self, msg: LaserScan) -> None:
+        self._feed(msg, "predicted", self.selector.predicted)
+
+    def on_smoke(self, msg: Bool) -> None:
+        self.selector.smoke(self.get_clock().now().nanoseconds, bool(msg.data))
+
+    def on_tf_static(self, msg: TFMessage) -> None:
+        for t in msg.transforms:
+            if t.header.frame_id == self.config.base_frame:
+                self.selector.set_mount(t.child_frame_id, transform_to_pose(t))
+
+    def on_clock(self, msg: ClockMsg) -> None:
+        self._publish(self.selector.clock(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec))
+
+    def on_timer(self) -> None:
+        self._publish(self.selector.clock(self.get_clock().now().nanoseconds))
+
+    def _feed(self, msg: LaserScan, source: str, handler) -> None:
+        try:
+            with self.latency:
+                decisions = handler(scan_from_message(msg))
+        except ValueError as err:
+            self.rejected[source] += 1
+            self.get_logger().warning(f"dropped a {source} scan: {err}", throttle_duration_sec=5.0)
+            return
+        self._publish(decisions)
+
+    # --- outputs ---------------------------------------------------------------------------------
+    def _publish(self, decisions: list[Decision]) -> None:
+        for decision in decisions:
+            if decision.scan is not None:
+                s = decision.scan
+                self.scan_pub.publish(
+                    make_scan(
+                        s.ranges,
+                        ns_to_stamp(s.stamp_ns),
+                        s.frame_id,
+                        range_min=s.range_min,
+                        range_max=s.range_max,
+                        intensities=s.intensities,
+                        angle_min=s.grid.angle_min,
+                        angle_increment=s.grid.angle_increment,
+                    )
+                )
+            self.state_pub.publish(state_message(decision))
+            self.decisions += 1
+            if self.decisions % DIAGNOSTICS_EVERY == 1:
+                self._diagnose(decision)
+
+    def _diagnose(self, decision: Decision) -> None:
+        state = decision.state
+        quality = state.quality
+        self.publish_diagnostics(
+            {
+                **self.latency.summary(),
+                "mode": self.config.mode,
+                "source": state.source,
+                "switches": state.switches,
+                "lidar_contradicted_fraction": math.nan if quality is None else quality.contradicted_fraction,
+                "degraded_lidar_scans_published": state.degraded_lidar_scans_published,
+                "rejected_lidar_scans": self.rejected["lidar"],
+                "rejected_predicted_scans": self.rejected["predicted"],
+            },
+            level=0 if state.source != "none" else 1,
+            message=state.reason or "ok",
+        )
+
+
+def state_message(decision: Decision) -> SelectorState:
+    state = decision.state
+    quality = state.quality
+    msg = SelectorState()
+    msg.stamp = ns_to_stamp(state.stamp_ns)
+    msg.source = state.source
+    msg.lidar_valid_fraction = math.nan if quality is None else quality.valid_fraction
+    msg.lidar_clutter_fraction = math.nan if quality is None else quality.clutter_fraction
+    msg.lidar_disagreement = math.nan if quality is None else quality.disagreement
+    msg.lidar_quality = math.nan if quality is None else quality.quality
+    msg.smoke_detected = state.smoke_detected
+    msg.lidar_alive = state.lidar_alive
+    msg.predicted_alive = state.predicted_alive
+    msg.reason = state.reason
+    msg.switches = state.switches
+    msg.last_switch_delay = state.last_switch_delay
+    msg.degraded_lidar_scans_published = state.degraded_lidar_scans_published
+    return msg
+
+
+def main(args=None) -> None:
+    run_node(SelectorNode, args)

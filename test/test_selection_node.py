@@ -1,0 +1,110 @@
+"""The selector node in the lock-step harness, fed by a small driver: clean air, smoke, the
+predictor falling silent, then both sources; malformed messages on both scan inputs."""
+
+import math
+
+import numpy as np
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import Bool
+from tf2_msgs.msg import TFMessage
+
+from s2l_interfaces.msg import SelectorState
+from s2l_slam import conventions
+from s2l_slam.harness import Harness
+from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, S2LNode
+from s2l_slam.nodes.messages import make_scan, pose_to_transform, seconds_to_stamp, stamp_to_seconds
+from s2l_slam.nodes.selector_node import SelectorNode
+from s2l_slam.sim.geometry import compose, ray_cast
+
+ROOM = np.array([[0, 0, 12, 0], [12, 0, 12, 4], [12, 4, 0, 4], [0, 4, 0, 0]], float)
+LIDAR_MOUNT = (0.1, 0.0, 0.0)
+SONAR_MOUNT = (0.1, -0.08, 0.0)
+SMOKE = range(15, 25)  # ticks in smoke
+PREDICTOR_STOPS, LIDAR_STOPS, TICKS = 45, 50, 60
+
+
+class SmokeRoomDriver(S2LNode):
+    """Drives along the room at 0.5 m/s; in SMOKE the LiDAR sees a backscatter ring and the
+    detector trips; the predictor (ideal ranges from the sonar) stops at PREDICTOR_STOPS and
+    the LiDAR at LIDAR_STOPS; one malformed message on each scan input."""
+
+    def __init__(self, **kwargs):
+        super().__init__("smoke_room_driver", **kwargs)
+        self.k = 0
+        self.clock = self.create_publisher(Clock, conventions.TOPIC_CLOCK, RELIABLE_QOS)
+        self.tf_static = self.create_publisher(TFMessage, conventions.TOPIC_TF_STATIC, LATCHED_QOS)
+        self.smoke = self.create_publisher(Bool, conventions.TOPIC_SMOKE, RELIABLE_QOS)
+        self.lidar = self.create_publisher(LaserScan, conventions.TOPIC_LIDAR_SCAN, SENSOR_QOS)
+        self.predicted = self.create_publisher(LaserScan, conventions.TOPIC_PREDICTED_SCAN, SENSOR_QOS)
+
+    def step(self):
+        if self.k >= TICKS:
+            return False
+        stamp = seconds_to_stamp(0.1 * (self.k + 1))
+        pose = (1.0 + 0.05 * self.k, 2.0, 0.0)
+        self.clock.publish(Clock(clock=stamp))
+        if self.k == 0:
+            self.tf_static.publish(
+                TFMessage(
+                    transforms=[
+                        pose_to_transform(LIDAR_MOUNT, stamp, conventions.FRAME_BASE, conventions.FRAME_LIDAR),
+                        pose_to_transform(SONAR_MOUNT, stamp, conventions.FRAME_BASE, conventions.FRAME_SONAR),
+                    ]
+                )
+            )
+        self.smoke.publish(Bool(data=self.k in SMOKE))
+        if self.k < LIDAR_STOPS:
+            ranges = ideal(pose, LIDAR_MOUNT, 10.0)
+            if self.k in SMOKE:
+                ranges = np.where(np.arange(len(ranges)) % 5 == 0, ranges, 0.4)
+            self.lidar.publish(make_scan(ranges, stamp, conventions.FRAME_LIDAR, range_min=0.05, range_max=10.0))
+        if self.k < PREDICTOR_STOPS:
+            self.predicted.publish(
+                make_scan(ideal(pose, SONAR_MOUNT, 5.0), stamp, conventions.FRAME_SONAR, range_min=0.0, range_max=5.0)
+            )
+        if self.k == 5:
+            self.lidar.publish(make_scan(np.ones(181), stamp, conventions.FRAME_LIDAR, range_min=0.05, range_max=10.0, angle_increment=0.0))
+        if self.k == 6:
+            self.predicted.publish(make_scan(np.ones(90), stamp, conventions.FRAME_SONAR, range_min=0.0, range_max=5.0, angle_increment=0.0175 * 2.01))
+        if self.k == 7:
+            bad = make_scan(np.full(181, np.nan), stamp, conventions.FRAME_SONAR, range_min=0.0, range_max=5.0)
+            self.predicted.publish(bad)
+        self.k += 1
+        return True
+
+
+def ideal(pose, mount, max_range):
+    x, y, heading = compose(pose, mount)
+    ranges, _ = ray_cast(ROOM, (x, y), heading + conventions.azimuths(), max_range)
+    return ranges
+
+
+def test_selector_node_in_the_harness():
+    with Harness() as h:
+        h.add(SmokeRoomDriver)
+        node = h.add(SelectorNode)
+        scans = h.collect(conventions.TOPIC_SCAN, LaserScan)
+        states = h.collect(conventions.TOPIC_SELECTOR_STATE, SelectorState)
+        h.start()
+        h.run()
+    assert node.rejected == {"lidar": 1, "predicted": 2}  # dropped, and the node kept going
+    assert all(s.header.frame_id == conventions.FRAME_LIDAR and len(s.ranges) == 181 for s in scans)
+    assert all(math.isclose(s.angle_min, conventions.AZIMUTH_MIN, abs_tol=1e-6) for s in scans)
+    by_tick = {round(stamp_to_seconds(s.header.stamp) * 10) - 1: s for s in scans}
+    source = {round(stamp_to_seconds(m.stamp) * 10) - 1: m.source for m in states}
+    assert [source[k] for k in range(0, 15)] == ["lidar"] * 15
+    assert [source[k] for k in SMOKE] == ["predicted"] * len(SMOKE)
+    # back on the LiDAR after a clean dwell of 1 s (and the detector clear)
+    assert source[34] == "predicted" and source[35] == "lidar"
+    # a predicted scan is the sonar's (8 cm to the right, 2.08 m from the wall on its left) as
+    # the LiDAR would see it: 2 m to its left
+    assert math.isclose(by_tick[20].ranges[180], 2.0, abs_tol=1e-4)
+    assert by_tick[20].range_max < 5.0
+    # the predictor stops: the LiDAR goes on alone; then both stop: nothing, and the state says why
+    assert all(source[k] == "lidar" for k in range(PREDICTOR_STOPS, LIDAR_STOPS))
+    assert max(by_tick) == LIDAR_STOPS - 1
+    last = states[-1]
+    assert last.source == "none" and not last.lidar_alive and not last.predicted_alive
+    assert last.reason.startswith("lidar and predictor silent")
+    assert states[-1].switches == 3 and 0.0 <= states[0].last_switch_delay
