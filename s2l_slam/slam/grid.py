@@ -87,12 +87,11 @@ class GridBuilder:
         origins, ends, is_hit, scan_id = map(np.concatenate, (origins, ends, is_hit, scan_id))
         self._grow(np.vstack([origins, ends]))
         # Chunks never split a scan, so each cell is counted once per scan.
-        n_scans = scan_id[-1] + 1
-        scans_per_chunk = max(1, RAYS_PER_CHUNK // max(1, len(ends) // n_scans))
-        bounds = np.r_[np.searchsorted(scan_id, np.arange(0, n_scans, scans_per_chunk)), len(scan_id)]
+        n_scans = len(scans)
+        per_chunk = max(1, RAYS_PER_CHUNK * n_scans // len(ends))
+        bounds = np.r_[np.searchsorted(scan_id, np.arange(0, n_scans, per_chunk)), len(ends)]
         for a, b in zip(bounds[:-1], bounds[1:]):
-            if b > a:
-                self._draw_rays(origins[a:b], ends[a:b], is_hit[a:b], scan_id[a:b])
+            self._draw_rays(origins[a:b], ends[a:b], is_hit[a:b], scan_id[a:b])
 
     def _grow(self, points: np.ndarray) -> None:
         lo, hi = points.min(axis=0), points.max(axis=0)

@@ -27,6 +27,7 @@ MAX_ROTATION_STEP = math.radians(2.0)
 # scene constrains a direction poorly (a featureless corridor); odometry factors then dominate it.
 INFORMATION_PRIOR = np.diag([1.0, 1.0, 1.0])
 REFINE_DAMPING = 1e-3
+REFINE_DAMPING_FLOOR = 1e-2
 
 
 @dataclass(frozen=True)
@@ -176,9 +177,9 @@ def refine(
         w = np.minimum(1.0, point_sigma / np.maximum(np.abs(err), 1e-12))
         wj = jac * w[:, None]
         h = wj.T @ jac
-        # Levenberg-style damping keeps a direction the scene does not constrain (along a
-        # featureless corridor) where it is instead of letting it wander.
-        delta = -np.linalg.solve(h + REFINE_DAMPING * np.trace(h) * np.eye(3), wj.T @ err)
+        # Marquardt damping, with a floor that keeps a direction the scene does not constrain
+        # (along a featureless corridor) where it is instead of letting it wander.
+        delta = -np.linalg.solve(h + np.diag(REFINE_DAMPING * np.diag(h) + REFINE_DAMPING_FLOOR), wj.T @ err)
         pose = pose + delta
         pose[2] = wrap_angle(pose[2])
         if np.abs(delta[:2]).max() < 1e-4 and abs(delta[2]) < 1e-5:
@@ -214,14 +215,16 @@ class ScanMatcher:
 
     def match(
         self, points: np.ndarray, prediction, linear_window: float, angular_window: float, prior_weight: float = 0.0,
-        min_gain: float = 0.0, minimum_response: float = 0.0,
+        min_gain: float = 0.0, minimum_response: float = 0.0, search_points: np.ndarray | None = None,
     ) -> MatchResult:
         """Correlative search around `prediction`, then refinement unless the search scored
-        below `minimum_response` (then the lattice pose comes back with a prior covariance)."""
+        below `minimum_response` (then the lattice pose comes back with a prior covariance).
+        search_points: the points the search scores (default: all)."""
         cfg = self.config
-        stride = max(1, int(math.ceil(len(points) / cfg.search_max_points)))
+        search_points = points if search_points is None or len(search_points) < 3 else search_points
+        stride = max(1, int(math.ceil(len(search_points) / cfg.search_max_points)))
         coarse, response = correlative_search(
-            self.field, points[::stride], np.asarray(prediction, dtype=np.float64),
+            self.field, search_points[::stride], np.asarray(prediction, dtype=np.float64),
             linear_window, angular_window, cfg.search_beam_width, prior_weight, min_gain,
         )
         if response < minimum_response:

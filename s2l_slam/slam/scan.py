@@ -24,6 +24,13 @@ class Scan:
     free_ends: np.ndarray
     origin: np.ndarray
 
+    @property
+    def surface_points(self) -> np.ndarray:
+        """Points on sampled surfaces (with a neighbour close enough for a normal). Isolated far
+        returns are left out of the correlative search: each is a blob in the likelihood field,
+        and a scan taken where a keyframe was would match all of them at once."""
+        return self.points[np.any(self.normals != 0.0, axis=1)]
+
 
 def beam_angles(count: int, angles=None, angle_min=None, angle_increment=None) -> np.ndarray:
     if angles is not None:
@@ -49,7 +56,9 @@ def make_scan(
     """Valid readings become points; NaN, zero, negative, below range_min and finite readings
     beyond range_max are dropped. +inf (no return) and finite readings beyond max_laser_range
     say the beam was free up to min(range_max, max_laser_range)."""
-    r = np.asarray(ranges, dtype=np.float64).ravel()
+    # Beam order, so that neighbours in the arrays are neighbours on the surfaces.
+    order = np.argsort(angles, kind="stable")
+    r, angles = np.asarray(ranges, dtype=np.float64).ravel()[order], np.asarray(angles)[order]
     clear_range = min(range_max, max_laser_range)
     with np.errstate(invalid="ignore"):
         hit = np.isfinite(r) & (r > max(range_min, 0.0)) & (r <= min(range_max, max_laser_range))

@@ -140,8 +140,10 @@ class Slam:
             return self._add_keyframe(scan, prediction, odom, previous, match=None)
 
         match = self._local_matcher().match(
-            scan.points, prediction, cfg.search_linear_window, cfg.search_angular_window, cfg.search_prior_weight,
-            cfg.search_minimum_gain,
+            # Without odometry the prediction is a guess, not evidence to hold on to.
+            scan.points, prediction, cfg.search_linear_window, cfg.search_angular_window,
+            cfg.search_prior_weight if odom is not None else 0.0,
+            cfg.search_minimum_gain if odom is not None else 0.0, search_points=scan.surface_points,
         )
         trusted = match.response >= cfg.minimum_match_response
         if not trusted:
@@ -309,7 +311,8 @@ class Slam:
             submap = self._submap(chunk)
             prediction = between(self.graph.poses[anchor], pose)
             m = submap.matcher.match(scan.points, prediction, cfg.loop_search_linear_window, cfg.loop_search_angular_window,
-                                     min_gain=cfg.search_minimum_gain, minimum_response=cfg.loop_match_minimum_response)
+                                     min_gain=cfg.search_minimum_gain, minimum_response=cfg.loop_match_minimum_response,
+                                     search_points=scan.surface_points)
             if m.response < cfg.loop_match_minimum_response or m.inlier_fraction < cfg.loop_match_minimum_inliers:
                 continue
             if np.sqrt(np.linalg.eigvalsh(m.covariance[:2, :2]).max()) > cfg.loop_match_maximum_sigma:

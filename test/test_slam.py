@@ -1,0 +1,217 @@
+"""The SLAM core on small ray-cast worlds: corridor, loop closure, bad input, free space, resume."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from s2l_slam.conventions import AZIMUTH_INCREMENT, AZIMUTH_MIN, azimuths
+from s2l_slam.slam.config import SlamConfig
+from s2l_slam.slam.pose import compose, wrap_angle
+from s2l_slam.slam.slam import Slam
+
+LIDAR_RANGE = 10.0  # the simulated LiDAR of the project
+
+
+# --- a tiny simulator ----------------------------------------------------------------------------
+def box(x0, y0, x1, y1) -> list:
+    return [((x0, y0), (x1, y0)), ((x1, y0), (x1, y1)), ((x1, y1), (x0, y1)), ((x0, y1), (x0, y0))]
+
+
+def wall_with_doors(x0, x1, y, depth, every=4.0, width=1.0, first=1.0) -> list:
+    """A wall along y from x0 to x1 with door niches (recesses `depth` deep) every `every` m."""
+    out, x = [], x0
+    for door in np.arange(x0 + first, x1 - width, every):
+        out += [((x, y), (door, y)), ((door, y), (door, y + depth)), ((door, y + depth), (door + width, y + depth)),
+                ((door + width, y + depth), (door + width, y))]
+        x = door + width
+    return out + [((x, y), (x1, y))]
+
+
+def ray_cast(segments, pose, angles=None, max_range=LIDAR_RANGE) -> np.ndarray:
+    """Ranges from `pose` along `angles` (default: the shared 181-beam grid); +inf: no return."""
+    angles = azimuths() if angles is None else angles
+    seg = np.asarray(segments, dtype=np.float64)
+    a, e = seg[:, 0], seg[:, 1] - seg[:, 0]
+    d = np.stack([np.cos(pose[2] + angles), np.sin(pose[2] + angles)], axis=1)
+    denom = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]
+    w = a[None] - np.asarray(pose[:2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (w[..., 0] * e[None, :, 1] - w[..., 1] * e[None, :, 0]) / denom
+        u = (w[..., 0] * d[:, None, 1] - w[..., 1] * d[:, None, 0]) / denom
+    t = np.where((t > 0) & (u >= 0) & (u <= 1), t, np.inf).min(axis=1)
+    return np.where(t <= max_range, t, np.inf)
+
+
+def drive(waypoints, step) -> np.ndarray:
+    poses = []
+    for p, q in zip(waypoints[:-1], waypoints[1:]):
+        p, q = np.asarray(p, float), np.asarray(q, float)
+        n = max(1, int(np.ceil(np.linalg.norm(q - p) / step)))
+        heading = np.arctan2(q[1] - p[1], q[0] - p[0])
+        poses += [(*(p + (q - p) * k / n), heading) for k in range(n)]
+    return np.array(poses)
+
+
+def odometry(truth, rng, trans_sigma=0.01, rot_sigma=0.005, rot_bias=0.0) -> np.ndarray:
+    """Integrated noisy (and heading-biased) increments of the true motion."""
+    odom = [truth[0].copy()]
+    for a, b in zip(truth[:-1], truth[1:]):
+        c, s = np.cos(a[2]), np.sin(a[2])
+        d = b - a
+        inc = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], wrap_angle(d[2])])
+        odom.append(compose(odom[-1], inc + rng.normal(0, [trans_sigma, trans_sigma, rot_sigma]) + [0, 0, rot_bias]))
+    return np.array(odom)
+
+
+def run(slam, walls, truth, odom, rng, noise=0.01, start=0, stop=None):
+    results = []
+    for k in range(start, len(truth) if stop is None else stop):
+        ranges = ray_cast(walls, truth[k]) + rng.normal(0, noise, len(azimuths()))
+        results.append(slam.add_scan(0.1 * k, ranges, angle_min=AZIMUTH_MIN, angle_increment=AZIMUTH_INCREMENT,
+                                     odom_pose=None if odom is None else odom[k], range_max=LIDAR_RANGE))
+    return results
+
+
+def position_errors(slam, truth) -> np.ndarray:
+    _, path = slam.path()
+    return np.hypot(*(path[:, :2] - truth[: len(path), :2]).T)
+
+
+# A corridor with doors on both sides, closed behind the start.
+CORRIDOR = wall_with_doors(-2, 32, 1, 0.5, every=3.0) + wall_with_doors(-2, 32, -1, -0.5, every=3.5, first=3.0) + [((-2, -1), (-2, 1))]
+# A ring corridor around a block of rooms, with doors on the outer wall.
+RING = (wall_with_doors(0, 20, 0, -0.5, every=5.0, first=3.0) + wall_with_doors(0, 20, 12, 0.5, every=6.0, first=4.0)
+        + [((0, 0), (0, 12)), ((20, 0), (20, 12))] + box(2, 2, 18, 10))
+
+
+# --- tests ---------------------------------------------------------------------------------------
+def test_straight_corridor_follows_the_truth_and_maps_the_walls():
+    rng = np.random.default_rng(1)
+    truth = drive([(0, 0), (25, 0)], step=0.1)
+    odom = odometry(truth, rng, rot_bias=0.003)  # drifting heading: 43 deg over the corridor
+    slam = Slam()
+    run(slam, CORRIDOR, truth, odom, rng)
+    _, path = slam.path()
+    assert len(path) == len(truth)
+    assert np.abs(path[:, 1] - truth[:, 1]).max() < 0.05  # across the corridor
+    assert np.abs(path[:, 0] - truth[:, 0]).max() < 0.25  # along it: 1 % of its length
+    assert np.abs(wrap_angle(path[:, 2] - truth[:, 2])).max() < np.radians(1.0)
+    assert np.hypot(*(odom[-1, :2] - truth[-1, :2])) > 5.0  # odometry alone is lost
+    grid = slam.occupancy_grid()
+    p = grid.probabilities()
+
+    def at(x, y):
+        c = np.floor((np.array([x, y]) - grid.origin) / grid.resolution).astype(int)
+        return p[c[1], c[0]]
+
+    assert at(10.0, -1.0 - 0.02) > 0.65 and at(20.0, -1.0 - 0.02) > 0.65  # the wall
+    assert at(10.0, 0.0) < 0.2 and at(20.0, 0.5) < 0.2  # the corridor
+
+
+def test_featureless_corridor_leans_on_odometry_along_it():
+    rng = np.random.default_rng(2)
+    walls = [((-2, -1), (40, -1)), ((-2, 1), (40, 1))]
+    truth = drive([(0, 0), (20, 0)], step=0.1)
+    odom = odometry(truth, rng, trans_sigma=0.005, rot_sigma=0.002)
+    slam = Slam()
+    run(slam, walls, truth, odom, rng)
+    _, path = slam.path()
+    lateral = np.abs(path[:, 1] - truth[:, 1])
+    along = np.abs(path[:, 0] - truth[:, 0])
+    assert lateral.max() < 0.05
+    assert along.max() < 0.05 * 20.0  # nothing along the corridor to match: no worse than 5 %
+
+
+def test_loop_closure_removes_the_drift():
+    rng = np.random.default_rng(3)
+    truth = drive([(1, 1), (19, 1), (19, 11), (1, 11), (1, 1), (12, 1)], step=0.25)
+    odom = odometry(truth, rng, trans_sigma=0.02, rot_sigma=0.01, rot_bias=0.01)
+    errors = {}
+    for closing in (False, True):
+        slam = Slam(dataclasses.replace(SlamConfig(), do_loop_closing=closing))
+        results = run(slam, RING, truth, odom, np.random.default_rng(4))
+        errors[closing] = position_errors(slam, truth)
+        n_closures = sum(len(r.loop_closures) for r in results)
+        assert (n_closures > 0) == closing
+    revisit = slice(len(truth) - 40, len(truth))  # back in the first corridor
+    assert errors[True][revisit].mean() < 0.5 * errors[False][revisit].mean()
+    assert errors[True][revisit].mean() < 0.1
+
+
+def test_corrupted_scans_mixed_beam_counts_and_bad_stamps():
+    rng = np.random.default_rng(5)
+    truth = drive([(0, 0), (12, 0)], step=0.1)
+    odom = odometry(truth, rng)
+    slam = Slam()
+    angles_180 = AZIMUTH_MIN + AZIMUTH_INCREMENT * np.arange(180)  # a SICK-style 180-beam scan
+    statuses = []
+    for k, pose in enumerate(truth):
+        angles = azimuths() if k % 2 else angles_180
+        ranges = ray_cast(CORRIDOR, pose, angles) + rng.normal(0, 0.01, len(angles))
+        bad = rng.choice(len(angles), 20, replace=False)
+        ranges[bad] = [np.nan, 0.0, -1.0, 1e6, 55.0] * 4  # invalid and over-range readings
+        if k == 50:
+            ranges[:] = np.nan  # nothing usable: skipped, pose from odometry
+        statuses.append(slam.add_scan(0.1 * k, ranges, angles, odom_pose=odom[k], range_max=LIDAR_RANGE).status)
+    assert statuses[50] == "too_few_points"
+    assert statuses.count("too_few_points") == 1
+    assert slam.add_scan(0.1 * 10, np.ones(181), azimuths()).status == "rejected_stamp"  # out of order
+    assert slam.add_scan(0.1 * (len(truth) - 1), np.ones(181), azimuths()).status == "rejected_stamp"  # duplicate
+    stamps, path = slam.path()
+    assert len(stamps) == len(truth) and np.all(np.diff(stamps) > 0)
+    assert position_errors(slam, truth).max() < 0.25
+    with pytest.raises(ValueError, match="angles"):
+        slam.add_scan(100.0, np.ones(181), angles_180)
+
+
+def test_no_odometry_falls_back_to_scan_matching():
+    rng = np.random.default_rng(6)
+    truth = drive([(0, 0), (20, 0)], step=0.1)
+    slam = Slam()
+    run(slam, CORRIDOR, truth, None, rng)
+    assert position_errors(slam, truth).max() < 0.2
+
+
+def test_no_return_clears_free_space_up_to_range_max_and_nan_does_not():
+    slam = Slam()
+    angles = np.radians([-30.0, 0.0, 30.0] + list(np.linspace(-90, 90, 60)))
+    ranges = np.r_[np.inf, np.nan, np.inf, np.full(60, 2.0)]  # a 2 m circle of returns ...
+    ranges[3 + 25 : 3 + 35] = np.inf  # ... with a gap straight ahead
+    result = slam.add_scan(0.0, ranges, angles, odom_pose=(0.0, 0.0, 0.0), range_max=5.0)
+    assert result.accepted
+    grid = slam.occupancy_grid()
+    p, seen = grid.probabilities(), grid.observed
+
+    def cell(x, y):
+        c = np.floor((np.array([x, y]) - grid.origin) / grid.resolution).astype(int)
+        return c[1], c[0]
+
+    along_30 = [cell(r * np.cos(np.radians(30)), r * np.sin(np.radians(30))) for r in (1.03, 3.07, 4.77)]
+    assert all(seen[c] and p[c] < 0.5 for c in along_30)  # +inf clears to range_max ...
+    assert not seen[cell(5.5 * np.cos(np.radians(30)), 5.5 * np.sin(np.radians(30)))]  # ... and no farther
+    gap = cell(3.07 * np.cos(angles[3 + 30]), 3.07 * np.sin(angles[3 + 30]))
+    assert seen[gap] and p[gap] < 0.5  # the +inf gap ahead is free
+    assert p[cell(2.0 * np.cos(np.radians(-60)), 2.0 * np.sin(np.radians(-60)))] > 0.5  # a return
+    assert not seen[cell(2.5 * np.cos(np.radians(-100)), 2.5 * np.sin(np.radians(-100)))]  # never looked
+
+
+def test_save_and_resume_continue_exactly_like_an_uninterrupted_run(tmp_path):
+    truth = drive([(1, 1), (19, 1), (19, 11), (1, 11), (1, 1), (8, 1)], step=0.3)
+    odom = odometry(truth, np.random.default_rng(7), trans_sigma=0.02, rot_sigma=0.01, rot_bias=0.01)
+    whole = Slam()
+    run(whole, RING, truth, odom, np.random.default_rng(8))
+    first = Slam()
+    rng = np.random.default_rng(8)
+    half = len(truth) // 2
+    run(first, RING, truth, odom, rng, stop=half)
+    first.occupancy_grid()
+    first.save_state(tmp_path / "state.npz")
+    resumed = Slam.load_state(tmp_path / "state.npz")
+    results = run(resumed, RING, truth, odom, rng, start=half)
+    assert sum(len(r.loop_closures) for r in results) > 0  # the continuation closes the loop
+    np.testing.assert_allclose(resumed.path()[1], whole.path()[1], atol=1e-9)
+    np.testing.assert_array_equal(resumed.path()[0], whole.path()[0])
+    np.testing.assert_allclose(resumed.occupancy_grid().log_odds, whole.occupancy_grid().log_odds, atol=1e-4)
