@@ -97,7 +97,7 @@ def test_straight_corridor_follows_the_truth_and_maps_the_walls():
     _, path = slam.path()
     assert len(path) == len(truth)
     assert np.abs(path[:, 1] - truth[:, 1]).max() < 0.05  # across the corridor
-    assert np.abs(path[:, 0] - truth[:, 0]).max() < 0.25  # along it: 1 % of its length
+    assert np.abs(path[:, 0] - truth[:, 0]).max() < 0.1  # along it, from the doors
     assert np.abs(wrap_angle(path[:, 2] - truth[:, 2])).max() < np.radians(1.0)
     assert np.hypot(*(odom[-1, :2] - truth[-1, :2])) > 5.0  # odometry alone is lost
     grid = slam.occupancy_grid()
