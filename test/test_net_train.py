@@ -55,6 +55,15 @@ def test_dataset_samples_and_world_split(toy):
     assert torch.equal(classes[finite], (ranges[finite] * 100).floor().long())
 
 
+def test_split_covers_only_the_worlds_in_the_shards(tmp_path, toy):
+    manifest = json.loads((toy / "manifest.json").read_text())
+    manifest["worlds"].append(None)  # a dataset still being written: an unfinished world
+    manifest["shards"] = manifest["shards"][:2]  # 16 samples, worlds 3000 and 3001
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    train_worlds, val_worlds = split_worlds(read_manifest(tmp_path), 0.5, seed=0)
+    assert train_worlds | val_worlds == {3000, 3001} and len(val_worlds) == 1
+
+
 def test_sampler_splits_shards_evenly_over_ranks(toy):
     dataset = ShardDataset(read_manifest(toy))
     ranks = [list(ShardWindowSampler(dataset, window=2, seed=1, rank=r, world_size=2))
@@ -95,15 +104,19 @@ def test_two_process_ddp_training_on_cpu(tmp_path, toy):
     env = {**os.environ, "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(_free_local_port()),
            "GLOO_SOCKET_IFNAME": "lo", "WORLD_SIZE": "2"}
     command = [sys.executable, "-m", "s2l_slam.cli", "train", "--data", str(toy), "--out",
-               str(out), "--epochs", "1", "--batch-size", "4", "--threads", "1"]
+               str(out), "--epochs", "1", "--batch-size", "4", "--threads", "1", "--model", "paper"]
     workers = [subprocess.Popen(command, env={**env, "RANK": str(r), "LOCAL_RANK": str(r)},
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
                for r in range(2)]
     logs = [w.communicate(timeout=120)[0] for w in workers]
     assert [w.returncode for w in workers] == [0, 0], logs
     assert "2 process(es)" in logs[0]
-    _, training = load_weights(out)
+    model, training = load_weights(out)
     assert training["processes"] == 2
+    # the paper's preset: its model, one-hot targets, the argmax's probability alone
+    assert not model.config.skip_connections and not model.config.no_return_class
+    assert training["loss_config"]["smoothing_sigma_bins"] == 0.0
+    assert convert_config_of(training).window_bins == 0
 
 
 def test_train_command_is_registered():

@@ -105,9 +105,11 @@ def load_shard(path: Path) -> dict[str, np.ndarray]:
 
 
 def split_worlds(manifest: Manifest, validation_fraction: float, seed: int) -> tuple[set, set]:
-    """(training, validation) world seeds: whole worlds are held out, so validation measures
-    generalisation to unseen worlds. At least one world is held out when there are two."""
-    seeds = np.array(sorted(int(w["seed"]) for w in manifest.worlds), dtype=np.int64)
+    """(training, validation) seeds of the worlds in the shards: whole worlds are held out, so
+    validation measures generalisation to unseen worlds. At least one world is held out when
+    there are two."""
+    present = {int(seed) for shard in manifest.shards for seed in shard["world_seeds"]}
+    seeds = np.array(sorted(present), dtype=np.int64)
     n_val = min(len(seeds) - 1, max(int(round(validation_fraction * len(seeds))), 1))
     held_out = np.random.default_rng(seed).permutation(seeds)[:max(n_val, 0)]
     return set(seeds.tolist()) - set(held_out.tolist()), set(held_out.tolist())

@@ -71,6 +71,15 @@ class TrainConfig:
     """"auto" (a GPU when present), "cpu" or "cuda"."""
 
 
+# The loss and scan rule that go with each model preset: the paper trains on one-hot targets
+# and reads the argmax's probability alone; ours smooths the targets over neighbouring classes
+# and reads the mass around the argmax (the config defaults).
+PRESET_RULES = {
+    "paper": (LossConfig(smoothing_sigma_bins=0.0), ConvertConfig(window_bins=0)),
+    "improved": (LossConfig(), ConvertConfig()),
+}
+
+
 def checkpoint_path(out: Path) -> Path:
     return out.with_name(out.name + ".ckpt")
 
@@ -147,14 +156,17 @@ def train(
     data_dir: str | Path,
     out: str | Path,
     config: TrainConfig = TrainConfig(),
-    loss_config: LossConfig = LossConfig(),
-    convert: ConvertConfig = ConvertConfig(),
+    loss_config: LossConfig | None = None,
+    convert: ConvertConfig | None = None,
     resume: bool = False,
     log=print,
 ) -> dict:
-    """Train on the dataset in data_dir, write the best weights to `out`; returns the record."""
+    """Train on the dataset in data_dir, write the best weights to `out`; returns the record.
+    The loss and convert configs default to those of the model preset (PRESET_RULES)."""
     if config.model not in MODEL_NAMES:
         raise ValueError(f"train: unknown model {config.model!r}; choose {', '.join(MODEL_NAMES)}")
+    preset_loss, preset_convert = PRESET_RULES[config.model]
+    loss_config, convert = loss_config or preset_loss, convert or preset_convert
     out = Path(out)
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
@@ -213,8 +225,9 @@ def train(
     record = {
         "dataset": str(Path(data_dir).resolve()),
         "dataset_seed": manifest.seed,
-        "training_worlds": [w for w in manifest.worlds if int(w["seed"]) in train_worlds],
-        "validation_worlds": [w for w in manifest.worlds if int(w["seed"]) in val_worlds],
+        # (a dataset still being written lists its unfinished worlds as null)
+        "training_worlds": [w for w in manifest.worlds if w and int(w["seed"]) in train_worlds],
+        "validation_worlds": [w for w in manifest.worlds if w and int(w["seed"]) in val_worlds],
         "train_config": dataclasses.asdict(config),
         "loss_config": dataclasses.asdict(loss_config),
         "processes": world_size,
