@@ -1,0 +1,58 @@
+"""CARMEN ROBOTLASER1/ODOM parsing, map_server PGM + YAML, TUM trajectories, grid accessors."""
+
+import numpy as np
+import pytest
+import yaml
+
+from s2l_slam.slam.carmen import read_carmen
+from s2l_slam.slam.grid import OccupancyGrid
+from s2l_slam.slam.io import read_tum, write_map_png, write_map_server, write_tum
+
+
+def test_robotlaser1_uses_its_own_angles_offset_and_max_range(tmp_path):
+    ranges = " ".join(["2.0"] * 4 + ["30.0"])
+    line = (f"ROBOTLASER1 0 -1.0 2.0 0.5 30.0 0.01 0 5 {ranges} 0 "
+            "1.2 0.0 0.1 1.0 0.0 0.1 0.0 0.0 0.5 0.3 0.0 123.5 host 123.6\n"
+            "ODOM 1.0 2.0 0.3 0.1 0.0 0.0 124.0 host 124.1\n")
+    path = tmp_path / "log.clf"
+    path.write_text(line)
+    log = read_carmen(path)
+    (scan,) = log.scans
+    np.testing.assert_allclose(scan.angles, [-1.0, -0.5, 0.0, 0.5, 1.0])
+    assert np.isposinf(scan.ranges[-1]) and scan.range_max == 30.0
+    # 0.2 m ahead of the robot in the odometry frame, seen from the robot turned by 0.1 rad
+    np.testing.assert_allclose(scan.laser_pose, [0.2 * np.cos(0.1), -0.2 * np.sin(0.1), 0.0], atol=1e-12)
+    np.testing.assert_allclose(scan.odom_pose, [1.0, 0.0, 0.1])
+    assert scan.stamp == 123.5
+    np.testing.assert_allclose(log.odom_poses, [[1.0, 2.0, 0.3]])
+    path.write_text("FLASER 3 1.0 2.0\n")
+    with pytest.raises(ValueError, match=r"log.clf:1: malformed FLASER"):
+        read_carmen(path)
+
+
+def test_map_server_files_and_png(tmp_path):
+    log_odds = np.zeros((3, 4), np.float32)
+    log_odds[0, 0], log_odds[2, 3] = 5.0, -5.0  # occupied at the origin corner, free at the far one
+    observed = log_odds != 0
+    grid = OccupancyGrid(log_odds, observed, np.array([-1.0, 2.0]), 0.05)
+    pgm, meta = write_map_server(grid, tmp_path / "map")
+    header, pixels = pgm.read_bytes().split(b"255\n", 1)
+    assert header.startswith(b"P5") and b"4 3" in header
+    image = np.frombuffer(pixels, np.uint8).reshape(3, 4)
+    assert image[2, 0] == 0 and image[0, 3] == 254 and image[1, 1] == 205  # rows run from max y down
+    info = yaml.safe_load(meta.read_text())
+    assert info["image"] == "map.pgm" and info["resolution"] == 0.05 and info["origin"] == [-1.0, 2.0, 0.0]
+    assert write_map_png(grid, tmp_path / "map.png").stat().st_size > 0
+    values = grid.occupancy_values()
+    assert values[0, 0] == 99 or values[0, 0] == 100
+    assert values[2, 3] == 1 or values[2, 3] == 0
+    assert values[1, 1] == -1
+
+
+def test_tum_round_trip(tmp_path):
+    stamps = np.array([1.5, 2.5])
+    poses = np.array([[1.0, 2.0, 0.3], [-1.0, 0.5, -3.0]])
+    write_tum(tmp_path / "t.tum", stamps, poses)
+    s, p = read_tum(tmp_path / "t.tum")
+    np.testing.assert_allclose(s, stamps)
+    np.testing.assert_allclose(p, poses, atol=1e-6)
