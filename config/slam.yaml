@@ -21,7 +21,7 @@ slam_node:
     search_levels: 4
     search_beam_width: 24
     search_max_points: 150
-    refine_iterations: 8
+    refine_iterations: 6
     refine_max_correspondence: 0.15
     match_point_sigma: 0.03
     match_independent_points: 100.0
@@ -35,7 +35,7 @@ slam_node:
     do_loop_closing: true
     loop_search_maximum_distance: 3.0
     loop_minimum_travel_distance: 6.0
-    loop_max_candidates: 2
+    loop_max_candidates: 1
     loop_search_linear_window: 1.5
     loop_search_angular_window: 0.5
     loop_match_minimum_response: 0.55

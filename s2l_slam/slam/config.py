@@ -66,7 +66,7 @@ class SlamConfig:
     """Candidates kept per pyramid level (more is more robust and slower)."""
     search_max_points: int = 150
     """Scan points used by the correlative search (evenly subsampled)."""
-    refine_iterations: int = 8
+    refine_iterations: int = 6
     """Point-to-line refinement iterations after the correlative search."""
     refine_max_correspondence: float = 0.15
     """Largest point-to-map distance that counts as a correspondence in the refinement (m)."""
@@ -98,7 +98,7 @@ class SlamConfig:
     """Keyframes within this distance of the current estimate are loop-closure candidates."""
     loop_minimum_travel_distance: float = 6.0
     """A candidate must lie at least this far back along the trajectory."""
-    loop_max_candidates: int = 2
+    loop_max_candidates: int = 1
     """At most this many candidates are tried per keyframe, so revisits stay cheap."""
     loop_search_linear_window: float = 1.5
     """Half-width of the translational loop-closure search (m)."""
