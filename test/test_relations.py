@@ -25,6 +25,8 @@ def test_known_errors_skips_and_angle_wrap(tmp_path):
     np.testing.assert_allclose(errors["trans_err"], [0.0, 0.1, 0.1, 0.0], atol=1e-12)
     np.testing.assert_allclose(np.degrees(errors["rot_err"]), [0.0, 2.0, 0.0, np.degrees(0.02)], atol=1e-9)
     np.testing.assert_array_equal(errors["consecutive"], [True, True, False, True])
+    # pose 0 (t = 0) lies within max_dt of the stamps 0.0 and 0.003: those relations are ambiguous
+    np.testing.assert_array_equal(errors["ambiguous"], [True, True, True, False])
     report = summarize(errors)
     assert report["n_relations"] == 4 and report["n_consecutive"] == 3 and report["n_revisit"] == 1
     assert report["abs_trans_err_mean_m"] == pytest.approx(0.05)
@@ -33,6 +35,7 @@ def test_known_errors_skips_and_angle_wrap(tmp_path):
     assert report["abs_rot_err_mean_deg"] == pytest.approx((2.0 + np.degrees(0.02)) / 4)
     assert report["consecutive_trans_err_mean_m"] == pytest.approx(0.1 / 3)
     assert report["revisit_trans_err_mean_m"] == pytest.approx(0.1)
+    assert report["n_unambiguous"] == 1 and report["unambiguous_trans_err_mean_m"] == pytest.approx(0.0)
 
 
 def test_nearest_within_and_bad_files(tmp_path):

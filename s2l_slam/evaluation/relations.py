@@ -40,7 +40,9 @@ def nearest_within(stamps: np.ndarray, queries: np.ndarray, max_dt: float) -> np
 def relation_errors(stamps, poses, relations, max_dt: float) -> dict[str, np.ndarray]:
     """Per-relation errors of a trajectory (stamps sorted, poses (N, 3)) for the relations used.
 
-    Returns i1, i2 (trajectory indices), trans_err (m), rot_err (rad), consecutive (bool).
+    Returns i1, i2 (trajectory indices), trans_err (m), rot_err (rad), consecutive (bool) and
+    ambiguous (bool): an end's pose also lies within max_dt of another stamp of the relations
+    file, so the relation may refer to a scan of the full log that this log does not have.
     """
     stamps = np.asarray(stamps, dtype=np.float64)
     poses = np.asarray(poses, dtype=np.float64)
@@ -55,9 +57,12 @@ def relation_errors(stamps, poses, relations, max_dt: float) -> dict[str, np.nda
     dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
     est_x, est_y = c * dx + s * dy, -s * dx + c * dy
     est_yaw = b[:, 2] - a[:, 2]
+    all_stamps = np.unique(relations[:, :2])
+    nearby = np.searchsorted(all_stamps, stamps + max_dt, side="right") - np.searchsorted(all_stamps, stamps - max_dt)
     return {
         "i1": i1,
         "i2": i2,
+        "ambiguous": (nearby[i1] > 1) | (nearby[i2] > 1),
         "trans_err": np.hypot(est_x - rel[:, 2], est_y - rel[:, 3]),
         "rot_err": np.abs((est_yaw - rel[:, 4] + np.pi) % (2 * np.pi) - np.pi),
         "consecutive": np.abs(i2 - i1) == 1,
@@ -66,9 +71,10 @@ def relation_errors(stamps, poses, relations, max_dt: float) -> dict[str, np.nda
 
 def summarize(errors: dict[str, np.ndarray]) -> dict[str, float]:
     """The report: counts, mean / std / max of both errors, and the means split into
-    consecutive-pose relations and the rest (revisits); NaN where a group is empty."""
+    consecutive-pose relations and the rest (revisits), and over the unambiguous relations;
+    NaN where a group is empty."""
     t, r = errors["trans_err"], np.degrees(errors["rot_err"])
-    cons = errors["consecutive"]
+    cons, clear = errors["consecutive"], ~errors["ambiguous"]
 
     def mean(x):
         return float(x.mean()) if len(x) else float("nan")
@@ -90,4 +96,8 @@ def summarize(errors: dict[str, np.ndarray]) -> dict[str, float]:
         "n_revisit": int((~cons).sum()),
         "revisit_trans_err_mean_m": mean(t[~cons]),
         "revisit_rot_err_mean_deg": mean(r[~cons]),
+        "n_unambiguous": int(clear.sum()),
+        "unambiguous_trans_err_mean_m": mean(t[clear]),
+        "unambiguous_rot_err_mean_deg": mean(r[clear]),
+        "unambiguous_revisit_trans_err_mean_m": mean(t[clear & ~cons]),
     }
