@@ -128,9 +128,11 @@ class GridBuilder:
         hit_cells = self._cell_index(ends[is_hit])
         # One update per cell and scan; a cell a scan hits is not also cleared by it.
         n_cells = rows * cols
-        free_keys = np.unique(scan_id[ray] * n_cells + free_cells)
-        hit_keys = np.unique(scan_id[is_hit] * n_cells + hit_cells)
-        free_keys = free_keys[~np.isin(free_keys, hit_keys, assume_unique=True)]
+        free_keys = _sorted_unique(scan_id[ray] * n_cells + free_cells)
+        hit_keys = _sorted_unique(scan_id[is_hit] * n_cells + hit_cells)
+        at = np.minimum(np.searchsorted(hit_keys, free_keys), max(len(hit_keys) - 1, 0))
+        if len(hit_keys):
+            free_keys = free_keys[hit_keys[at] != free_keys]
         free_count = np.bincount(free_keys % n_cells, minlength=n_cells)
         hit_count = np.bincount(hit_keys % n_cells, minlength=n_cells)
         flat = g.log_odds.reshape(-1)
@@ -141,3 +143,9 @@ class GridBuilder:
         g = self.grid
         c = np.floor((points - g.origin) / self.resolution).astype(np.int64)
         return c[:, 1] * g.log_odds.shape[1] + c[:, 0]
+
+
+def _sorted_unique(keys: np.ndarray) -> np.ndarray:
+    """np.unique for large int arrays, by sorting (much faster here than numpy's hashing)."""
+    keys = np.sort(keys)
+    return keys[np.r_[True, keys[1:] != keys[:-1]]] if len(keys) else keys
