@@ -13,6 +13,7 @@ from s2l_slam.slam.grid import OccupancyGrid
 OCCUPIED_THRESHOLD = 0.65
 FREE_THRESHOLD = 0.196
 PGM_OCCUPIED, PGM_FREE, PGM_UNKNOWN = 0, 254, 205
+PNG_CROP_MARGIN = 1.0  # metres of map kept around the obstacles
 
 
 def write_map_server(grid: OccupancyGrid, stem: str | Path) -> tuple[Path, Path]:
@@ -41,7 +42,8 @@ def write_map_server(grid: OccupancyGrid, stem: str | Path) -> tuple[Path, Path]
 
 
 def write_map_png(grid: OccupancyGrid, path: str | Path, crop: bool = True) -> Path:
-    """A picture of the grid: black occupied, white free, grey unknown; cropped to what was seen."""
+    """A picture of the grid: black occupied, white free, grey unknown; cropped to the obstacles
+    (long beams through windows and doors clear far beyond them)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -50,9 +52,11 @@ def write_map_png(grid: OccupancyGrid, path: str | Path, crop: bool = True) -> P
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     shade = np.where(grid.observed, 1.0 - grid.probabilities(), 0.8)
-    if crop and grid.observed.any():
-        rows, cols = np.flatnonzero(grid.observed.any(1)), np.flatnonzero(grid.observed.any(0))
-        shade = shade[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1]
+    occupied = grid.observed & (grid.probabilities() >= OCCUPIED_THRESHOLD)
+    if crop and occupied.any():
+        margin = int(round(PNG_CROP_MARGIN / grid.resolution))
+        rows, cols = np.flatnonzero(occupied.any(1)), np.flatnonzero(occupied.any(0))
+        shade = shade[max(rows[0] - margin, 0) : rows[-1] + 1 + margin, max(cols[0] - margin, 0) : cols[-1] + 1 + margin]
     plt.imsave(path, shade[::-1], cmap="gray", vmin=0.0, vmax=1.0)
     return path
 
