@@ -180,11 +180,12 @@ class Slam:
 
     def path(self) -> tuple[np.ndarray, np.ndarray]:
         """(stamps, poses): a pose for every scan added (all but rejected ones), optimised."""
-        poses = [
-            rel if ref == NO_KEYFRAME else compose(self.graph.poses[ref], rel)
-            for ref, rel in zip(self._path_ref, self._path_rel)
-        ]
-        return np.array(self._path_stamp), np.array(poses).reshape(-1, 3)
+        ref = np.array(self._path_ref, dtype=np.int64)
+        rel = np.array(self._path_rel, dtype=np.float64).reshape(-1, 3)
+        base = np.zeros_like(rel)
+        anchored = ref != NO_KEYFRAME
+        base[anchored] = self.graph.poses[ref[anchored]]
+        return np.array(self._path_stamp), compose(base, rel)
 
     def occupancy_grid(self) -> OccupancyGrid:
         """The grid of all keyframes at their optimised poses (redrawn when they have moved)."""
