@@ -13,8 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
+from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
 from s2l_slam.evaluation.metrics import (
@@ -25,31 +25,44 @@ from s2l_slam.evaluation.metrics import (
     visible_wall_points,
 )
 from s2l_slam.harness import Harness
-from s2l_slam.nodes.messages import odometry_to_pose, quaternion_to_yaw, stamp_to_seconds
+from s2l_slam.nodes.messages import odometry_to_pose, stamp_to_seconds, transform_to_pose
 from s2l_slam.nodes.player_node import PlayerNode
+from s2l_slam.nodes.predictor_node import PredictorNode
 from s2l_slam.nodes.recorder_node import RecorderNode
+from s2l_slam.nodes.selector_node import SelectorNode
 from s2l_slam.nodes.sim_node import SimNode
 from s2l_slam.nodes.slam_node import SlamNode
 from s2l_slam.sim.scenario import SimConfig
 from s2l_slam.sim.world import default_world_path, load_world
 from s2l_slam.slam.io import write_map_png, write_map_server, write_tum
+from s2l_slam.slam.pose import compose
 
 
 @dataclass(frozen=True)
 class Configuration:
-    """What feeds the SLAM in one experiment configuration."""
+    """What feeds the SLAM in one experiment configuration. Every configuration runs the same
+    simulator (trajectory, odometry noise), selector code and SLAM parameters."""
 
     name: str
     smoke: bool
-    scan_topic: str
+    predictor: bool
+    selector_mode: str
+    use_smoke_detector: bool
     description: str
 
 
 CONFIGURATIONS = {
     c.name: c
     for c in (
-        Configuration("lidar_clean", False, conventions.TOPIC_LIDAR_SCAN, "no smoke, LiDAR only"),
-        Configuration("lidar_smoke", True, conventions.TOPIC_LIDAR_SCAN, "smoke, LiDAR only"),
+        Configuration("lidar_clean", False, False, "lidar", True, "no smoke, LiDAR only"),
+        Configuration("lidar_smoke", True, False, "lidar", True, "smoke, LiDAR only"),
+        Configuration("odom_smoke", True, False, "odom", True,
+                      "smoke; no scans while the LiDAR is degraded: the SLAM rides on odometry"),
+        Configuration("s2l_smoke", True, True, "switch", True, "smoke; the selector switches to S2L-Net"),
+        Configuration("s2l_smoke_nodetector", True, True, "switch", False,
+                      "as s2l_smoke, without the smoke detector"),
+        Configuration("fusion_smoke", True, True, "fusion", True,
+                      "smoke; per beam, the LiDAR where trusted, S2L-Net where not"),
     )
 }
 
@@ -91,15 +104,20 @@ def run(
     record: bool = False,
     max_steps: int | None = None,
     progress: bool = True,
+    model: str | Path | None = None,
 ) -> RunResult:
-    """Simulate `configuration` on a world and evaluate it."""
+    """Simulate `configuration` on a world and evaluate it (model: S2L-Net weights, default
+    the shipped ones)."""
     cfg = CONFIGURATIONS[configuration]
     world_path = str(world_path or default_world_path())
 
     def source(h: Harness) -> SimNode:
-        return h.add(SimNode, seed=seed, smoke=cfg.smoke, **{"world.path": world_path})
+        return h.add(
+            SimNode, seed=seed, simulate_smoke=cfg.smoke,
+            **{"world.path": world_path},
+        )
 
-    result = _execute(cfg, world_path, seed, source, out_dir, record, max_steps, progress)
+    result = _execute(cfg, world_path, seed, source, out_dir, record, max_steps, progress, model)
     if out_dir is not None:
         info = {"configuration": configuration, "seed": seed, "world": world_path}
         (Path(out_dir) / "run.json").write_text(json.dumps(info, indent=2) + "\n")
@@ -113,6 +131,7 @@ def replay(
     world_path: str | Path | None = None,
     out_dir: str | Path | None = None,
     progress: bool = True,
+    model: str | Path | None = None,
 ) -> RunResult:
     """Replay a recorded run's sensor data into fresh processing nodes and evaluate it. The
     configuration, seed and world default to the run.json written beside the bag."""
@@ -128,22 +147,26 @@ def replay(
     def source(h: Harness) -> PlayerNode:
         return h.add(PlayerNode, bag=str(bag), topics=list(REPLAYED_TOPICS), exclude_transforms_from=[conventions.FRAME_MAP])
 
-    return _execute(cfg, world_path, info.get("seed", 0), source, out_dir, False, None, progress)
+    return _execute(cfg, world_path, info.get("seed", 0), source, out_dir, False, None, progress, model)
 
 
-def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, progress) -> RunResult:
+def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, progress, model) -> RunResult:
     world = load_world(world_path)
     out = Path(out_dir) if out_dir else None
     t0 = time.perf_counter()
     with Harness() as h:
         add_source(h)
-        slam = h.add(SlamNode, scan_topic=cfg.scan_topic)
+        if cfg.predictor:
+            h.add(PredictorNode, **({"model": str(model)} if model else {}))
+        h.add(SelectorNode, mode=cfg.selector_mode, use_smoke_detector=cfg.use_smoke_detector)
+        slam = h.add(SlamNode)
         if record:
             if out is None:
                 raise ValueError("recording needs an output directory")
             h.add(RecorderNode, output=str(out / "bag"))
         truth = h.collect(conventions.TOPIC_GROUND_TRUTH, Odometry)
-        online = h.collect(conventions.TOPIC_POSE, PoseWithCovarianceStamped)
+        odometry = h.collect(conventions.TOPIC_ODOM, Odometry)
+        transforms = h.collect(conventions.TOPIC_TF, TFMessage)
         bar = _progress(cfg.name, seed) if progress else None
         h.run(steps=max_steps, progress=bar.update_to if bar is not None else None)
         if bar is not None:
@@ -155,8 +178,7 @@ def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, prog
     sim_config = SimConfig()
     truth_stamps = np.array([stamp_to_seconds(m.header.stamp) for m in truth])
     truth_world = np.array([odometry_to_pose(m) for m in truth]).reshape(-1, 3)
-    online_stamps = np.array([stamp_to_seconds(m.header.stamp) for m in online])
-    online_poses = np.array([_pose2(m) for m in online]).reshape(-1, 3)
+    online_stamps, online_poses = online_estimate(odometry, transforms)
     smoke = [region.polygon for region in world.smoke] if cfg.smoke else []
     traj = trajectory_metrics(
         truth_stamps, truth_world, world.start, online_stamps, online_poses, final_stamps, final_poses, smoke
@@ -183,9 +205,24 @@ def write_outputs(result: RunResult, out: Path) -> None:
                                                    "wall_s": result.wall_s, **result.metrics}, indent=2) + "\n")
 
 
-def _pose2(msg: PoseWithCovarianceStamped) -> np.ndarray:
-    p = msg.pose.pose
-    return np.array([p.position.x, p.position.y, quaternion_to_yaw(p.orientation)])
+def online_estimate(odometry: list[Odometry], transforms: list[TFMessage]) -> tuple[np.ndarray, np.ndarray]:
+    """What the robot believes at each odometry stamp: the latest map->odom the SLAM had
+    published by then (identity before the first), composed with the odometry."""
+    stamps = np.array([stamp_to_seconds(m.header.stamp) for m in odometry])
+    odom = np.array([odometry_to_pose(m) for m in odometry]).reshape(-1, 3)
+    corrections = [
+        (stamp_to_seconds(t.header.stamp), transform_to_pose(t))
+        for msg in transforms
+        for t in msg.transforms
+        if t.header.frame_id == conventions.FRAME_MAP and t.child_frame_id == conventions.FRAME_ODOM
+    ]
+    map_to_odom = np.zeros((len(stamps), 3))
+    if corrections:
+        c_stamps = np.array([c[0] for c in corrections])
+        c_poses = np.array([c[1] for c in corrections])
+        latest = np.searchsorted(c_stamps, stamps, side="right") - 1
+        map_to_odom[latest >= 0] = c_poses[latest[latest >= 0]]
+    return stamps, compose(map_to_odom, odom)
 
 
 def _progress(configuration: str, seed: int):

@@ -17,7 +17,7 @@ def test_replay_reproduces_the_live_run_exactly(tmp_path):
     assert np.array_equal(live.online_poses, again.online_poses)
     assert live.metrics == again.metrics
     topics = {m.topic for m in read_bag(tmp_path / "live" / "bag")}
-    assert {"/lidar/scan", "/odom", "/tf", "/tf_static", "/map", "/path", "/pose", "/clock"} <= topics
+    assert {"/lidar/scan", "/scan", "/odom", "/tf", "/tf_static", "/map", "/path", "/pose", "/clock"} <= topics
 
 
 def test_node_outputs_are_byte_identical_with_and_without_ground_truth():
@@ -26,13 +26,15 @@ def test_node_outputs_are_byte_identical_with_and_without_ground_truth():
 
     from s2l_slam import conventions
     from s2l_slam.harness import Harness
+    from s2l_slam.nodes.selector_node import SelectorNode
     from s2l_slam.nodes.sim_node import SimNode
     from s2l_slam.nodes.slam_node import SlamNode
 
     def outputs(publish_truth: bool):
         with Harness() as h:
-            h.add(SimNode, seed=2, smoke=True, publish_ground_truth=publish_truth)
-            h.add(SlamNode, scan_topic=conventions.TOPIC_LIDAR_SCAN)
+            h.add(SimNode, seed=2, publish_ground_truth=publish_truth)
+            h.add(SelectorNode, mode="lidar")
+            h.add(SlamNode)
             got = {t: h.collect(t, m, raw=True) for t, m in
                    [(conventions.TOPIC_MAP, OccupancyGrid), (conventions.TOPIC_PATH, Path), (conventions.TOPIC_TF, TFMessage)]}
             h.run(steps=STEPS)

@@ -79,7 +79,8 @@ def trajectory_metrics(
     final_poses,
     smoke_polygons: list[np.ndarray],
 ) -> TrajectoryMetrics:
-    """Online = the estimate at the time of each scan; final = the optimised path at the end.
+    """Online = what the robot believes at each stamp (map->odom as the SLAM had it then,
+    composed with odometry); final = the optimised path at the end.
     max_error_in_smoke_m: largest online error while the robot is inside a smoke polygon (0 if it
     never is); time_to_recover_s: after the robot last leaves smoke, the time until the online
     error is back under 0.1 m (NaN if it never is, 0 if it never entered smoke)."""

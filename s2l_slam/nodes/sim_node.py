@@ -27,14 +27,13 @@ from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, S2LNode, 
 from s2l_slam.nodes.messages import make_scan, pose_to_odometry, pose_to_transform, seconds_to_stamp
 from s2l_slam.sim.scenario import Scenario, SimConfig
 from s2l_slam.sim.world import load_world, default_world_path
-from s2l_slam.slam.pose import compose
 
 
 @dataclass
 class SimNodeConfig:
     seed: int = 0
     """Seed of every random stream (odometry noise, LiDAR noise and smoke, sonar noise)."""
-    smoke: bool = True
+    simulate_smoke: bool = True
     """Simulate the world's smoke; false gives the clean-air control run."""
     realtime_factor: float = 1.0
     """As its own process: simulated seconds per wall-clock second."""
@@ -48,7 +47,7 @@ class SimNode(S2LNode):
         self.sim_config: SimConfig = self.declare_config(SimConfig)
         self.config: SimNodeConfig = self.declare_config(SimNodeConfig)
         world = load_world(self.sim_config.world.path or default_world_path())
-        if not self.config.smoke:
+        if not self.config.simulate_smoke:
             world = dataclasses.replace(world, smoke=[])
         self.scenario = Scenario(self.sim_config, world=world, seed=self.config.seed)
         self.lidar_mount = np.asarray(self.sim_config.lidar.mount, dtype=float)
@@ -113,7 +112,9 @@ class SimNode(S2LNode):
             self._static_sent = True
             self.tf_static_pub.publish(
                 TFMessage(
-                    transforms=[pose_to_transform(self.lidar_mount, stamp, conventions.FRAME_BASE, conventions.FRAME_LIDAR)]
+                    transforms=[
+                        pose_to_transform(self.lidar_mount, stamp, conventions.FRAME_BASE, conventions.FRAME_LIDAR),
+                    ]
                 )
             )
         self.tf_pub.publish(
@@ -140,9 +141,6 @@ class SimNode(S2LNode):
             )
         )
         self.scans += 1
-
-    def sensor_pose_in_world(self, frame, mount) -> np.ndarray:
-        return compose(frame.true_pose, np.asarray(mount, dtype=float))
 
 
 def main(args=None) -> None:
