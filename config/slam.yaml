@@ -36,6 +36,7 @@ slam_node:
     loop_search_maximum_distance: 3.0
     loop_minimum_travel_distance: 6.0
     loop_max_candidates: 1
+    loop_closure_spacing: 2
     loop_search_linear_window: 1.5
     loop_search_angular_window: 0.5
     loop_match_minimum_response: 0.55

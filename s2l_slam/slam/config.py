@@ -100,6 +100,9 @@ class SlamConfig:
     """A candidate must lie at least this far back along the trajectory."""
     loop_max_candidates: int = 1
     """At most this many candidates are tried per keyframe, so revisits stay cheap."""
+    loop_closure_spacing: int = 2
+    """Keyframes from one accepted loop closure to the next search: revisits stay cheap, and
+    the graph is tied to the old map often enough."""
     loop_search_linear_window: float = 1.5
     """Half-width of the translational loop-closure search (m)."""
     loop_search_angular_window: float = 0.5

@@ -90,7 +90,8 @@ class Slam:
         self._path_rel: list[np.ndarray] = []
         self._last_odom: np.ndarray | None = None
         self._last_motion = np.zeros(3)
-        self._closure_travel = 0.0  # trajectory length at the last accepted loop closure
+        self._closure_travel = 0.0  # trajectory length at the last accepted loop closure ...
+        self._closure_keyframe: int | None = None  # ... and its keyframe
         self._pending: list[_PendingClosure] = []
         self._local: ScanMatcher | None = None
         self._submaps: dict[int, _Submap] = {}
@@ -239,7 +240,10 @@ class Slam:
         self.keyframes.append(scan)
         self._keyframe_odom.append(odom)
         self._keyframe_travel.append(travel)
-        closures = self._close_loops(j, scan, pose) if cfg.do_loop_closing else ()
+        search = cfg.do_loop_closing and (
+            self._closure_keyframe is None or j - self._closure_keyframe >= cfg.loop_closure_spacing
+        )
+        closures = self._close_loops(j, scan, pose) if search else ()
         info = self.graph.update(cfg.loop_closure_optimizer_iterations if closures else 0)
         self._local = None
         self._append_path(scan.stamp, self.graph.poses[j], previous)
@@ -352,6 +356,7 @@ class Slam:
                                    cfg.loop_robust_kernel_scale)
             closures.append(LoopClosure(p.keyframe, p.anchor, m.pose, m.response, float(np.hypot(*p.correction[:2]))))
         self._closure_travel = travel
+        self._closure_keyframe = j
         return tuple(closures)
 
     def _consistent(self, a: np.ndarray, b: np.ndarray) -> bool:
@@ -383,6 +388,7 @@ class Slam:
             "last_odom": nan3 if self._last_odom is None else self._last_odom,
             "last_motion": self._last_motion,
             "closure_travel": np.array(self._closure_travel),
+            "closure_keyframe": np.array(-1 if self._closure_keyframe is None else self._closure_keyframe),
             "pending_ints": np.array([(p.keyframe, p.anchor) for p in self._pending], dtype=np.int64).reshape(-1, 2),
             "pending_pose": np.array([p.match.pose for p in self._pending]).reshape(-1, 3),
             "pending_covariance": np.array([p.match.covariance for p in self._pending]).reshape(-1, 3, 3),
@@ -422,6 +428,7 @@ class Slam:
         slam._last_odom = None if np.isnan(a["last_odom"]).any() else a["last_odom"]
         slam._last_motion = a["last_motion"]
         slam._closure_travel = float(a["closure_travel"])
+        slam._closure_keyframe = None if int(a["closure_keyframe"]) < 0 else int(a["closure_keyframe"])
         slam._pending = [
             _PendingClosure(int(k), int(anchor), MatchResult(pose, score[0], score[1], cov), score[2], corr)
             for (k, anchor), pose, cov, score, corr in zip(
