@@ -17,6 +17,7 @@ COMMAND_MODULES = [
     "replay",
     "train",
     "figure",
+    "dataset",
 ]
 
 

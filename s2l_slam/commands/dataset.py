@@ -1,0 +1,87 @@
+"""`s2l dataset`: paired sonar/LiDAR samples for S2L-Net, and a Fig. 2-style drawing of one.
+
+  s2l dataset --worlds N --samples-per-world M --seed S --out DIR [--workers 2] [--sonar-config FILE]
+  s2l dataset --draw DIR --index I --out PNG
+"""
+
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    p = sub.add_parser("dataset", help="generate paired energyscape / LiDAR samples, or draw one")
+    p.add_argument("--worlds", type=int, help="number of generated worlds")
+    p.add_argument("--samples-per-world", type=int, help="random poses per world")
+    p.add_argument("--seed", type=int, default=0, help="dataset seed (worlds, poses and noise follow from it)")
+    p.add_argument("--out", required=True, help="dataset directory, or the PNG with --draw")
+    p.add_argument("--workers", type=int, default=2, help="worker processes, one world per task")
+    p.add_argument("--sonar-config", metavar="FILE", help="ROS parameter file with a 'sonar' section")
+    p.add_argument("--draw", metavar="DIR", help="draw sample --index of this dataset to --out")
+    p.add_argument("--index", type=int, default=0, help="sample to draw")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if args.draw:
+        from s2l_slam.sim.dataset import load_sample
+
+        draw_sample(load_sample(args.draw, args.index), args.out)
+        print(f"dataset: drew sample {args.index} of {args.draw} to {args.out}")
+        return 0
+    if args.worlds is None or args.samples_per_world is None:
+        raise ValueError("--worlds and --samples-per-world are required (or --draw DIR)")
+    if args.worlds < 1 or args.samples_per_world < 1 or args.workers < 1:
+        raise ValueError("--worlds, --samples-per-world and --workers must be at least 1")
+    from s2l_slam.sim.dataset import DatasetSpec, generate_dataset
+    from s2l_slam.sim.sonar import SonarConfig
+
+    sonar = SonarConfig()
+    if args.sonar_config:
+        from s2l_slam.config import load_ros_yaml
+
+        sonar = load_ros_yaml(SonarConfig, args.sonar_config, "sonar")
+    spec = DatasetSpec(args.worlds, args.samples_per_world, args.seed, sonar=sonar)
+    manifest = generate_dataset(spec, args.out, workers=args.workers)
+    total = sum(s["n"] for s in manifest["shards"])
+    print(f"dataset: {total} samples from {len(manifest['shards'])} worlds in {args.out}")
+    return 0
+
+
+def draw_sample(sample: dict, path) -> None:
+    """The energyscape (azimuth x range) beside the scan it should predict, both in the sonar's
+    frame, as in Fig. 2 of the S2L paper."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from s2l_slam import conventions
+
+    scape = np.asarray(sample["energyscape"], dtype=np.float32)
+    ranges = np.asarray(sample["ranges"], dtype=np.float64)
+    az = np.degrees(conventions.azimuths())
+    rmax = conventions.ENERGYSCAPE_RANGE_MAX
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.6))
+    im = left.imshow(scape.T, origin="lower", aspect="auto", cmap="inferno",
+                     extent=[az[0] - 0.5, az[-1] + 0.5, conventions.ENERGYSCAPE_RANGE_MIN, rmax])
+    left.plot(az, np.where(np.isfinite(ranges), ranges, np.nan), ".", color="cyan", ms=2.5, label="LiDAR (target)")
+    left.set(xlabel="azimuth (deg, CCW positive)", ylabel="range (m)", title="energyscape (dB)")
+    left.invert_xaxis()  # left of the robot on the left, as seen from behind it
+    left.legend(loc="upper right", fontsize=8)
+    fig.colorbar(im, ax=left, label="dB")
+
+    theta = conventions.azimuths()
+    r = np.linspace(0.0, rmax, scape.shape[1] + 1)
+    t_edges = np.concatenate([theta - np.radians(0.5), [theta[-1] + np.radians(0.5)]])
+    tt, rr = np.meshgrid(t_edges, r, indexing="ij")
+    # Robot frame drawn with x (forward) up and y (left) to the left.
+    right.pcolormesh(-rr * np.sin(tt), rr * np.cos(tt), scape, cmap="inferno", shading="flat")
+    hit = np.isfinite(ranges)
+    right.plot(-ranges[hit] * np.sin(theta[hit]), ranges[hit] * np.cos(theta[hit]), ".", color="cyan", ms=3)
+    right.plot(0, 0, "w^", ms=8)
+    right.set(aspect="equal", xlim=(-rmax, rmax), ylim=(-0.2, rmax), xlabel="-y (m)", ylabel="x, forward (m)",
+              title=f"sonar frame: scan to predict ({hit.sum()} of {len(hit)} beams return)")
+    right.set_facecolor("black")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
