@@ -84,6 +84,12 @@ class LikelihoodField:
         return (np.clip(c[..., 0], keep_off, cols - 1 - keep_off), np.clip(c[..., 1], keep_off, rows - 1 - keep_off))
 
 
+def top_level(n_lin: int) -> int:
+    """The coarsest pyramid level worth searching a window of +-n_lin cells from: its blocks
+    are at most half the window wide."""
+    return max(0, int(math.floor(math.log2(2 * n_lin + 1))) - 1)
+
+
 def correlative_search(
     field: LikelihoodField,
     points: np.ndarray,
@@ -101,7 +107,7 @@ def correlative_search(
     n_rot = int(math.ceil(angular_window / rot_step))
     thetas = prediction[2] + rot_step * np.arange(-n_rot, n_rot + 1)
     n_lin = int(math.ceil(linear_window / r))
-    top = max(0, min(len(field.levels) - 1, int(math.floor(math.log2(2 * n_lin + 1))) - 1))
+    top = min(len(field.levels) - 1, top_level(n_lin))
 
     c, s = np.cos(thetas), np.sin(thetas)
     rotated = np.stack([c[:, None] * points[:, 0] - s[:, None] * points[:, 1],
@@ -207,10 +213,15 @@ class ScanMatcher:
         self.map_points = map_points
         self.map_normals = map_normals
         self.tree = cKDTree(map_points)
-        margin = linear_window + 2 ** config.search_levels * config.search_resolution
-        margin += GAUSSIAN_TRUNCATE * config.correlation_search_space_smear_deviation + config.search_resolution
+        r = config.search_resolution
+        n_lin = int(math.ceil(linear_window / r))
+        n_levels = min(config.search_levels, top_level(n_lin) + 1)
+        # Scan points off the map are clamped `keep_off` cells inside the border and then
+        # shifted by up to as much again: all of that must stay in the empty margin.
+        keep_off = n_lin + 2 ** (n_levels - 1)
+        margin = (2 * keep_off + 1) * r + GAUSSIAN_TRUNCATE * config.correlation_search_space_smear_deviation
         self.field = LikelihoodField(
-            map_points if field_points is None else field_points, config.search_resolution, config.correlation_search_space_smear_deviation, margin, config.search_levels
+            map_points if field_points is None else field_points, r, config.correlation_search_space_smear_deviation, margin, n_levels
         )
 
     def match(

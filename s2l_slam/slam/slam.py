@@ -83,6 +83,7 @@ class Slam:
         self.config = config or SlamConfig()
         self.graph = PoseGraph()
         self.keyframes: list[Scan] = []
+        self._surfaces: list[np.ndarray] = []  # each keyframe's densified surfaces (its frame)
         self._keyframe_odom: list[np.ndarray | None] = []
         self._keyframe_travel: list[float] = []
         self._path_stamp: list[float] = []
@@ -238,6 +239,7 @@ class Slam:
                 sig = np.array([cfg.search_linear_window, cfg.search_linear_window, cfg.search_angular_window])
                 self.graph.add_between(ODOMETRY, i, j, between(self.graph.poses[i], pose), np.diag(sig**2))
         self.keyframes.append(scan)
+        self._surfaces.append(self._surface(scan))
         self._keyframe_odom.append(odom)
         self._keyframe_travel.append(travel)
         search = cfg.do_loop_closing and (
@@ -269,13 +271,15 @@ class Slam:
             self._local = self._matcher(members, [self.graph.poses[k] for k in members], cfg.search_linear_window)
         return self._local
 
+    def _surface(self, scan: Scan) -> np.ndarray:
+        return densify(scan.points, self.config.surface_max_point_gap, self.config.search_resolution / 2)
+
     def _matcher(self, members: list[int], poses, linear_window: float) -> ScanMatcher:
         """A matcher for the points of `members` drawn at `poses` (in whatever frame those are)."""
-        cfg = self.config
-        points = [transform_points(p, self.keyframes[k].points) for k, p in zip(members, poses)]
+        points = np.vstack([transform_points(p, self.keyframes[k].points) for k, p in zip(members, poses)])
         normals = np.vstack([transform_points((0.0, 0.0, p[2]), self.keyframes[k].normals) for k, p in zip(members, poses)])
-        surfaces = np.vstack([densify(q, cfg.surface_max_point_gap, cfg.search_resolution / 2) for q in points])
-        return ScanMatcher(np.vstack(points), normals, cfg, linear_window, field_points=surfaces)
+        surfaces = np.vstack([transform_points(p, self._surfaces[k]) for k, p in zip(members, poses)])
+        return ScanMatcher(points, normals, self.config, linear_window, field_points=surfaces)
 
     def _submap(self, chunk: int) -> _Submap:
         """Keyframes chunk*S .. chunk*S+S-1 in the frame of the first; rebuilt when their
@@ -420,6 +424,7 @@ class Slam:
             np.split(a["kf_free_ends"], cut_f),
         ):
             slam.keyframes.append(Scan(float(stamp), pts, nrm, free, origin))
+            slam._surfaces.append(slam._surface(slam.keyframes[-1]))
         slam._keyframe_odom = [None if np.isnan(o).any() else o for o in a["kf_odom"]]
         slam._keyframe_travel = a["kf_travel"].tolist()
         slam._path_stamp = a["path_stamp"].tolist()
