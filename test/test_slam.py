@@ -215,3 +215,18 @@ def test_save_and_resume_continue_exactly_like_an_uninterrupted_run(tmp_path):
     np.testing.assert_allclose(resumed.path()[1], whole.path()[1], atol=1e-9)
     np.testing.assert_array_equal(resumed.path()[0], whole.path()[0])
     np.testing.assert_allclose(resumed.occupancy_grid().log_odds, whole.occupancy_grid().log_odds, atol=1e-4)
+
+
+def test_noisy_short_range_scans_with_many_no_returns():
+    """Like scans predicted from sonar: 5 m range, 5 cm noise, half the beams +inf."""
+    rng = np.random.default_rng(9)
+    truth = drive([(1, 1), (19, 1), (19, 11), (1, 11), (1, 1), (6, 1)], step=0.15)
+    odom = odometry(truth, rng, trans_sigma=0.01, rot_sigma=0.005, rot_bias=0.004)
+    slam = Slam()
+    for k, pose in enumerate(truth):
+        ranges = ray_cast(RING, pose, max_range=5.0) + rng.normal(0, 0.05, len(azimuths()))
+        ranges[rng.random(len(ranges)) < 0.5] = np.inf
+        slam.add_scan(0.1 * k, ranges, azimuths(), odom_pose=odom[k], range_max=5.0)
+    errors = position_errors(slam, truth)
+    odom_errors = np.hypot(*(odom[:, :2] - truth[:, :2]).T)
+    assert errors.mean() < 0.25 and errors.mean() < 0.2 * odom_errors.mean()
