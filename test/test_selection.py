@@ -215,14 +215,16 @@ def test_fusion_takes_each_beam_from_the_source_it_trusts():
     np.testing.assert_allclose(d.scan.ranges[:30], 3.1)  # the contradicted beams from the prediction
     np.testing.assert_array_equal(d.scan.ranges[30:], 3.0)  # the rest from the LiDAR
     ring = RING.copy()
-    ring[100] = 3.05  # in the smoke, one beam still sees the wall
+    ring[100], ring[101] = 3.05, 2.9  # in the smoke, one beam still sees the wall, one nearly
     prediction = truth + 0.1
-    prediction[150:] = np.inf  # the prediction has nothing there
+    prediction[150:] = np.inf  # the prediction sees nothing there
     s.predicted(predicted_scan(200, prediction))
     (d,) = s.lidar(lidar_scan(200, ring))
     assert d.state.source == "fused"
     assert d.scan.ranges[100] == 3.05 and d.scan.ranges[101] == pytest.approx(3.1)
-    assert np.isnan(d.scan.ranges[150:]).all() and d.scan.frame_id == conventions.FRAME_LIDAR
+    # where the prediction sees nothing it says: free up to its reach
+    assert np.isinf(d.scan.ranges[150:]).all() and d.scan.range_max == 5.0
+    assert d.scan.frame_id == conventions.FRAME_LIDAR
 
 
 def test_lidar_stops_the_prediction_takes_over_within_the_timeout():

@@ -54,6 +54,9 @@ class SelectorConfig:
     """... and trusted again after min_dwell_s of scans all at or above this."""
     min_dwell_s: float = 1.0
     """s: how long the LiDAR must look clean before it is trusted again."""
+    fusion_tolerance: float = 0.1
+    """m, fusion mode: a degraded LiDAR's beam is kept where it is this close to the
+    prediction (a smoke echo kept that way is off by no more)."""
     base_frame: str = conventions.FRAME_BASE
     """Frame the mountings are given in (/tf_static base_frame -> sensor frame)."""
     lidar_frame: str = conventions.FRAME_LIDAR
@@ -278,7 +281,8 @@ class Selector:
             lidar_state = "degraded" if self.hysteresis.degraded else "trusted"
             if prediction is None:
                 silent = self._silence(self._last_predicted_ns, t)
-                self._record(source, t, self._last_predicted_ns or t, f"lidar {lidar_state}, predictor silent ({silent})")
+                since = t if self._last_predicted_ns is None else self._last_predicted_ns
+                self._record(source, t, since, f"lidar {lidar_state}, predictor silent ({silent})")
             else:
                 self._record(source, t, t, f"lidar {lidar_state}, predictor heard")
         if source == SOURCE_PREDICTED:
@@ -311,7 +315,8 @@ class Selector:
             source, out = SOURCE_PREDICTED, self._predicted_output(prediction, self._on_lidar_grid(prediction))
         else:
             source, out = SOURCE_NONE, None
-        self._record(source, t, self._last_lidar_ns or t, silence, transition=transition is not None)
+        since = t if self._last_lidar_ns is None else self._last_lidar_ns
+        self._record(source, t, since, silence, transition=transition is not None)
         return Decision(self._state(t, None, self._smoke[0], predicted_alive=True), self._publishable(out))
 
     def _predicted_output(self, prediction: Scan, predicted) -> Scan:
@@ -321,19 +326,20 @@ class Selector:
 
     def _fused_output(self, lidar: Scan, predicted, degraded: bool) -> Scan:
         """Per beam, the LiDAR where it is trusted, else the prediction. A trusted (clean) LiDAR
-        loses only the beams the prediction contradicts; a degraded one keeps only the beams
-        that agree with the prediction. A beam neither trusts is NaN (no information)."""
-        ranges, confidences, _ = predicted
-        tolerance = self.config.quality.agreement_tolerance
+        loses only the beams the prediction contradicts. A degraded one keeps only the beams
+        within fusion_tolerance of the prediction, and the scan is the prediction's: up to its
+        reach, with its no-returns saying "free up to there" (which clears what smoke put in
+        the map before the switch)."""
+        ranges, confidences, reach = predicted
         if degraded:
-            use_lidar = agrees(lidar.ranges, ranges, tolerance)
+            use_lidar = agrees(lidar.ranges, ranges, self.config.fusion_tolerance)
+            range_max = reach
         else:
-            use_lidar = ~contradicted(lidar.ranges, ranges, tolerance)
-        fused = np.where(use_lidar, lidar.ranges, np.where(np.isfinite(ranges), ranges, np.nan))
-        intensities = None
-        if lidar.intensities is not None:
-            intensities = np.where(use_lidar, lidar.intensities, confidences)
-        return Scan(lidar.stamp_ns, lidar.frame_id, fused, lidar.grid, lidar.range_min, lidar.range_max, intensities)
+            use_lidar = ~contradicted(lidar.ranges, ranges, self.config.quality.agreement_tolerance)
+            range_max = lidar.range_max
+        fused = np.where(use_lidar, lidar.ranges, ranges)
+        intensities = None if lidar.intensities is None else np.where(use_lidar, lidar.intensities, confidences)
+        return Scan(lidar.stamp_ns, lidar.frame_id, fused, lidar.grid, lidar.range_min, range_max, intensities)
 
     def _publishable(self, out: Scan | None) -> Scan | None:
         """Stamps on /scan only go forward (a prediction may serve two LiDAR stamps)."""
