@@ -94,7 +94,7 @@ class Slam:
         self._closure_travel = 0.0  # trajectory length at the last accepted loop closure ...
         self._closure_keyframe: int | None = None  # ... and its keyframe
         self._pending: list[_PendingClosure] = []
-        self._local: ScanMatcher | None = None
+        self._local: dict[float, ScanMatcher] = {}  # local-map matcher per search window
         self._submaps: dict[int, _Submap] = {}
         cfg = self.config
         self._grid = GridBuilder(cfg.resolution, cfg.hit_probability, cfg.miss_probability, cfg.max_laser_range)
@@ -141,12 +141,16 @@ class Slam:
         if not self.keyframes:
             return self._add_keyframe(scan, prediction, odom, previous, match=None)
 
-        match = self._local_matcher().match(
-            # Without odometry the prediction is a guess, not evidence to hold on to.
-            scan.points, prediction, cfg.search_linear_window, cfg.search_angular_window,
-            cfg.search_prior_weight if odom is not None else 0.0,
-            cfg.search_minimum_gain if odom is not None else 0.0, search_points=scan.surface_points,
-        )
+        if odom is not None:
+            match = self._local_matcher(cfg.search_linear_window).match(
+                scan.points, prediction, cfg.search_linear_window, cfg.search_angular_window,
+                cfg.search_prior_weight, cfg.search_minimum_gain, search_points=scan.surface_points,
+            )
+        else:  # the prediction is a guess, not evidence: search as wide as for loop closures
+            match = self._local_matcher(cfg.loop_search_linear_window).match(
+                scan.points, prediction, cfg.loop_search_linear_window, cfg.loop_search_angular_window,
+                search_points=scan.surface_points,
+            )
         trusted = match.response >= cfg.minimum_match_response
         if not trusted:
             log.info("scan at %.6f: weak match (response %.2f); using the prediction", stamp, match.response)
@@ -247,7 +251,7 @@ class Slam:
         )
         closures = self._close_loops(j, scan, pose) if search else ()
         info = self.graph.update(cfg.loop_closure_optimizer_iterations if closures else 0)
-        self._local = None
+        self._local = {}
         self._append_path(scan.stamp, self.graph.poses[j], previous)
         return ScanResult(
             scan.stamp, "keyframe", self.graph.poses[j].copy(), keyframe_index=j,
@@ -260,16 +264,16 @@ class Slam:
         sr = cfg.odometry_rotation_sigma + cfg.odometry_rotation_sigma_per_radian * abs(step[2])
         return np.diag([st**2, st**2, sr**2])
 
-    def _local_matcher(self) -> ScanMatcher:
-        if self._local is None:
+    def _local_matcher(self, linear_window: float) -> ScanMatcher:
+        if linear_window not in self._local:
             cfg = self.config
             newest = len(self.keyframes) - 1
             members = [
                 k for k in range(max(0, newest - cfg.scan_buffer_size + 1), newest + 1)
                 if np.hypot(*(self.graph.poses[k, :2] - self.graph.poses[newest, :2])) <= cfg.scan_buffer_maximum_scan_distance
             ]
-            self._local = self._matcher(members, [self.graph.poses[k] for k in members], cfg.search_linear_window)
-        return self._local
+            self._local[linear_window] = self._matcher(members, [self.graph.poses[k] for k in members], linear_window)
+        return self._local[linear_window]
 
     def _surface(self, scan: Scan) -> np.ndarray:
         return densify(scan.points, self.config.surface_max_point_gap, self.config.search_resolution / 2)
