@@ -23,6 +23,7 @@ BENCHMARKS: dict[str, str] = {
     "sim": "s2l_slam.sim.bench:run",
     "net": "s2l_slam.net.bench:run",
     "sonar": "s2l_slam.sim.sonar_bench:run",
+    "selector": "s2l_slam.selection.bench:run",
     "slam": "s2l_slam.slam.bench:run",
 }
 
