@@ -1,5 +1,5 @@
 """The selector node in the lock-step harness, fed by a small driver: clean air, smoke, the
-predictor falling silent, then both sources; malformed messages on both scan inputs."""
+predictor falling silent, then both sources; malformed messages on every input."""
 
 import math
 
@@ -27,7 +27,7 @@ PREDICTOR_STOPS, LIDAR_STOPS, TICKS = 45, 50, 60
 class SmokeRoomDriver(S2LNode):
     """Drives along the room at 0.5 m/s; in SMOKE the LiDAR sees a backscatter ring and the
     detector trips; the predictor (ideal ranges from the sonar) stops at PREDICTOR_STOPS and
-    the LiDAR at LIDAR_STOPS; one malformed message on each scan input."""
+    the LiDAR at LIDAR_STOPS; malformed messages on each scan input and /tf_static."""
 
     def __init__(self, **kwargs):
         super().__init__("smoke_room_driver", **kwargs)
@@ -53,6 +53,9 @@ class SmokeRoomDriver(S2LNode):
                     ]
                 )
             )
+        if self.k == 1:  # a broken mounting: ignored, the first one stays
+            nan_mount = (math.nan, 0.0, 0.0)
+            self.tf_static.publish(TFMessage(transforms=[pose_to_transform(nan_mount, stamp, conventions.FRAME_BASE, conventions.FRAME_SONAR)]))
         self.smoke.publish(Bool(data=self.k in SMOKE))
         if self.k < LIDAR_STOPS:
             ranges = ideal(pose, LIDAR_MOUNT, 10.0)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Bool
@@ -72,8 +73,13 @@ class SelectorNode(S2LNode):
 
     def on_tf_static(self, msg: TFMessage) -> None:
         for t in msg.transforms:
-            if t.header.frame_id == self.config.base_frame:
-                self.selector.set_mount(t.child_frame_id, transform_to_pose(t))
+            if t.header.frame_id != self.config.base_frame:
+                continue
+            mount = transform_to_pose(t)
+            if not np.isfinite(mount).all():
+                self.get_logger().warning(f"ignored a non-finite mounting of {t.child_frame_id}: {mount}")
+                continue
+            self.selector.set_mount(t.child_frame_id, mount)
 
     def on_clock(self, msg: ClockMsg) -> None:
         self._publish(self.selector.clock(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec))
