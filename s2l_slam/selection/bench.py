@@ -22,9 +22,10 @@ def run(quick: bool = False) -> dict[str, list[float]]:
     scenario = Scenario(SimConfig(), world=world, seed=0)
     predictor = StandInPredictor(mount=(0.1, -0.08, 0.0))
     count = 60 if quick else 300
+    rng = np.random.default_rng(predictor.seed)
     inputs = []
     for frame in scenario.scans():
-        ranges = predictor.ranges(world.segments, frame.true_pose)
+        ranges = predictor.ranges(world.segments, frame.true_pose, rng)
         stamp = round(frame.time * 1e9)
         prediction = Scan(stamp, conventions.FRAME_SONAR, ranges, DEFAULT_GRID, 0.0, predictor.max_range, np.ones(len(ranges)))
         inputs.append((lidar_message(frame, scenario), prediction))

@@ -36,14 +36,11 @@ class StandInPredictor:
     range_noise: float = 0.0
     """m, standard deviation of Gaussian noise on the returns."""
     seed: int = 0
+    """Seed of the spoiling noise."""
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "_rng", np.random.default_rng(self.seed))
-
-    def ranges(self, segments: np.ndarray, robot_pose) -> np.ndarray:
+    def ranges(self, segments: np.ndarray, robot_pose, rng: np.random.Generator) -> np.ndarray:
         x, y, heading = compose(robot_pose, self.mount)
         ranges, _ = ray_cast(segments, (x, y), heading + conventions.azimuths(), self.max_range)
-        rng: np.random.Generator = self._rng  # type: ignore[attr-defined]
         ranges = ranges + self.range_noise * rng.standard_normal(len(ranges))
         ranges[rng.random(len(ranges)) < self.dropout] = np.inf
         return np.where(ranges < self.max_range, ranges, np.inf)
@@ -116,6 +113,7 @@ def run_selection(
     selector.set_mount(conventions.FRAME_LIDAR, scenario.config.lidar.mount)
     if predictor is not None:
         selector.set_mount(conventions.FRAME_SONAR, predictor.mount)
+    rng = np.random.default_rng(predictor.seed if predictor is not None else 0)
     rows, decisions, published = [], [], {}
     for frame in scenario.scans():
         stamp = round(frame.time * 1e9)
@@ -124,7 +122,7 @@ def run_selection(
         if frame.time <= lidar_until:
             tick += selector.lidar(lidar_message(frame, scenario))
         if predictor is not None and frame.time <= predictor_until:
-            ranges = predictor.ranges(scenario.world.segments, frame.true_pose)
+            ranges = predictor.ranges(scenario.world.segments, frame.true_pose, rng)
             prediction = Scan(stamp, conventions.FRAME_SONAR, ranges, DEFAULT_GRID, 0.0, predictor.max_range, np.ones(len(ranges)))
             tick += selector.predicted(prediction)
         decisions += tick
