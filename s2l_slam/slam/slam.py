@@ -28,6 +28,7 @@ log = logging.getLogger(__name__)
 
 STATE_FORMAT = 1
 NO_KEYFRAME = -1  # a path entry before the first keyframe holds an absolute pose
+SUBMAP_CACHE_SIZE = 32  # loop-closure submaps kept (a few MB each); others are rebuilt on demand
 
 
 @dataclass(frozen=True)
@@ -292,11 +293,13 @@ class Slam:
         size = cfg.scan_buffer_size
         members = list(range(chunk * size, (chunk + 1) * size))
         rel = np.array([between(self.graph.poses[members[0]], self.graph.poses[k]) for k in members])
-        cached = self._submaps.get(chunk)
-        if cached is not None and np.abs(cached.relative_poses[:, :2] - rel[:, :2]).max() <= cfg.search_resolution / 2:
-            return cached
-        self._submaps[chunk] = _Submap(rel, self._matcher(members, rel, cfg.loop_search_linear_window))
-        return self._submaps[chunk]
+        cached = self._submaps.pop(chunk, None)  # re-inserted last: the cache is least-recently-used
+        if cached is None or np.abs(cached.relative_poses[:, :2] - rel[:, :2]).max() > cfg.search_resolution / 2:
+            cached = _Submap(rel, self._matcher(members, rel, cfg.loop_search_linear_window))
+        self._submaps[chunk] = cached
+        if len(self._submaps) > SUBMAP_CACHE_SIZE:
+            del self._submaps[next(iter(self._submaps))]
+        return cached
 
     def _loop_candidates(self, j: int, pose: np.ndarray) -> list[int]:
         """Chunks near `pose`, entirely at least loop_minimum_travel_distance back, nearest first."""
@@ -402,8 +405,8 @@ class Slam:
             "pending_covariance": np.array([p.match.covariance for p in self._pending]).reshape(-1, 3, 3),
             "pending_score": np.array([(p.match.response, p.match.inlier_fraction, p.heading) for p in self._pending]).reshape(-1, 3),
             "pending_correction": np.array([p.correction for p in self._pending]).reshape(-1, 3),
-            "submap_chunks": np.array(sorted(self._submaps), dtype=np.int64),
-            "submap_poses": np.array([self._submaps[c].relative_poses for c in sorted(self._submaps)]).reshape(
+            "submap_chunks": np.array(list(self._submaps), dtype=np.int64),  # in LRU order
+            "submap_poses": np.array([m.relative_poses for m in self._submaps.values()]).reshape(
                 -1, self.config.scan_buffer_size, 3),
             "grid_drawn_poses": self._grid.drawn_poses,
             "grid_rebuilds": np.array(self._grid.rebuilds),
