@@ -113,7 +113,7 @@ def run(
 
     def source(h: Harness) -> SimNode:
         return h.add(
-            SimNode, seed=seed, simulate_smoke=cfg.smoke,
+            SimNode, seed=seed, simulate_smoke=cfg.smoke, simulate_sonar=cfg.predictor,
             **{"world.path": world_path},
         )
 

@@ -32,7 +32,7 @@ def test_node_outputs_are_byte_identical_with_and_without_ground_truth():
 
     def outputs(publish_truth: bool):
         with Harness() as h:
-            h.add(SimNode, seed=2, publish_ground_truth=publish_truth)
+            h.add(SimNode, seed=2, simulate_sonar=False, publish_ground_truth=publish_truth)
             h.add(SelectorNode, mode="lidar")
             h.add(SlamNode)
             got = {t: h.collect(t, m, raw=True) for t, m in

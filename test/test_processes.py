@@ -66,3 +66,33 @@ def test_sigkilled_recorder_leaves_a_bag_that_recover_rebuilds(tmp_path):
     assert counts == report.per_topic
     # chunks close every MiB: at most the unfinished one (a few energyscapes) is lost
     assert counts["/sonar/energyscape"] >= 30 - 4
+
+
+def test_the_graph_runs_as_separate_processes_at_real_time(tmp_path):
+    """sim_node, slam_node and recorder as their own processes, parameters from config/."""
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    config = TEST_DIR.parent / "config"
+    bag = tmp_path / "graph"
+
+    def node(name, config_file, *params):
+        args = [BIN / name, "--ros-args"] + (["--params-file", config / config_file] if config_file else [])
+        for p in params:
+            args += ["-p", p]
+        return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+    processes = [
+        node("recorder", "recorder.yaml", f"output:={bag}", "discovery_period_s:=0.1"),
+        node("slam_node", "slam.yaml", "use_sim_time:=true", "scan_topic:=lidar/scan", "map_update_interval:=1.0"),
+    ]
+    time.sleep(2.0)  # let the recorder and SLAM subscribe before the simulator starts
+    processes.append(node("sim_node", None, "use_sim_time:=false", "simulate_sonar:=false"))
+    time.sleep(12.0)
+    outputs = []
+    for p in reversed(processes):
+        p.send_signal(signal.SIGINT)
+        outputs.append(p.communicate(timeout=30)[0])
+    assert all(p.returncode == 0 for p in processes), "\n".join(outputs)
+    with Reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts.get("/lidar/scan", 0) > 50, (counts, outputs)
+    assert counts.get("/map", 0) >= 2 and counts.get("/path", 0) >= 5, (counts, outputs)

@@ -24,9 +24,18 @@ from tf2_msgs.msg import TFMessage
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
 from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, S2LNode, run_node
-from s2l_slam.nodes.messages import make_scan, pose_to_odometry, pose_to_transform, seconds_to_stamp
+from s2l_slam.nodes.messages import (
+    EnergyscapeAxes,
+    make_energyscape,
+    make_scan,
+    pose_to_odometry,
+    pose_to_transform,
+    seconds_to_stamp,
+)
 from s2l_slam.sim.scenario import Scenario, SimConfig
+from s2l_slam.sim.sonar import Sonar, SonarConfig
 from s2l_slam.sim.world import load_world, default_world_path
+from s2l_slam.slam.pose import compose
 
 
 @dataclass
@@ -39,18 +48,27 @@ class SimNodeConfig:
     """As its own process: simulated seconds per wall-clock second."""
     publish_ground_truth: bool = True
     """Publish /ground_truth/odom (read by evaluation only, never by a processing node)."""
+    simulate_sonar: bool = True
+    """Simulate the sonar (one energyscape per LiDAR tick); false saves its time in LiDAR-only runs."""
+    sonar_mount: tuple[float, float, float] = (0.1, -0.08, 0.0)
+    """Pose (x, y, yaw) of sonar_link in base_link (m, m, rad): beside the LiDAR, facing forward."""
 
 
 class SimNode(S2LNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("sim_node", **kwargs)
         self.sim_config: SimConfig = self.declare_config(SimConfig)
+        self.sonar_config: SonarConfig = self.declare_config(SonarConfig, prefix="sonar.")
         self.config: SimNodeConfig = self.declare_config(SimNodeConfig)
         world = load_world(self.sim_config.world.path or default_world_path())
         if not self.config.simulate_smoke:
             world = dataclasses.replace(world, smoke=[])
         self.scenario = Scenario(self.sim_config, world=world, seed=self.config.seed)
         self.lidar_mount = np.asarray(self.sim_config.lidar.mount, dtype=float)
+        self.sonar_mount = np.asarray(self.config.sonar_mount, dtype=float)
+        self.sonar = Sonar(self.sonar_config) if self.config.simulate_sonar else None
+        # The sonar's noise has a stream of its own, so that switching it off changes nothing else.
+        self.sonar_rng = np.random.default_rng([self.config.seed, 0x5011A2])
         self.scans = 0
         self._static_sent = False
 
@@ -114,6 +132,7 @@ class SimNode(S2LNode):
                 TFMessage(
                     transforms=[
                         pose_to_transform(self.lidar_mount, stamp, conventions.FRAME_BASE, conventions.FRAME_LIDAR),
+                        pose_to_transform(self.sonar_mount, stamp, conventions.FRAME_BASE, conventions.FRAME_SONAR),
                     ]
                 )
             )
@@ -141,6 +160,31 @@ class SimNode(S2LNode):
             )
         )
         self.scans += 1
+        if self.sonar is not None:
+            self._publish_energyscape(frame, stamp)
+
+    def _publish_energyscape(self, frame, stamp) -> None:
+        image = self.sonar.energyscape(self.scenario.world, compose(frame.true_pose, self.sonar_mount), self.sonar_rng)
+        meta = self.sonar.metadata
+        axes = EnergyscapeAxes(
+            **{name: getattr(meta, name) for name in EnergyscapeAxes.__dataclass_fields__}
+        )
+        self.es_pub.publish(
+            make_energyscape(
+                image,
+                axes,
+                stamp,
+                speed_of_sound=meta.speed_of_sound,
+                frequency_min=meta.frequency_min,
+                frequency_max=meta.frequency_max,
+            )
+        )
+        # For viewers: 8-bit grey, floor -> 0, strongest possible (0 dB) -> 255.
+        grey = np.clip(255.0 * (1.0 - image / meta.scale_floor), 0, 255).astype(np.uint8)
+        view = Image(height=grey.shape[0], width=grey.shape[1], encoding="mono8", step=grey.shape[1])
+        view.header.stamp, view.header.frame_id = stamp, conventions.FRAME_SONAR
+        view.data = grey.tobytes()
+        self.es_image_pub.publish(view)
 
 
 def main(args=None) -> None:
