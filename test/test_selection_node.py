@@ -13,8 +13,8 @@ from s2l_interfaces.msg import SelectorState
 from s2l_slam import conventions
 from s2l_slam.harness import Harness
 from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, S2LNode
-from s2l_slam.nodes.messages import make_scan, pose_to_transform, seconds_to_stamp, stamp_to_seconds
-from s2l_slam.nodes.selector_node import SelectorNode
+from s2l_slam.nodes.messages import make_scan, ns_to_stamp, pose_to_transform, seconds_to_stamp, stamp_to_seconds
+from s2l_slam.nodes.selector_node import SelectorNode, scan_from_message
 from s2l_slam.sim.geometry import compose, ray_cast
 
 ROOM = np.array([[0, 0, 12, 0], [12, 0, 12, 4], [12, 4, 0, 4], [0, 4, 0, 0]], float)
@@ -111,3 +111,13 @@ def test_selector_node_in_the_harness():
     assert last.source == "none" and not last.lidar_alive and not last.predicted_alive
     assert last.reason.startswith("lidar and predictor silent")
     assert states[-1].switches == 3 and 0.0 <= states[0].last_switch_delay
+
+
+def test_without_sim_time_silence_is_judged_on_a_timer_of_the_node_clock():
+    with Harness(use_sim_time=False, lockstep=False) as h:
+        node = h.add(SelectorNode, source_timeout_s=0.2, mode="fusion")
+        assert [t.timer_period_ns for t in node.timers] == [40_000_000]
+        now = node.get_clock().now().nanoseconds
+        node.selector.lidar(scan_from_message(make_scan(np.full(181, 3.0), ns_to_stamp(now - 300_000_000), "lidar_link", range_min=0.05, range_max=10.0)))
+        node.on_timer()
+    assert node.selector.source == "none" and node.selector.reason.startswith("lidar and predictor silent")

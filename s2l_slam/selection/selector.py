@@ -14,9 +14,17 @@ the same output:
 
 Modes: "switch" (the paper's: the prediction while the LiDAR is degraded), "fusion" (per beam:
 the LiDAR where it is trusted, the prediction where it is not), "lidar" (always the LiDAR: the
-baselines) and "odom" (nothing while the LiDAR is degraded: the SLAM rides on odometry).
+baselines) and "odom" (nothing while the LiDAR is degraded: the SLAM rides on odometry). A
+degraded LiDAR with no prediction to replace it is never published. A silent LiDAR counts as
+degraded, so when it comes back it has to look clean for the dwell time first.
 Every output is in the LiDAR's frame on the LiDAR's angle grid: predictions are reprojected from
 the sonar's mounting.
+
+The state's source names what leads the output: "lidar" (in fusion mode: the LiDAR, with the
+beams the prediction contradicts filled from it), "predicted", "fused" (fusion mode while the
+LiDAR is degraded: the prediction, with the LiDAR's beams that agree with it) or "none". Every
+change of source is a switch; its delay runs from the first evidence for it (the first scan of
+the run of doubtful scans that led to it, or the last message of a source that fell silent).
 """
 
 from __future__ import annotations
