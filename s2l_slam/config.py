@@ -71,9 +71,10 @@ def _coerce(hint, value, where: str):
     return value
 
 
-def load_ros_yaml(cls, path: str | Path, node_name: str, *, others: tuple = ()):
-    """The config of `node_name` in a ROS 2 parameter file (missing fields keep defaults);
-    `others`: the other config classes whose fields the same node's file also holds."""
+def load_ros_yaml(cls, path: str | Path, node_name: str, *, strict: bool = True):
+    """The config of `node_name` in a ROS 2 parameter file (missing fields keep defaults).
+    strict=False leaves unknown top-level fields to the node's other configs (sections are
+    always checked)."""
     path = Path(path)
     try:
         doc = yaml.safe_load(path.read_text()) or {}
@@ -81,8 +82,9 @@ def load_ros_yaml(cls, path: str | Path, node_name: str, *, others: tuple = ()):
         raise ValueError(f"{path}: not valid YAML: {err}") from None
     section = (doc.get(node_name) or doc.get(f"/{node_name}") or {}).get("ros__parameters", {})
     section = {k: v for k, v in section.items() if k != "use_sim_time"}
-    tolerate = set().union(*(field_names(c) for c in others)) if others else set()
-    return from_dict(cls, _nest(section), f"{path}:{node_name}", tolerate=tolerate)
+    data = _nest(section)
+    tolerate = set() if strict else set(data) - field_names(cls)
+    return from_dict(cls, data, f"{path}:{node_name}", tolerate=tolerate)
 
 
 def _nest(params: dict) -> dict:
