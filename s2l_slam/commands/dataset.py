@@ -83,5 +83,5 @@ def draw_sample(sample: dict, path) -> None:
               title=f"sonar frame: scan to predict ({hit.sum()} of {len(hit)} beams return)")
     right.set_facecolor("black")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=80)
     plt.close(fig)

@@ -15,7 +15,7 @@ range bin, dB — in a fast, equivalent formulation:
   (cardinal cubic splines);
 - microphone noise added in the same spectra with the statistics of white noise at 450 kHz
   after the matched filter;
-- far-field delay-and-sum as phase steering in narrow sub-bands, to first order in frequency
+- far-field delay-and-sum as phase steering in 1 kHz sub-bands, to second order in frequency
   within each (one matrix product per sub-band);
 - one inverse FFT per azimuth, |.|^2 averaged over each range bin.
 
@@ -42,7 +42,8 @@ _OUTPUT_SAMPLES_PER_BIN = 4
 _SYNTHESIS_OVERSAMPLING = 2
 _KERNEL_TAPS = 8
 _KERNEL_PHASES = 64
-_SUBBAND_BINS = 8
+_SUBBAND_BINS = 32
+_STEERING_ORDER = 2  # Taylor terms of the steering phase in f - f_q within a sub-band
 _GAIN_NODES = 5
 _ECHO_RANGE_MARGIN = 0.06  # m: echoes this far beyond range_max still leak into the last bins
 
@@ -277,15 +278,19 @@ class Sonar:
         self._node_filters = (2.0 * power[None, :] * basis).astype(np.complex64)  # (K, F)
         self._syn_index = np.mod(k, self.n_syn)
         # Far-field delay-and-sum: mic m is delayed by y_m sin(a) / c, a phase exp(-2j pi f delay).
-        # Per sub-band, the phase at its centre frequency f_q and its first-order change with
-        # f - f_q (without that term the sub-band steps would alias into ghost echoes).
+        # Per sub-band: the phase at its centre frequency f_q times a Taylor series in f - f_q
+        # (a bare sub-band step would alias into ghost echoes).
         subbands = self.band_freqs.reshape(-1, _SUBBAND_BINS)
         centres = subbands.mean(axis=1)
-        self._subband_offsets = (subbands - centres[:, None]).astype(np.float32)  # (Q, S)
+        half_width = 0.5 * _SUBBAND_BINS * dnu
+        offsets = (subbands - centres[:, None]) / half_width  # (Q, S), in [-1, 1]
+        self._subband_powers = np.stack([offsets**n for n in range(_STEERING_ORDER + 1)], axis=1).astype(np.float32)
         delays = np.outer(np.sin(self.azimuths), self.microphones[:, 1]) / c.speed_of_sound  # (A, M)
+        delays[np.abs(delays) < 1e-12] = 0.0  # sin(0) is 6e-17 here: no denormals in the products
         steering = np.exp(-2j * np.pi * centres[:, None, None] * delays[None]) / len(self.microphones)
-        slope = steering * (-2j * np.pi * delays[None])
-        self._steering = np.concatenate([steering, slope], axis=2).astype(np.complex64)  # (Q, A, 2M)
+        step = -2j * np.pi * half_width * delays[None]
+        terms = [steering * step**n / math.factorial(n) for n in range(_STEERING_ORDER + 1)]
+        self._steering = np.concatenate(terms, axis=2).astype(np.complex64)  # (Q, A, (order + 1) M)
         self._kernel = _fractional_delay_table(
             _KERNEL_TAPS, _KERNEL_PHASES, 2.0 * np.pi * np.abs(k).max() * dnu * self.t_syn)
         # Noise: white at the sample rate, through the matched filter and the analytic signal
@@ -333,7 +338,7 @@ class Sonar:
     def _beamform_energy(self, spectra: np.ndarray) -> np.ndarray:
         q, a_count = self._steering.shape[0], len(self.azimuths)
         sub = spectra.reshape(len(spectra), q, _SUBBAND_BINS).transpose(1, 0, 2)  # (Q, M, S)
-        sub = np.concatenate([sub, sub * self._subband_offsets[:, None, :]], axis=1)  # (Q, 2M, S)
+        sub = (sub[:, None] * self._subband_powers[:, :, None, :]).reshape(q, -1, _SUBBAND_BINS)  # (Q, (order+1) M, S)
         beams = (self._steering @ sub).transpose(1, 0, 2).reshape(a_count, -1)  # (A, F), FFT order
         signal = scipy.fft.ifft(beams, axis=1, overwrite_x=True)
         n = conventions.ENERGYSCAPE_RANGE_BINS * _OUTPUT_SAMPLES_PER_BIN

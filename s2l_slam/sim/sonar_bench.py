@@ -18,11 +18,13 @@ def run(quick: bool = False) -> dict:
     poses = np.column_stack([route, headings])
     rng = np.random.default_rng(0)
     sonar.energyscape(world, poses[0], rng)  # builds the scene (once per world)
-    samples, echoes = [], []
+    wall, cpu, echoes = [], [], []
     for i in range(10 if quick else 100):
         pose = poses[i % len(poses)]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         sonar.energyscape(world, pose, rng)
-        samples.append((time.perf_counter() - t0) * 1e3)
+        wall.append((time.perf_counter() - t0) * 1e3)
+        cpu.append((time.process_time() - c0) * 1e3)
         echoes.append(len(sonar.echoes(world, pose)))
-    return {"energyscape": samples, "echoes_mean": float(np.mean(echoes))}
+    # CPU time beside wall time: on a shared machine the wall time includes waiting for a core.
+    return {"energyscape": wall, "energyscape_cpu": cpu, "echoes_mean": float(np.mean(echoes))}
