@@ -61,6 +61,22 @@ def test_clutter_ring_and_missing_returns_lower_the_quality():
     assert measure(near, None, cfg).quality == pytest.approx((0.5 - 61 / N) / 0.25)
 
 
+def test_weak_echoes_are_smoke_wherever_they_are():
+    cfg = QualityConfig()
+    # a 60 % wall at 3 m returns 6 x (10 m / 3 m)^2 times the detection threshold; the smoke
+    # at a doorway 2 m away only just clears it
+    wall = 6.0 * (10.0 / CLEAN) ** 2
+    doorway = np.arange(N) < 36
+    ranges = np.where(doorway, 2.0, CLEAN)
+    intensities = np.where(doorway, 1.5, wall)
+    q = measure(ranges, None, cfg, intensities, range_max=10.0)
+    assert (q.valid_fraction, q.clutter_fraction) == (1.0, 0.0)  # the other measures see nothing
+    assert q.weak_fraction == pytest.approx(36 / N) and q.quality == pytest.approx((0.25 - 36 / N) / 0.2)
+    assert measure(CLEAN, None, cfg, wall, range_max=10.0).weak_fraction == 0.0
+    off = QualityConfig(weak_echo_level=0.0)  # for a LiDAR whose intensities are on another scale
+    assert math.isnan(measure(ranges, None, off, intensities, range_max=10.0).weak_fraction)
+
+
 def test_contradiction_with_the_prediction():
     cfg = QualityConfig()
     # a pseudo-wall at 1 m over 40 % of the beams where the sonar sees 3 m
@@ -186,7 +202,7 @@ def run_arrivals(order: str, mode: str = "switch"):
 def test_decisions_depend_on_stamps_not_arrival_order():
     a, b = run_arrivals("lidar first"), run_arrivals("prediction first")
     assert published(a) == published(b)
-    assert [d.state for d in a] == [d.state for d in b]
+    assert [repr(d.state) for d in a] == [repr(d.state) for d in b]  # repr: NaN figures compare equal
     sources = dict(published(a))
     assert [sources[t] for t in range(500, 900, 100)] == ["predicted"] * 4  # the smoke scans
     assert sources[1100] == "predicted" and sources[1200] == "lidar"  # clean for 0.3 s first
@@ -214,6 +230,14 @@ def test_fusion_takes_each_beam_from_the_source_it_trusts():
     assert d.state.source == "lidar"
     np.testing.assert_allclose(d.scan.ranges[:30], 3.1)  # the contradicted beams from the prediction
     np.testing.assert_array_equal(d.scan.ranges[30:], 3.0)  # the rest from the LiDAR
+    # a weak echo is not trusted either: the prediction, or nothing where it sees nothing
+    weak = Scan(150 * MS, conventions.FRAME_LIDAR, truth, DEFAULT_GRID, 0.05, 10.0, np.where(np.arange(N) < 10, 0.5, 66.0))
+    gap = truth + 0.1
+    gap[:5] = np.inf
+    s.predicted(predicted_scan(150, gap))
+    (d,) = s.lidar(weak)
+    assert np.isnan(d.scan.ranges[:5]).all() and np.allclose(d.scan.ranges[5:10], 3.1)
+    np.testing.assert_array_equal(d.scan.ranges[10:], 3.0)
     ring = RING.copy()
     ring[100], ring[101] = 3.05, 2.9  # in the smoke, one beam still sees the wall, one nearly
     prediction = truth + 0.1

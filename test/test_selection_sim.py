@@ -45,13 +45,15 @@ def test_switches_to_the_prediction_before_entering_smoke(smoke_runs):
     run = smoke_runs[True]
     entered = run.times[np.argmax(run.inside_smoke)]
     left = run.times[len(run.inside_smoke) - np.argmax(run.inside_smoke[::-1])]
-    into, back = run.switch_times()  # one pass through the smoke room, in and out
-    assert into < entered and back > left
-    # no LiDAR scan from inside the smoke reaches /scan, and nothing badly corrupted at all
+    switches = run.switch_times()
+    # into the prediction as the smoke room comes into view, back after leaving it; and twice
+    # more for a glance into it from outside, later in the lap
+    assert len(switches) == 6 and switches[0] < entered - 3.0 and left < switches[1] < left + 5.0
+    # no LiDAR scan from inside the smoke reaches /scan, nor any with a quarter of its beams wrong
     inside = [s for s, i in zip(run.sources, run.inside_smoke) if i]
     assert set(inside) == {"predicted"}
-    assert run.degraded_published(0.5) == 0 and run.final.degraded_lidar_scans_published == 0
-    assert run.degraded_published(0.25) < 0.2 * np.count_nonzero(run.lidar_corrupted >= 0.25)
+    assert run.final.degraded_lidar_scans_published == 0
+    assert run.degraded_published(0.25) == 0 and np.count_nonzero(run.lidar_corrupted >= 0.25) > 150
 
 
 def test_the_quality_measures_do_the_job_without_the_detector(smoke_runs):

@@ -128,6 +128,7 @@ class SelectorNode(S2LNode):
                 "mode": self.config.mode,
                 "source": state.source,
                 "switches": state.switches,
+                "lidar_weak_fraction": math.nan if quality is None else quality.weak_fraction,
                 "lidar_contradicted_fraction": math.nan if quality is None else quality.contradicted_fraction,
                 "degraded_lidar_scans_published": state.degraded_lidar_scans_published,
                 "rejected_lidar_scans": self.rejected["lidar"],

@@ -1,7 +1,7 @@
 """How far a LiDAR scan can be trusted, measured from the scan itself (and, when there is one,
 from the predicted scan on the same grid), so that no smoke detector is needed.
 
-Smoke fails a first-echo LiDAR in three ways (docs/SIMULATOR.md), and each has a measure:
+Smoke fails a first-echo LiDAR in several ways (docs/SIMULATOR.md), and each has a measure:
 
 - valid fraction: beams with a return. In clean air every surface within the maximum range
   returns, so indoors few beams are empty; dense smoke absorbs whole scans.
@@ -10,6 +10,14 @@ Smoke fails a first-echo LiDAR in three ways (docs/SIMULATOR.md), and each has a
   scan has that many beams that close only when a surface fills the sensor's whole front within
   clutter_range / sqrt(2) (a wall at distance d covers 2 acos(d / r) of the field of view within
   range r), which a moving robot never has.
+- weak-echo fraction: returns far weaker than any surface the LiDAR is built to see would give
+  at their range. A Lambertian target returns power proportional to reflectance / range^2, and
+  the detection threshold is what the dimmest specified target gives at range_max; so with
+  intensity = received power over the threshold (as the simulator's LiDAR reports it), a
+  surface at range r has intensity >= (range_max / r)^2. Smoke backscatter only just clears the
+  threshold wherever it is, so a smoke echo is weak for its range, whether it is the ring around
+  the sensor or a pseudo-wall at the edge of smoke seen from outside (which the other measures
+  miss). Needs intensities on that scale: `weak_echo_level` 0 turns it off.
 - contradicted fraction: of the beams where the predicted scan has a return, those where the
   LiDAR returns nearer by more than `agreement_tolerance`, or not at all. The sonar is not
   blinded by smoke, so a LiDAR that sees a surface in front of the predicted one is seeing smoke
@@ -23,6 +31,7 @@ than its `bad` level, linear in between); the quality is the lowest score.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +53,14 @@ class QualityConfig:
     """Fraction of beams with a return from which the scan is fully trusted."""
     valid_fraction_bad: float = 0.4
     """Fraction of beams with a return up to which the scan is not trusted at all."""
+    weak_echo_level: float = 0.5
+    """A return with intensity * (range / range_max)^2 below this (half the brightness of the
+    dimmest specified target at that range) is a smoke echo; 0 disables the measure (for a
+    LiDAR whose intensities are not received power over its detection threshold)."""
+    weak_fraction_good: float = 0.05
+    """Weak-echo fraction up to which the scan is fully trusted (clean air has none)."""
+    weak_fraction_bad: float = 0.25
+    """Weak-echo fraction from which the scan is not trusted at all."""
     agreement_tolerance: float = 0.3
     """m: a LiDAR return within this of the predicted one agrees with it (the prediction's
     range error is well under it)."""
@@ -59,6 +76,8 @@ class QualityConfig:
 class LidarQuality:
     valid_fraction: float
     clutter_fraction: float
+    weak_fraction: float
+    """NaN without intensities (or with the measure off)."""
     contradicted_fraction: float
     """NaN without a prediction with enough returns to compare."""
     disagreement: float
@@ -81,13 +100,26 @@ def agrees(lidar: np.ndarray, predicted: np.ndarray, tolerance: float) -> np.nda
         return np.abs(lidar - predicted) <= tolerance
 
 
+def weak_echoes(ranges: np.ndarray, intensities: np.ndarray, range_max: float, level: float) -> np.ndarray:
+    """Per beam: a return weaker than `level` times the dimmest specified target at its range."""
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(ranges) & (intensities * (ranges / range_max) ** 2 < level)
+
+
 def _score(value: float, good: float, bad: float) -> float:
     return float(np.clip((value - bad) / (good - bad), 0.0, 1.0))
 
 
-def measure(lidar: np.ndarray, predicted: np.ndarray | None, config: QualityConfig) -> LidarQuality:
-    """Quality of a LiDAR scan (ranges, +inf = no return, NaN = invalid), optionally against
-    the predicted scan on the same beams."""
+def measure(
+    lidar: np.ndarray,
+    predicted: np.ndarray | None,
+    config: QualityConfig,
+    intensities: np.ndarray | None = None,
+    range_max: float = math.inf,
+) -> LidarQuality:
+    """Quality of a LiDAR scan (ranges, +inf = no return, NaN = invalid; its intensities and
+    range_max for the weak-echo measure), optionally against the predicted scan on the same
+    beams."""
     lidar = np.asarray(lidar, dtype=np.float64)
     valid = np.isfinite(lidar)
     valid_fraction = float(valid.mean())
@@ -97,6 +129,10 @@ def measure(lidar: np.ndarray, predicted: np.ndarray | None, config: QualityConf
         _score(valid_fraction, config.valid_fraction_good, config.valid_fraction_bad),
         _score(clutter_fraction, config.clutter_fraction_good, config.clutter_fraction_bad),
     ]
+    weak_fraction = float("nan")
+    if intensities is not None and config.weak_echo_level > 0.0 and math.isfinite(range_max):
+        weak_fraction = float(weak_echoes(lidar, np.asarray(intensities, float), range_max, config.weak_echo_level).mean())
+        scores.append(_score(weak_fraction, config.weak_fraction_good, config.weak_fraction_bad))
     contradicted_fraction = disagreement = float("nan")
     if predicted is not None:
         predicted = np.asarray(predicted, dtype=np.float64)
@@ -109,4 +145,4 @@ def measure(lidar: np.ndarray, predicted: np.ndarray | None, config: QualityConf
             scores.append(
                 _score(contradicted_fraction, config.contradicted_fraction_good, config.contradicted_fraction_bad)
             )
-    return LidarQuality(valid_fraction, clutter_fraction, contradicted_fraction, disagreement, min(scores))
+    return LidarQuality(valid_fraction, clutter_fraction, weak_fraction, contradicted_fraction, disagreement, min(scores))

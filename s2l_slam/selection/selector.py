@@ -37,7 +37,7 @@ import numpy as np
 
 from s2l_slam import conventions
 from s2l_slam.selection.policy import Hysteresis
-from s2l_slam.selection.quality import LidarQuality, QualityConfig, agrees, contradicted, measure
+from s2l_slam.selection.quality import LidarQuality, QualityConfig, agrees, contradicted, measure, weak_echoes
 from s2l_slam.selection.reprojection import AngleGrid, reproject
 
 MODES = ("switch", "fusion", "lidar", "odom")
@@ -279,7 +279,9 @@ class Selector:
         t = lidar.stamp_ns
         prediction = self._prediction_near(t)
         predicted = self._on_lidar_grid(prediction) if prediction is not None else None
-        quality = measure(lidar.ranges, predicted[0] if predicted else None, self.config.quality)
+        quality = measure(
+            lidar.ranges, predicted[0] if predicted else None, self.config.quality, lidar.intensities, lidar.range_max
+        )
         detected = smoke and self.config.use_smoke_detector
         transition = self.hysteresis.update(t, quality.quality, detected, _explain(quality))
         source = self._source_for(self.hysteresis.degraded, prediction is not None)
@@ -333,19 +335,25 @@ class Selector:
         return Scan(prediction.stamp_ns, self._lidar_frame, ranges, grid, self._lidar_range_min, reach, confidences)
 
     def _fused_output(self, lidar: Scan, predicted, degraded: bool) -> Scan:
-        """Per beam, the LiDAR where it is trusted, else the prediction. A trusted (clean) LiDAR
-        loses only the beams the prediction contradicts. A degraded one keeps only the beams
-        within fusion_tolerance of the prediction, and the scan is the prediction's: up to its
-        reach, with its no-returns saying "free up to there" (which clears what smoke put in
-        the map before the switch)."""
+        """Per beam, the LiDAR where it is trusted, else the prediction. A weak echo is never
+        trusted. A trusted (clean) LiDAR loses only those and the beams the prediction
+        contradicts. A degraded one keeps only the beams within fusion_tolerance of the
+        prediction, and the scan is the prediction's: up to its reach, with its no-returns
+        saying "free up to there" (which clears what smoke put in the map before the switch)."""
         ranges, confidences, reach = predicted
+        quality = self.config.quality
+        weak = np.zeros(len(lidar.ranges), bool)
+        if lidar.intensities is not None and quality.weak_echo_level > 0.0:
+            weak = weak_echoes(lidar.ranges, lidar.intensities, lidar.range_max, quality.weak_echo_level)
         if degraded:
-            use_lidar = agrees(lidar.ranges, ranges, self.config.fusion_tolerance)
+            use_lidar = agrees(lidar.ranges, ranges, self.config.fusion_tolerance) & ~weak
+            fused = np.where(use_lidar, lidar.ranges, ranges)
             range_max = reach
         else:
-            use_lidar = ~contradicted(lidar.ranges, ranges, self.config.quality.agreement_tolerance)
+            use_lidar = ~contradicted(lidar.ranges, ranges, quality.agreement_tolerance) & ~weak
+            # a weak echo where the prediction sees nothing: neither says anything (NaN)
+            fused = np.where(use_lidar, lidar.ranges, np.where(np.isfinite(ranges), ranges, np.nan))
             range_max = lidar.range_max
-        fused = np.where(use_lidar, lidar.ranges, ranges)
         intensities = None if lidar.intensities is None else np.where(use_lidar, lidar.intensities, confidences)
         return Scan(lidar.stamp_ns, lidar.frame_id, fused, lidar.grid, lidar.range_min, range_max, intensities)
 
@@ -388,7 +396,5 @@ class Selector:
 
 
 def _explain(q: LidarQuality) -> str:
-    return (
-        f"valid {q.valid_fraction:.2f}, clutter {q.clutter_fraction:.2f}, "
-        f"contradicted {'n/a' if math.isnan(q.contradicted_fraction) else f'{q.contradicted_fraction:.2f}'}"
-    )
+    figures = {"valid": q.valid_fraction, "clutter": q.clutter_fraction, "weak": q.weak_fraction, "contradicted": q.contradicted_fraction}
+    return ", ".join(f"{name} {'n/a' if math.isnan(v) else f'{v:.2f}'}" for name, v in figures.items())
