@@ -1,5 +1,5 @@
-# SLAM parameters (slam_node's ROS parameter file; s2l_slam/slam/config.py is the source of truth
-# and documents each one; test/test_slam_config.py checks the two agree).
+# slam_node's ROS parameter file: the SLAM core's SlamConfig (s2l_slam/slam/config.py, the source
+# of truth, documents each one) and the node's SlamNodeConfig; test/test_slam_config.py checks them.
 slam_node:
   ros__parameters:
     resolution: 0.05
@@ -49,3 +49,15 @@ slam_node:
     loop_confirmation_keyframes: 5
     loop_robust_kernel_scale: 1.0
     loop_closure_optimizer_iterations: 5
+    # --- slam_node itself (s2l_slam/nodes/slam_node.py SlamNodeConfig): topics, frames, saving ---
+    map_frame: map
+    odom_frame: odom
+    base_frame: base_link
+    scan_topic: scan
+    odom_topic: odom
+    sensor_x: 0.0
+    sensor_y: 0.0
+    sensor_yaw: 0.0
+    odom_max_age_s: 0.5
+    output_directory: out/slam
+    resume_state: ''

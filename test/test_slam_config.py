@@ -1,4 +1,4 @@
-"""config/slam.yaml mirrors the SlamConfig defaults; bad parameters are named."""
+"""config/slam.yaml mirrors SlamConfig and SlamNodeConfig; bad parameters are named."""
 
 import dataclasses
 from pathlib import Path
@@ -6,15 +6,19 @@ from pathlib import Path
 import pytest
 import yaml
 
-from s2l_slam.slam.config import NODE_NAME, SlamConfig
+from s2l_slam.config import as_dict, load_ros_yaml
+from s2l_slam.nodes.slam_node import SlamNodeConfig
+from s2l_slam.slam.config import NODE_NAME, SlamConfig, load_slam_config
 
 YAML = Path(__file__).resolve().parents[1] / "config" / "slam.yaml"
 
 
 def test_yaml_mirrors_the_dataclass_defaults():
     params = yaml.safe_load(YAML.read_text())[NODE_NAME]["ros__parameters"]
-    assert list(params) == [f.name for f in dataclasses.fields(SlamConfig)]  # same names, same order
-    assert SlamConfig.from_yaml(YAML) == SlamConfig()
+    names = [f.name for f in dataclasses.fields(SlamConfig)] + [f.name for f in dataclasses.fields(SlamNodeConfig)]
+    assert list(params) == names  # same names, same order
+    assert load_slam_config(YAML) == SlamConfig()
+    assert as_dict(load_ros_yaml(SlamNodeConfig, YAML, NODE_NAME, strict=False)) == as_dict(SlamNodeConfig())
 
 
 def test_slam_toolbox_names_are_used():
@@ -23,14 +27,16 @@ def test_slam_toolbox_names_are_used():
             "map_update_interval", "do_loop_closing", "loop_search_maximum_distance"} <= names
 
 
-def test_flat_yaml_and_bad_parameters(tmp_path):
-    flat = tmp_path / "flat.yaml"
-    flat.write_text("resolution: 0.1\ndo_loop_closing: false\n")
-    cfg = SlamConfig.from_yaml(flat)
+def test_partial_file_and_bad_parameters(tmp_path):
+    path = tmp_path / "slam.yaml"
+
+    def write(body: str) -> Path:
+        path.write_text(f"{NODE_NAME}:\n  ros__parameters:\n    {body}\n")
+        return path
+
+    cfg = load_slam_config(write("{resolution: 0.1, do_loop_closing: false}"))
     assert cfg.resolution == 0.1 and cfg.do_loop_closing is False
-    flat.write_text("resolutoin: 0.1\n")
-    with pytest.raises(ValueError, match="resolutoin"):
-        SlamConfig.from_yaml(flat)
-    flat.write_text("do_loop_closing: 3\n")
-    with pytest.raises(ValueError, match="do_loop_closing"):
-        SlamConfig.from_yaml(flat)
+    with pytest.raises(ValueError, match="do_loop_closing: expected bool"):
+        load_slam_config(write("do_loop_closing: 3"))
+    with pytest.raises(ValueError, match=str(path)):
+        load_slam_config(write("resolution: fine"))

@@ -24,11 +24,11 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from s2l_slam.slam.carmen import read_carmen
-    from s2l_slam.slam.config import SlamConfig
+    from s2l_slam.slam.config import SlamConfig, load_slam_config
     from s2l_slam.slam.io import write_map_png, write_map_server, write_tum
     from s2l_slam.slam.slam import Slam
 
-    config = SlamConfig.from_yaml(args.config) if args.config else SlamConfig()
+    config = load_slam_config(args.config) if args.config else SlamConfig()
     log = read_carmen(args.log)
     slam = Slam(config)
     scan_ms, closures = [], 0

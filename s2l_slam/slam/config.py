@@ -7,11 +7,10 @@ nothing here assumes a particular sensor range, scan rate or environment.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
+from s2l_slam.config import load_ros_yaml
 
 # The ROS node reads the same file as its parameter file: <node>: ros__parameters: {...}.
 NODE_NAME = "slam_node"
@@ -131,28 +130,8 @@ class SlamConfig:
     loop_closure_optimizer_iterations: int = 5
     """Extra ISAM2 updates after a loop closure."""
 
-    @classmethod
-    def from_dict(cls, values: dict, source: str = "config") -> "SlamConfig":
-        known = {f.name: f for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - set(known))
-        if unknown:
-            raise ValueError(f"{source}: unknown SLAM parameter(s): {', '.join(unknown)}")
-        typed = {}
-        for name, value in values.items():
-            default = known[name].default
-            if isinstance(default, bool) and not isinstance(value, bool):
-                raise ValueError(f"{source}: {name} must be true or false, got {value!r}")
-            typed[name] = type(default)(value)
-        return cls(**typed)
 
-    @classmethod
-    def from_yaml(cls, path: str | Path) -> "SlamConfig":
-        """Read a flat mapping or a ROS parameter file (slam_node: ros__parameters: ...)."""
-        path = Path(path)
-        data = yaml.safe_load(path.read_text()) or {}
-        if NODE_NAME in data:
-            data = data[NODE_NAME].get("ros__parameters", {})
-        return cls.from_dict(data, source=str(path))
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+def load_slam_config(path: str | Path) -> SlamConfig:
+    """SlamConfig from slam_node's ROS parameter file (missing fields keep their defaults; the
+    node's own fields, such as its topics, are left to it)."""
+    return load_ros_yaml(SlamConfig, path, NODE_NAME, strict=False)

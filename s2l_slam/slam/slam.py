@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from s2l_slam.config import as_dict, from_dict
 from s2l_slam.slam.config import SlamConfig
 from s2l_slam.slam.graph import LOOP, MATCH, ODOMETRY, OptimizationInfo, PoseGraph
 from s2l_slam.slam.grid import GridBuilder, OccupancyGrid
@@ -383,7 +384,7 @@ class Slam:
         nan3 = np.full(3, np.nan)
         arrays = {
             "format": np.array(STATE_FORMAT),
-            "config_json": np.array(json.dumps(self.config.to_dict())),
+            "config_json": np.array(json.dumps(as_dict(self.config))),
             "kf_stamp": np.array([k.stamp for k in kf], dtype=np.float64),
             "kf_origin": np.array([k.origin for k in kf], dtype=np.float64).reshape(-1, 2),
             "kf_n_points": np.array([len(k.points) for k in kf], dtype=np.int64),
@@ -423,7 +424,7 @@ class Slam:
             a = {k: data[k] for k in data.files}
         if int(a["format"]) != STATE_FORMAT:
             raise ValueError(f"{path}: SLAM state format {int(a['format'])}, expected {STATE_FORMAT}")
-        slam = cls(SlamConfig.from_dict(json.loads(str(a["config_json"])), source=str(path)))
+        slam = cls(from_dict(SlamConfig, json.loads(str(a["config_json"])), source=str(path)))
         cut_p = np.cumsum(a["kf_n_points"])[:-1]
         cut_f = np.cumsum(a["kf_n_free"])[:-1]
         for stamp, origin, pts, nrm, free in zip(
