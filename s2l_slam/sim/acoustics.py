@@ -255,7 +255,9 @@ def _second_order(points, axes, is_patch, amplitude, max_lobe_angle, walls, mode
     d_sensor = -np.einsum("wj,wj->w", p1, normal)  # signed distance of the sensor (origin)
     d_point = (points @ normal.T) - np.einsum("wj,wj->w", p1, normal)[None, :]  # (X, W)
     same_side = (d_point * d_sensor[None, :] > 0) & (np.abs(d_point) > _TOUCH)
-    xi, wi = np.nonzero(same_side)
+    # |S'X| is at least the normal distance |d_point| + |d_sensor|: a cheap bound on the path.
+    short = np.abs(d_point) + np.abs(d_sensor)[None, :] + np.hypot(*points.T)[:, None] <= model.max_path_length
+    xi, wi = np.nonzero(same_side & short)
     image = -2.0 * d_sensor[wi, None] * normal[wi]  # S' = S - 2 d n, S at the origin
     x = points[xi]
     t = d_sensor[wi] / (d_sensor[wi] + d_point[xi, wi])
