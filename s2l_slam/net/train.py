@@ -152,6 +152,38 @@ def validate(model, loader, device, loss_config: LossConfig,
             **{k: metrics[k] for k in reported}}, fitted
 
 
+def train_epoch(net, batches: tqdm, optimizer, schedule, device, loss_config: LossConfig) -> float:
+    """One pass of optimiser steps over `batches` (a progress bar over the loader, possibly
+    disabled); returns the mean training loss."""
+    net.train()
+    losses = []
+    for energyscape, classes, _ in batches:
+        logits = net(energyscape.to(device, non_blocking=True).float())
+        loss, parts = s2l_loss(logits, classes.to(device), loss_config)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        schedule.step()
+        losses.append(loss.item())
+        batches.set_postfix(loss=f"{losses[-1]:.3f}", ce=f"{parts['ce']:.3f}")
+    return float(np.mean(losses)) if losses else float("nan")
+
+
+def _start_process(config: TrainConfig) -> tuple[torch.device, int, int]:
+    """Device, rank and world size of this process (joining the process group under torchrun),
+    with its thread count and seed set."""
+    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+    device = _device(config, int(os.environ.get("LOCAL_RANK", "0")))
+    if distributed:
+        _init_process_group("nccl" if device.type == "cuda" else "gloo")
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    return device, (dist.get_rank() if distributed else 0), (
+        dist.get_world_size() if distributed else 1)
+
+
 def train(
     data_dir: str | Path,
     out: str | Path,
@@ -168,18 +200,9 @@ def train(
     preset_loss, preset_convert = PRESET_RULES[config.model]
     loss_config, convert = loss_config or preset_loss, convert or preset_convert
     out = Path(out)
-    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
-    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-    device = _device(config, local_rank)
-    if distributed:
-        _init_process_group("nccl" if device.type == "cuda" else "gloo")
-    rank, world_size = (dist.get_rank(), dist.get_world_size()) if distributed else (0, 1)
-    if device.type == "cuda":
-        torch.cuda.set_device(device)
-    lead = rank == 0
+    device, rank, world_size = _start_process(config)
+    distributed, lead = world_size > 1, rank == 0
     say = log if lead else (lambda *_: None)
-    torch.set_num_threads(config.threads)
-    torch.manual_seed(config.seed)
     say(f"train: {torch.get_num_threads()} CPU threads per process, device {device}, "
         f"{world_size} process(es)")
 
@@ -237,20 +260,10 @@ def train(
     for epoch in range(start_epoch, config.epochs):
         started = time.perf_counter()
         sampler.set_epoch(epoch)
-        net.train()
-        total, count = 0.0, 0
         progress = tqdm(loader, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not lead,
                         leave=False)
-        for energyscape, classes, _ in progress:
-            logits = net(energyscape.to(device, non_blocking=True).float())
-            loss, parts = s2l_loss(logits, classes.to(device), loss_config)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            schedule.step()
-            total, count = total + loss.item(), count + 1
-            progress.set_postfix(loss=f"{loss.item():.3f}", ce=f"{parts['ce']:.3f}")
-        entry = {"epoch": epoch + 1, "train_loss": total / max(count, 1)}
+        entry = {"epoch": epoch + 1, "train_loss": train_epoch(
+            net, progress, optimizer, schedule, device, loss_config)}
         if lead:
             fitted = convert
             if val_loader is not None:
