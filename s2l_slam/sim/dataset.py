@@ -18,10 +18,8 @@ from __future__ import annotations
 
 import json
 import multiprocessing
-import os
 from dataclasses import dataclass
 from pathlib import Path
-from unittest import mock
 
 import numpy as np
 from scipy import ndimage
@@ -167,11 +165,7 @@ def generate_dataset(spec: DatasetSpec, out: str | Path, workers: int = 2, progr
     _write_manifest(manifest_path, spec, done)
     tasks = [(spec, i, str(out)) for i in todo]
     if workers > 1 and len(tasks) > 1:
-        # One BLAS thread per worker: busy-waiting BLAS threads of parallel workers would fight
-        # over the cores (the spawned workers read this when they import numpy).
-        with mock.patch.dict(os.environ, {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}):
-            pool = multiprocessing.get_context("spawn").Pool(workers)
-        with pool:
+        with multiprocessing.get_context("spawn").Pool(workers) as pool:
             for result in pool.imap_unordered(_world_task, tasks):
                 record(result)
     else:
