@@ -21,8 +21,8 @@ selector:
       valid_fraction_good: 0.7
       valid_fraction_bad: 0.4
       weak_echo_level: 0.5
-      weak_fraction_good: 0.05
-      weak_fraction_bad: 0.25
+      weak_fraction_good: 0.25
+      weak_fraction_bad: 0.5
       agreement_tolerance: 0.3
       contradicted_fraction_good: 0.2
       contradicted_fraction_bad: 0.5

@@ -66,12 +66,12 @@ def test_weak_echoes_are_smoke_wherever_they_are():
     # a 60 % wall at 3 m returns 6 x (10 m / 3 m)^2 times the detection threshold; the smoke
     # at a doorway 2 m away only just clears it
     wall = 6.0 * (10.0 / CLEAN) ** 2
-    doorway = np.arange(N) < 36
+    doorway = np.arange(N) < 72
     ranges = np.where(doorway, 2.0, CLEAN)
     intensities = np.where(doorway, 1.5, wall)
     q = measure(ranges, None, cfg, intensities, range_max=10.0)
     assert (q.valid_fraction, q.clutter_fraction) == (1.0, 0.0)  # the other measures see nothing
-    assert q.weak_fraction == pytest.approx(36 / N) and q.quality == pytest.approx((0.25 - 36 / N) / 0.2)
+    assert q.weak_fraction == pytest.approx(72 / N) and q.quality == pytest.approx((0.5 - 72 / N) / 0.25)
     assert measure(CLEAN, None, cfg, wall, range_max=10.0).weak_fraction == 0.0
     off = QualityConfig(weak_echo_level=0.0)  # for a LiDAR whose intensities are on another scale
     assert math.isnan(measure(ranges, None, off, intensities, range_max=10.0).weak_fraction)

@@ -45,15 +45,16 @@ def test_switches_to_the_prediction_before_entering_smoke(smoke_runs):
     run = smoke_runs[True]
     entered = run.times[np.argmax(run.inside_smoke)]
     left = run.times[len(run.inside_smoke) - np.argmax(run.inside_smoke[::-1])]
-    switches = run.switch_times()
-    # into the prediction as the smoke room comes into view, back after leaving it; and twice
-    # more for a glance into it from outside, later in the lap
-    assert len(switches) == 6 and switches[0] < entered - 3.0 and left < switches[1] < left + 5.0
-    # no LiDAR scan from inside the smoke reaches /scan, nor any with a quarter of its beams wrong
+    # into the prediction as the robot nears the smoke room's door, back after leaving the room
+    into, back = run.switch_times()
+    assert entered - 2.0 < into < entered and left < back < left + 5.0
+    # no LiDAR scan from inside the smoke reaches /scan, nor any with half of its beams wrong;
+    # scans glancing into the smoke from outside keep most of their beams and do go out
     inside = [s for s, i in zip(run.sources, run.inside_smoke) if i]
     assert set(inside) == {"predicted"}
     assert run.final.degraded_lidar_scans_published == 0
-    assert run.degraded_published(0.25) == 0 and np.count_nonzero(run.lidar_corrupted >= 0.25) > 150
+    assert run.degraded_published(0.5) == 0 and np.count_nonzero(run.lidar_corrupted >= 0.5) > 150
+    assert run.degraded_published(0.25) < 0.2 * np.count_nonzero(run.lidar_corrupted >= 0.25)
 
 
 def test_the_quality_measures_do_the_job_without_the_detector(smoke_runs):
@@ -78,6 +79,8 @@ def test_fusion_and_odometry_modes_in_smoke(smoke_runs, mode, source):
     assert inside == {source}
     assert run.switch_times() == smoke_runs[True].switch_times()
     assert run.degraded_published(0.25) <= smoke_runs[True].degraded_published(0.25)
+    if mode == "fusion":  # beam by beam, the smoke echoes of the glancing scans are gone too
+        assert run.degraded_published(0.1) == 0
 
 
 def test_lidar_stops_mid_run_the_prediction_takes_over_within_the_timeout():

@@ -57,10 +57,12 @@ class QualityConfig:
     """A return with intensity * (range / range_max)^2 below this (half the brightness of the
     dimmest specified target at that range) is a smoke echo; 0 disables the measure (for a
     LiDAR whose intensities are not received power over its detection threshold)."""
-    weak_fraction_good: float = 0.05
-    """Weak-echo fraction up to which the scan is fully trusted (clean air has none)."""
-    weak_fraction_bad: float = 0.25
-    """Weak-echo fraction from which the scan is not trusted at all."""
+    weak_fraction_good: float = 0.25
+    """Weak-echo fraction up to which the scan is fully trusted (clean air has none; a scan
+    that glances into smoke from outside keeps most of its beams, and the SLAM is better off
+    with them than with a prediction of shorter reach; fusion drops the weak ones per beam)."""
+    weak_fraction_bad: float = 0.5
+    """Weak-echo fraction from which the scan is not trusted at all (most of it is smoke)."""
     agreement_tolerance: float = 0.3
     """m: a LiDAR return within this of the predicted one agrees with it (the prediction's
     range error is well under it)."""
