@@ -1,27 +1,37 @@
-"""config/sim.yaml mirrors the simulator's typed configs."""
+"""config/sim.yaml, sim_node's parameter file, mirrors the simulator's typed configs."""
 
 from pathlib import Path
 
 import pytest
-import yaml
 
+from s2l_slam.config import as_dict, load_ros_yaml
+from s2l_slam.nodes.sim_node import SimNodeConfig
 from s2l_slam.sim.lidar import Lidar, LidarConfig, SmokeConfig
-from s2l_slam.sim.scenario import Scenario, SimConfig, config_to_dict, load_sim_config
 from s2l_slam.sim.robot import RobotConfig
+from s2l_slam.sim.scenario import Scenario, SimConfig, load_sim_config
 from s2l_slam.sim.world import default_world_path, load_world
 
 SIM_YAML = Path(__file__).resolve().parents[1] / "config" / "sim.yaml"
 
 
 def test_yaml_mirrors_the_dataclasses():
-    assert yaml.safe_load(SIM_YAML.read_text()) == config_to_dict(SimConfig())
-    assert load_sim_config(SIM_YAML) == SimConfig()
+    assert as_dict(load_sim_config(SIM_YAML)) == as_dict(SimConfig())
+    assert as_dict(load_ros_yaml(SimNodeConfig, SIM_YAML, "sim_node", strict=False)) == as_dict(SimNodeConfig())
+    import yaml
+
+    keys = set(yaml.safe_load(SIM_YAML.read_text())["sim_node"]["ros__parameters"])
+    assert keys == set(as_dict(SimConfig())) | set(as_dict(SimNodeConfig()))  # nothing else in it
+
+
+def write(tmp_path, text: str) -> Path:
+    path = tmp_path / "sim.yaml"
+    body = "\n".join("    " + line for line in text.splitlines())
+    path.write_text(f"sim_node:\n  ros__parameters:\n{body}\n")
+    return path
 
 
 def test_partial_config_keeps_defaults(tmp_path):
-    path = tmp_path / "sim.yaml"
-    path.write_text("robot: {speed: 1}\nlidar: {mount: [0, 0, 0.5]}\n")
-    config = load_sim_config(path)
+    config = load_sim_config(write(tmp_path, "robot: {speed: 1}\nlidar: {mount: [0, 0, 0.5]}\nseed: 4"))
     assert config.robot == RobotConfig(speed=1.0)
     assert config.lidar.mount == (0.0, 0.0, 0.5)
     assert config.smoke == SmokeConfig()
@@ -30,17 +40,15 @@ def test_partial_config_keeps_defaults(tmp_path):
 @pytest.mark.parametrize(
     "text, message",
     [
-        ("robot: {sped: 1}", "robot.sped: unknown field"),
-        ("sonar: {}", "sonar: unknown field"),
-        ("lidar: {rate_hz: fast}", "lidar.rate_hz: must be float"),
-        ("lidar: {mount: [1, 2]}", "lidar.mount: must be a list of 3 values"),
-        ("world: {laps: 1.5}", "world.laps: must be int"),
+        ("robot: {sped: 1}", "robot: unknown field(s) sped"),
+        ("lidar: {rate_hz: fast}", "lidar.rate_hz: expected float"),
+        ("lidar: {mount: [1, 2]}", "lidar.mount: expected a list of 3 values"),
+        ("world: {laps: 1.5}", "world.laps: expected int"),
         ("smoke: 3", "smoke: must be a mapping"),
     ],
 )
 def test_bad_config_names_the_field(tmp_path, text, message):
-    path = tmp_path / "sim.yaml"
-    path.write_text(text)
+    path = write(tmp_path, text)
     with pytest.raises(ValueError) as err:
         load_sim_config(path)
     assert str(path) in str(err.value) and message in str(err.value)

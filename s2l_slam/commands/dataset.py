@@ -1,6 +1,6 @@
 """`s2l dataset`: paired sonar/LiDAR samples for S2L-Net, and a Fig. 2-style drawing of one.
 
-  s2l dataset --worlds N --samples-per-world M --seed S --out DIR [--workers 2] [--sonar-config FILE]
+  s2l dataset --worlds N --samples-per-world M --seed S --out DIR [--workers 2] [--sim-config FILE]
   s2l dataset --draw DIR --index I --out PNG
 """
 
@@ -14,7 +14,7 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="dataset seed (worlds, poses and noise follow from it)")
     p.add_argument("--out", required=True, help="dataset directory, or the PNG with --draw")
     p.add_argument("--workers", type=int, default=2, help="worker processes, one world per task")
-    p.add_argument("--sonar-config", metavar="FILE", help="ROS parameter file with a 'sonar' section")
+    p.add_argument("--sim-config", metavar="FILE", help="sim_node parameter file whose 'sonar' section to use (default: built-in defaults, as config/sim.yaml)")
     p.add_argument("--draw", metavar="DIR", help="draw sample --index of this dataset to --out")
     p.add_argument("--index", type=int, default=0, help="sample to draw")
     p.set_defaults(func=run)
@@ -32,13 +32,10 @@ def run(args) -> int:
     if args.worlds < 1 or args.samples_per_world < 1 or args.workers < 1:
         raise ValueError("--worlds, --samples-per-world and --workers must be at least 1")
     from s2l_slam.sim.dataset import DatasetSpec, generate_dataset
+    from s2l_slam.sim.scenario import load_sim_config
     from s2l_slam.sim.sonar import SonarConfig
 
-    sonar = SonarConfig()
-    if args.sonar_config:
-        from s2l_slam.config import load_ros_yaml
-
-        sonar = load_ros_yaml(SonarConfig, args.sonar_config, "sonar")
+    sonar = load_sim_config(args.sim_config).sonar if args.sim_config else SonarConfig()
     spec = DatasetSpec(args.worlds, args.samples_per_world, args.seed, sonar=sonar)
     manifest = generate_dataset(spec, args.out, workers=args.workers)
     total = sum(s["n"] for s in manifest["shards"])

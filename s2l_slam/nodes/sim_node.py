@@ -4,7 +4,7 @@ Publishes /clock, /lidar/scan, /sonar/energyscape (and /sonar/energyscape_image 
 /smoke_detected, /odom with odom->base_link on /tf, /ground_truth/odom (for evaluation only) and
 the sensors' mountings on /tf_static. Under the lock-step harness every step() is one LiDAR
 tick; as its own process it runs at `realtime_factor` times real time and says in /diagnostics
-when it falls behind. Parameters: config/sim.yaml (SimConfig, SonarConfig and SimNodeConfig).
+when it falls behind. Parameters: config/sim.yaml (SimConfig's sections and SimNodeConfig).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from s2l_slam.nodes.messages import (
     seconds_to_stamp,
 )
 from s2l_slam.sim.scenario import Scenario, SimConfig
-from s2l_slam.sim.sonar import Sonar, SonarConfig
+from s2l_slam.sim.sonar import Sonar
 from s2l_slam.sim.world import load_world, default_world_path
 from s2l_slam.slam.pose import compose
 
@@ -58,7 +58,6 @@ class SimNode(S2LNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("sim_node", **kwargs)
         self.sim_config: SimConfig = self.declare_config(SimConfig)
-        self.sonar_config: SonarConfig = self.declare_config(SonarConfig, prefix="sonar.")
         self.config: SimNodeConfig = self.declare_config(SimNodeConfig)
         world = load_world(self.sim_config.world.path or default_world_path())
         if not self.config.simulate_smoke:
@@ -66,7 +65,7 @@ class SimNode(S2LNode):
         self.scenario = Scenario(self.sim_config, world=world, seed=self.config.seed)
         self.lidar_mount = np.asarray(self.sim_config.lidar.mount, dtype=float)
         self.sonar_mount = np.asarray(self.config.sonar_mount, dtype=float)
-        self.sonar = Sonar(self.sonar_config) if self.config.simulate_sonar else None
+        self.sonar = Sonar(self.sim_config.sonar) if self.config.simulate_sonar else None
         # The sonar's noise has a stream of its own, so that switching it off changes nothing else.
         self.sonar_rng = np.random.default_rng([self.config.seed, 0x5011A2])
         self.scans = 0

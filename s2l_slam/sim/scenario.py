@@ -14,11 +14,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from s2l_slam.config import load_ros_yaml
 from s2l_slam.sim.lidar import Lidar, LidarConfig, LidarScan, SmokeConfig
 from s2l_slam.sim.robot import Robot, RobotConfig
+from s2l_slam.sim.sonar import SonarConfig
 from s2l_slam.sim.world import World, default_world_path, load_world
+
+SIM_NODE = "sim_node"  # the node whose parameter file (config/sim.yaml) holds these configs
 
 
 @dataclass(frozen=True)
@@ -39,52 +42,14 @@ class SimConfig:
     robot: RobotConfig = field(default_factory=RobotConfig)
     lidar: LidarConfig = field(default_factory=LidarConfig)
     smoke: SmokeConfig = field(default_factory=SmokeConfig)
+    sonar: SonarConfig = field(default_factory=SonarConfig)
 
 
 def load_sim_config(path: str | Path) -> SimConfig:
-    """Read a SimConfig from YAML (sections world, robot, lidar, smoke; any may be left out);
-    an unknown or mistyped field raises ValueError naming the file and the field."""
-    path = Path(path)
-    data = yaml.safe_load(path.read_text()) or {}
-    return _from_dict(SimConfig, data, str(path), "")
-
-
-def _from_dict(cls, data, source: str, prefix: str):
-    if not isinstance(data, dict):
-        raise ValueError(f"{source}: {prefix.rstrip('.') or '(top level)'}: must be a mapping")
-    defaults = cls()
-    names = [f.name for f in dataclasses.fields(cls)]
-    values = {}
-    for key, value in data.items():
-        if key not in names:
-            raise ValueError(f"{source}: {prefix}{key}: unknown field (expected one of {names})")
-        values[key] = _coerce(value, getattr(defaults, key), source, f"{prefix}{key}")
-    return cls(**values)
-
-
-def _coerce(value, default, source: str, name: str):
-    if dataclasses.is_dataclass(default):
-        return _from_dict(type(default), value, source, f"{name}.")
-    if isinstance(default, tuple):
-        if not isinstance(value, list) or len(value) != len(default):
-            raise ValueError(f"{source}: {name}: must be a list of {len(default)} values, got {value!r}")
-        return tuple(_coerce(v, d, source, f"{name}[{i}]") for i, (v, d) in enumerate(zip(value, default)))
-    if isinstance(default, float) and isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
-    if type(value) is not type(default):
-        raise ValueError(f"{source}: {name}: must be {type(default).__name__}, got {value!r}")
-    return value
-
-
-def config_to_dict(config: SimConfig) -> dict:
-    """Plain nested dict of a SimConfig (tuples as lists), as config/sim.yaml writes it."""
-
-    def plain(value):
-        if isinstance(value, dict):
-            return {k: plain(v) for k, v in value.items()}
-        return list(value) if isinstance(value, tuple) else value
-
-    return plain(dataclasses.asdict(config))
+    """The simulator core's config from sim_node's parameter file (sections world, robot,
+    lidar, smoke, sonar; any may be left out); an unknown or mistyped field in a section raises
+    ValueError naming the file and the field. The node's own fields are left to it."""
+    return load_ros_yaml(SimConfig, path, SIM_NODE, strict=False)
 
 
 class SmokeDetector:

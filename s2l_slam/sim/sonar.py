@@ -25,17 +25,15 @@ matched filter, Hilbert envelope, exact delays); a test checks that both agree.
 
 from __future__ import annotations
 
-import ctypes
-import glob
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import scipy.fft
 import scipy.sparse
 from scipy.interpolate import CubicSpline
 from scipy.signal.windows import tukey
+from threadpoolctl import ThreadpoolController
 
 from s2l_slam import conventions
 from s2l_slam.sim.acoustics import Echoes, ScatterModel, build_scene, echo_gains, trace_echoes
@@ -192,33 +190,10 @@ def scatter_model(config: SonarConfig) -> ScatterModel:
     )
 
 
-class _SingleThreadBlas:
-    """Runs a block with numpy's bundled OpenBLAS on one thread, restoring its setting after.
+# OpenBLAS worker threads busy-wait: on a small shared machine they make the beamforming's many
+# small matrix products 5 to 100 times slower than one thread, so those run on one.
+_BLAS = ThreadpoolController()
 
-    OpenBLAS worker threads busy-wait: on a small shared machine they make the beamforming's
-    many small matrix products 5 to 100 times slower than one thread. threadpoolctl does this
-    for any BLAS; until it is a dependency, this handles the scipy-openblas wheel numpy ships
-    with, and does nothing for another BLAS."""
-
-    def __init__(self):
-        self._set = self._get = None
-        for path in glob.glob(str(Path(np.__file__).parent.parent / "numpy.libs" / "libscipy_openblas*")):
-            lib = ctypes.CDLL(path)
-            suffix = "64_" if hasattr(lib, "scipy_openblas_set_num_threads64_") else ""
-            self._set = getattr(lib, f"scipy_openblas_set_num_threads{suffix}", None)
-            self._get = getattr(lib, f"scipy_openblas_get_num_threads{suffix}", None)
-
-    def __enter__(self):
-        self._previous = self._get() if self._get else None
-        if self._set:
-            self._set(1)
-
-    def __exit__(self, *exc):
-        if self._set and self._previous:
-            self._set(self._previous)
-
-
-_single_thread_blas = _SingleThreadBlas()
 
 
 class Sonar:
@@ -283,7 +258,7 @@ class Sonar:
         spectra = self._microphone_spectra(echoes)
         if self.config.noise_rms > 0:
             spectra += self._noise(rng if rng is not None else self._rng)
-        with _single_thread_blas:
+        with _BLAS.limit(limits=1, user_api="blas"):
             return self._beamform_energy(spectra)
 
     # --- fast chain ---------------------------------------------------------------------------
