@@ -22,7 +22,6 @@ BENCHMARKS: dict[str, str] = {
     "graph": "s2l_slam.pipeline:bench",
     "sim": "s2l_slam.sim.bench:run",
     "net": "s2l_slam.net.bench:run",
-    "sonar": "s2l_slam.sim.sonar_bench:run",
     "selector": "s2l_slam.selection.bench:run",
     "slam": "s2l_slam.slam.bench:run",
 }
