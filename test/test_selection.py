@@ -337,3 +337,13 @@ def test_malformed_predictions_and_stale_stamps_are_refused():
     with pytest.raises(ValueError, match="not after the previous one"):
         s.lidar(lidar_scan(100, CLEAN))
     assert published(s.lidar(lidar_scan(600, CLEAN))) == [(100, "lidar"), (600, "lidar")]
+
+
+def test_weak_echoes_can_be_dropped_from_the_lidar_scans_that_go_out():
+    intensities = np.where(np.arange(N) < 10, 0.5, 66.0)  # ten smoke echoes at 3 m
+    for drop in (False, True):
+        s = Selector(SelectorConfig(drop_weak_echoes=drop))
+        s.lidar(Scan(100 * MS, conventions.FRAME_LIDAR, CLEAN, DEFAULT_GRID, 0.05, 10.0, intensities))
+        *_, d = s.lidar(Scan(700 * MS, conventions.FRAME_LIDAR, CLEAN, DEFAULT_GRID, 0.05, 10.0, intensities))
+        assert d.state.source == "lidar"
+        assert np.isnan(d.scan.ranges[:10]).all() == drop and (d.scan.ranges[10:] == 3.0).all()

@@ -29,6 +29,7 @@ the run of doubtful scans that led to it, or the last message of a source that f
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -65,6 +66,10 @@ class SelectorConfig:
     fusion_tolerance: float = 0.1
     """m, fusion mode: a degraded LiDAR's beam is kept where it is this close to the
     prediction (a smoke echo kept that way is off by no more)."""
+    drop_weak_echoes: bool = False
+    """Send the LiDAR's weak echoes (see QualityConfig.weak_echo_level) as invalid (NaN)
+    wherever the LiDAR's scan goes out as it is: a fog filter for the scans that glance into
+    smoke from outside. Off: the paper's switch, which passes them."""
     base_frame: str = conventions.FRAME_BASE
     """Frame the mountings are given in (/tf_static base_frame -> sensor frame)."""
     lidar_frame: str = conventions.FRAME_LIDAR
@@ -302,10 +307,11 @@ class Selector:
         elif self.config.mode == "fusion" and predicted is not None:
             out = self._fused_output(lidar, predicted, self.hysteresis.degraded)
         else:
-            out = lidar
+            out = self._filtered(lidar) if self.config.drop_weak_echoes else lidar
         out = self._publishable(out)
-        if out is lidar and (quality.quality < self.config.degrade_below or detected):
-            self.degraded_published += 1
+        if out is not None and out.stamp_ns == t and source == SOURCE_LIDAR and self.config.mode != "fusion":
+            if quality.quality < self.config.degrade_below or detected:
+                self.degraded_published += 1
         return Decision(self._state(t, quality, smoke, lidar_alive=True), out)
 
     def _source_for(self, degraded: bool, have_prediction: bool) -> str:
@@ -334,6 +340,15 @@ class Selector:
         grid = self._grid or DEFAULT_GRID
         return Scan(prediction.stamp_ns, self._lidar_frame, ranges, grid, self._lidar_range_min, reach, confidences)
 
+    def _weak(self, lidar: Scan) -> np.ndarray:
+        level = self.config.quality.weak_echo_level
+        if lidar.intensities is None or level <= 0.0:
+            return np.zeros(len(lidar.ranges), bool)
+        return weak_echoes(lidar.ranges, lidar.intensities, lidar.range_max, level)
+
+    def _filtered(self, lidar: Scan) -> Scan:
+        return dataclasses.replace(lidar, ranges=np.where(self._weak(lidar), np.nan, lidar.ranges))
+
     def _fused_output(self, lidar: Scan, predicted, degraded: bool) -> Scan:
         """Per beam, the LiDAR where it is trusted, else the prediction. A weak echo is never
         trusted. A trusted (clean) LiDAR loses only those and the beams the prediction
@@ -342,9 +357,7 @@ class Selector:
         saying "free up to there" (which clears what smoke put in the map before the switch)."""
         ranges, confidences, reach = predicted
         quality = self.config.quality
-        weak = np.zeros(len(lidar.ranges), bool)
-        if lidar.intensities is not None and quality.weak_echo_level > 0.0:
-            weak = weak_echoes(lidar.ranges, lidar.intensities, lidar.range_max, quality.weak_echo_level)
+        weak = self._weak(lidar)
         if degraded:
             use_lidar = agrees(lidar.ranges, ranges, self.config.fusion_tolerance) & ~weak
             fused = np.where(use_lidar, lidar.ranges, ranges)
