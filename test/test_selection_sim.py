@@ -41,6 +41,14 @@ def test_no_switch_in_clean_air_in_generated_worlds():
         assert run.final.switches == 0, f"generated world {seed}"
 
 
+def test_no_lidar_from_inside_smoke_in_a_generated_world():
+    world = generate_world(1, smoke=True)  # a room at sigma 0.76 /m on the route
+    run = run_selection(Scenario(SimConfig(), world=world, seed=1), SelectorConfig(use_smoke_detector=False), POOR_SONAR)
+    assert np.count_nonzero(run.inside_smoke) > 100
+    assert {s for s, i in zip(run.sources, run.inside_smoke) if i} == {"predicted"}
+    assert run.final.switches % 2 == 0 and run.sources[-1] == "lidar"
+
+
 def test_switches_to_the_prediction_before_entering_smoke(smoke_runs):
     run = smoke_runs[True]
     entered = run.times[np.argmax(run.inside_smoke)]
