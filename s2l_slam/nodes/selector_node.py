@@ -147,8 +147,11 @@ def state_message(decision: Decision) -> SelectorState:
     msg.source = state.source
     msg.lidar_valid_fraction = math.nan if quality is None else quality.valid_fraction
     msg.lidar_clutter_fraction = math.nan if quality is None else quality.clutter_fraction
+    msg.lidar_weak_fraction = math.nan if quality is None else quality.weak_fraction
+    msg.lidar_contradicted_fraction = math.nan if quality is None else quality.contradicted_fraction
     msg.lidar_disagreement = math.nan if quality is None else quality.disagreement
     msg.lidar_quality = math.nan if quality is None else quality.quality
+    msg.lidar_degraded = state.lidar_degraded
     msg.smoke_detected = state.smoke_detected
     msg.lidar_alive = state.lidar_alive
     msg.predicted_alive = state.predicted_alive
