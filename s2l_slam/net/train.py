@@ -248,6 +248,8 @@ def train(
     record = {
         "dataset": str(Path(data_dir).resolve()),
         "dataset_seed": manifest.seed,
+        "energyscape": manifest.energyscape,  # the layout and scale the model expects
+        "sonar": manifest.sonar,
         # (a dataset still being written lists its unfinished worlds as null)
         "training_worlds": [w for w in manifest.worlds if w and int(w["seed"]) in train_worlds],
         "validation_worlds": [w for w in manifest.worlds if w and int(w["seed"]) in val_worlds],
