@@ -9,6 +9,7 @@ start; a missing or incompatible weights file stops the node with an error namin
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,9 +17,8 @@ from sensor_msgs.msg import LaserScan
 
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
-from s2l_slam.net.convert import ConvertConfig
 from s2l_slam.net.predict import Predictor
-from s2l_slam.net.weights import load_weights
+from s2l_slam.net.weights import convert_config_of, load_weights
 from s2l_slam.nodes.base import SENSOR_QOS, LatencyMeter, S2LNode, run_node
 from s2l_slam.nodes.messages import EnergyscapeAxes, energyscape_arrays, make_scan
 
@@ -36,7 +36,8 @@ class PredictorConfig:
 
 
 def expected_axes(training: dict) -> EnergyscapeAxes:
-    """The energyscape layout and scale the model was trained on (from its training record)."""
+    """The energyscape layout and scale the model was trained on, from its training record
+    (the dataset's manifest); what the record lacks comes from the conventions."""
     recorded = training.get("energyscape", {})
     defaults = EnergyscapeAxes()
     return EnergyscapeAxes(
@@ -50,10 +51,9 @@ class PredictorNode(S2LNode):
         self.config: PredictorConfig = self.declare_config(PredictorConfig)
         path = Path(self.config.model) if self.config.model else SHIPPED_MODEL
         model, training = load_weights(path)  # FileNotFoundError / ValueError name the file
-        threshold = self.config.confidence_threshold
-        convert = ConvertConfig(**training.get("convert", {}))
-        if threshold >= 0:
-            convert = ConvertConfig(threshold=threshold, window_bins=convert.window_bins)
+        convert = convert_config_of(training)
+        if self.config.confidence_threshold >= 0:
+            convert = dataclasses.replace(convert, threshold=self.config.confidence_threshold)
         self.predictor = Predictor(model, convert)
         self.axes = expected_axes(training)
         self.get_logger().info(f"S2L-Net from {path} (confidence threshold {convert.threshold:g})")
