@@ -15,6 +15,8 @@ from s2l_slam.net.convert import ConvertConfig
 from s2l_slam.net.model import ModelConfig, S2LNet, build_model
 
 WEIGHTS_FORMAT = "s2l-net-1"
+SHIPPED_WEIGHTS = Path(__file__).resolve().parents[1] / "data" / "models" / "s2l_net.safetensors"
+"""The model shipped with the package (docs/MODEL_CARD.md says how it was trained)."""
 
 
 def convert_config_of(training: dict) -> ConvertConfig:

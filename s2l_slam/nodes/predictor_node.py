@@ -18,11 +18,9 @@ from sensor_msgs.msg import LaserScan
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
 from s2l_slam.net.predict import Predictor
-from s2l_slam.net.weights import convert_config_of, load_weights
+from s2l_slam.net.weights import SHIPPED_WEIGHTS, convert_config_of, load_weights
 from s2l_slam.nodes.base import SENSOR_QOS, LatencyMeter, S2LNode, run_node
 from s2l_slam.nodes.messages import EnergyscapeAxes, energyscape_arrays, make_scan
-
-SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "data" / "models" / "s2l_net.safetensors"
 
 
 @dataclass
@@ -49,7 +47,7 @@ class PredictorNode(S2LNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("s2l_predictor", **kwargs)
         self.config: PredictorConfig = self.declare_config(PredictorConfig)
-        path = Path(self.config.model) if self.config.model else SHIPPED_MODEL
+        path = Path(self.config.model) if self.config.model else SHIPPED_WEIGHTS
         model, training = load_weights(path)  # FileNotFoundError / ValueError name the file
         convert = convert_config_of(training)
         if self.config.confidence_threshold >= 0:

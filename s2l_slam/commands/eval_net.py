@@ -1,0 +1,84 @@
+"""`s2l eval-net`: S2L-Net against the simple baseline on worlds it never saw in training."""
+
+from __future__ import annotations
+
+# The --perturb physics: what a real sonar differs by from the one the model was trained on.
+PERTURBATIONS = {
+    "speed_of_sound_plus_2pct": {"speed_of_sound_error": 0.02},
+    "speed_of_sound_minus_2pct": {"speed_of_sound_error": -0.02},
+    "snr_minus_10db": {"noise_rms_factor": 10 ** 0.5},
+    "microphones_jittered_1mm": {"microphone_jitter": 0.001},
+}
+
+
+def register(sub) -> None:
+    p = sub.add_parser("eval-net", help="S2L-Net and the baseline on held-out worlds (JSON)")
+    p.add_argument("--model", help="weights (default: the shipped model)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--world", help="a world YAML (refused if the model was trained on it)")
+    where.add_argument("--random-worlds", type=int, metavar="N", help="N freshly generated worlds (default 10)")
+    p.add_argument("--perturb", action="store_true", help="also evaluate with shifted sonar physics")
+    p.add_argument("--samples", type=int, default=500, help="samples in all (default 500)")
+    p.add_argument("--seed", type=int, default=12345, help="seed of the worlds, poses and noise")
+    p.add_argument("--json", required=True, metavar="OUT")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import dataclasses
+    import json
+    from pathlib import Path
+
+    import numpy as np
+    from tqdm import tqdm
+
+    from s2l_slam.net.evaluate import evaluate
+    from s2l_slam.net.weights import SHIPPED_WEIGHTS, convert_config_of, load_weights
+    from s2l_slam.sim.dataset import make_samples, random_poses, world_seed
+    from s2l_slam.sim.generator import generate_world
+    from s2l_slam.sim.scenario import SimConfig
+    from s2l_slam.sim.sonar import Sonar
+    from s2l_slam.sim.world import load_world, world_hash
+
+    model_path = Path(args.model) if args.model else SHIPPED_WEIGHTS
+    model, training = load_weights(model_path)
+    seen = {w["hash"]: w.get("seed") for w in training.get("training_worlds", []) + training.get("validation_worlds", [])}
+    if args.world:
+        worlds = [load_world(args.world)]
+    else:
+        worlds = [generate_world(world_seed(args.seed, i)) for i in range(args.random_worlds or 10)]
+    for world in worlds:
+        if world_hash(world) in seen:
+            raise ValueError(
+                f"{args.world or f'generated world {world.name}'} was used to train {model_path} "
+                "(its hash is in the training record): evaluate on a world the model never saw"
+            )
+    rng = np.random.default_rng(args.seed)
+    per_world = np.diff(np.linspace(0, args.samples, len(worlds) + 1).round().astype(int))
+    sonar_config = SimConfig().sonar
+
+    def samples(config):
+        sonar = Sonar(config)
+        pairs = [make_samples(w, random_poses(w, n, rng), sonar, rng) for w, n in tqdm(list(zip(worlds, per_world)), desc="eval-net", unit="world")]
+        return np.concatenate([p[0] for p in pairs]), np.concatenate([p[1] for p in pairs])
+
+    energyscapes, ranges = samples(sonar_config)
+    report = {
+        "model": str(model_path),
+        "worlds": [{"name": w.name, "hash": world_hash(w)} for w in worlds],
+        "samples": int(len(ranges)),
+        **evaluate(model, energyscapes, ranges, convert_config_of(training)),
+    }
+    if args.perturb:
+        report["perturbed"] = {}
+        for name, change in PERTURBATIONS.items():
+            if "noise_rms_factor" in change:
+                change = {"noise_rms": sonar_config.noise_rms * change["noise_rms_factor"]}
+            es, r = samples(dataclasses.replace(sonar_config, **change))
+            report["perturbed"][name] = evaluate(model, es, r, convert_config_of(training), latency_repeats=5)
+    out = Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=2) + "\n")
+    keys = ("within_10cm", "baseline_within_10cm", "detect_f1", "no_return_recall", "chamfer_m", "latency_ms_p50")
+    print(json.dumps({k: report.get(k) for k in keys}, indent=2))
+    return 0
