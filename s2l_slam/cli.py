@@ -16,6 +16,7 @@ COMMAND_MODULES = [
     "experiment",
     "replay",
     "train",
+    "eval_net",
     "figure",
     "dataset",
 ]
