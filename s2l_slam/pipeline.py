@@ -113,7 +113,7 @@ def run(
 
     def source(h: Harness) -> SimNode:
         return h.add(
-            SimNode, seed=seed, simulate_smoke=cfg.smoke, simulate_sonar=cfg.predictor,
+            SimNode, seed=seed, simulate_smoke=cfg.smoke, simulate_sonar=cfg.predictor or record,
             **{"world.path": world_path},
         )
 

@@ -35,3 +35,4 @@ def test_eval_net_refuses_a_world_the_model_was_trained_on(tmp_path, capsys):
                 "--json", str(tmp_path / "eval.json")])
     assert code == 2 and "was used to train" in capsys.readouterr().err
     assert not (tmp_path / "eval.json").exists()
+

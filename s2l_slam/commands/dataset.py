@@ -2,6 +2,7 @@
 
   s2l dataset --worlds N --samples-per-world M --seed S --out DIR [--workers 2] [--sim-config FILE]
   s2l dataset --draw DIR --index I --out PNG
+  s2l dataset --from-bag BAG --out DIR
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ def register(sub) -> None:
     p.add_argument("--workers", type=int, default=2, help="worker processes, one world per task")
     p.add_argument("--sim-config", metavar="FILE", help="sim_node parameter file whose 'sonar' section to use (default: built-in defaults, as config/sim.yaml)")
     p.add_argument("--draw", metavar="DIR", help="draw sample --index of this dataset to --out")
+    p.add_argument("--from-bag", metavar="BAG", help="pair the energyscapes and LiDAR scans of a recorded bag instead")
     p.add_argument("--index", type=int, default=0, help="sample to draw")
     p.set_defaults(func=run)
 
@@ -26,6 +28,13 @@ def run(args) -> int:
 
         draw_sample(load_sample(args.draw, args.index), args.out)
         print(f"dataset: drew sample {args.index} of {args.draw} to {args.out}")
+        return 0
+    if args.from_bag:
+        from s2l_slam.bag.to_dataset import dataset_from_bag
+
+        manifest = dataset_from_bag(args.from_bag, args.out)
+        total = sum(s["n"] for s in manifest["shards"])
+        print(f"dataset: {total} samples from {args.from_bag} in {args.out} (skipped: {manifest['skipped']})")
         return 0
     if args.worlds is None or args.samples_per_world is None:
         raise ValueError("--worlds and --samples-per-world are required (or --draw DIR)")

@@ -1,0 +1,138 @@
+"""Paired S2L-Net samples from a recorded bag: the route for users with a real sonar and LiDAR.
+
+Every energyscape is paired with the LiDAR scan of the nearest stamp (within max_dt). The scan
+is reprojected from the LiDAR's mounting into the sonar's (both from /tf_static, base_link ->
+lidar/sonar frame) on the shared azimuth grid, and clipped to the network's 5 m. Scans taken
+while /smoke_detected was true are skipped: a smoke-blinded LiDAR is no teacher. The samples
+are written in `s2l dataset`'s format, the whole bag counting as one "world" (its hash is the
+hash of its files), so training on several bags holds some out for validation.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import Bool
+from tf2_msgs.msg import TFMessage
+
+from s2l_interfaces.msg import Energyscape
+from s2l_slam import conventions
+from s2l_slam.bag.io import mcap_files, read_bag
+from s2l_slam.nodes.messages import energyscape_arrays, scan_arrays, stamp_to_ns, transform_to_pose
+from s2l_slam.selection.reprojection import AngleGrid, reproject
+from s2l_slam.sim.dataset import FORMAT, MANIFEST, shard_name
+
+SONAR_GRID = AngleGrid(conventions.AZIMUTH_MIN, conventions.AZIMUTH_INCREMENT, conventions.AZIMUTH_COUNT)
+
+
+def bag_hash(path: str | Path) -> str:
+    digest = hashlib.sha256()
+    for file in mcap_files(path):
+        with file.open("rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()
+
+
+def dataset_from_bag(
+    bag: str | Path,
+    out: str | Path,
+    *,
+    lidar_topic: str = "/" + conventions.TOPIC_LIDAR_SCAN,
+    energyscape_topic: str = "/" + conventions.TOPIC_ENERGYSCAPE,
+    max_dt: float = 0.05,
+    shard_size: int = 500,
+) -> dict:
+    """Write the bag's paired samples to `out`; returns the manifest."""
+    scans, mounts, smoke = _scans_mounts_and_smoke(bag, lidar_topic)
+    if not scans:
+        raise ValueError(f"{bag}: no LaserScan on {lidar_topic}")
+    frame = next(iter(scans.values()))[2]
+    base = conventions.FRAME_BASE
+    for child in (frame, conventions.FRAME_SONAR):
+        if (base, child) not in mounts:
+            raise ValueError(f"{bag}: /tf_static has no {base} -> {child} transform to pair the sensors with")
+    lidar_mount, sonar_mount = mounts[(base, frame)], mounts[(base, conventions.FRAME_SONAR)]
+    stamps = np.array(sorted(scans))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    energyscapes, targets, shards, axes = [], [], [], None
+    skipped = {"no_scan_near": 0, "smoke": 0}
+    for msg in read_bag(bag):
+        if msg.topic != energyscape_topic:
+            continue
+        energyscape = deserialize_message(msg.data, Energyscape)
+        image, axes = energyscape_arrays(energyscape)
+        t = stamp_to_ns(energyscape.header.stamp)
+        nearest = stamps[np.argmin(np.abs(stamps - t))]
+        if abs(nearest - t) > max_dt * 1e9:
+            skipped["no_scan_near"] += 1
+            continue
+        if _smoke_at(smoke, t):
+            skipped["smoke"] += 1
+            continue
+        ranges, angles, _ = scans[nearest]
+        target, _ = reproject(ranges, angles, lidar_mount, sonar_mount, SONAR_GRID)
+        target[target >= conventions.RANGE_CLASS_MAX] = np.inf
+        energyscapes.append(image.astype(np.float16))
+        targets.append(target.astype(np.float32))
+        if len(energyscapes) == shard_size:
+            shards.append(_write_shard(out, len(shards), energyscapes, targets))
+            energyscapes, targets = [], []
+    if energyscapes:
+        shards.append(_write_shard(out, len(shards), energyscapes, targets))
+    if not shards:
+        raise ValueError(f"{bag}: no energyscape on {energyscape_topic} could be paired ({skipped})")
+    manifest = {
+        "format": FORMAT,
+        "seed": -1,
+        "source": str(Path(bag).resolve()),
+        "worlds": [{"seed": -1, "hash": bag_hash(bag)}],
+        "sonar": {},
+        "energyscape": {name: getattr(axes, name) for name in axes.__dataclass_fields__},
+        "shards": shards,
+        "skipped": skipped,
+    }
+    (out / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+    return manifest
+
+
+def _scans_mounts_and_smoke(bag, lidar_topic):
+    scans: dict[int, tuple] = {}
+    mounts: dict[tuple[str, str], np.ndarray] = {}
+    smoke: list[tuple[int, bool]] = []
+    for msg in read_bag(bag):
+        if msg.topic == lidar_topic:
+            scan = scan_arrays(deserialize_message(msg.data, LaserScan))
+            scans[scan.stamp_ns] = (scan.ranges, scan.angles, scan.frame_id)
+        elif msg.topic == conventions.TOPIC_TF_STATIC:
+            for t in deserialize_message(msg.data, TFMessage).transforms:
+                mounts[(t.header.frame_id, t.child_frame_id)] = transform_to_pose(t)
+        elif msg.topic == "/" + conventions.TOPIC_SMOKE:
+            smoke.append((msg.timestamp_ns, deserialize_message(msg.data, Bool).data))
+    order = sorted(smoke)
+    return scans, mounts, (np.array([s for s, _ in order], dtype=np.int64), np.array([f for _, f in order], dtype=bool))
+
+
+def _smoke_at(smoke: tuple[np.ndarray, np.ndarray], t: int) -> bool:
+    """The last smoke flag received up to t (False if none)."""
+    stamps, flags = smoke
+    i = np.searchsorted(stamps, t, side="right") - 1
+    return bool(i >= 0 and flags[i])
+
+
+def _write_shard(out: Path, index: int, energyscapes: list, targets: list) -> dict:
+    n = len(energyscapes)
+    np.savez_compressed(
+        out / shard_name(index),
+        energyscape=np.stack(energyscapes),
+        ranges=np.stack(targets),
+        pose=np.full((n, 3), np.nan),  # the sonar's true pose is unknown in a recording
+        world_seed=np.full(n, -1, dtype=np.int64),
+    )
+    return {"file": shard_name(index), "n": n, "world_seeds": [-1]}

@@ -1,0 +1,20 @@
+"""s2l dataset --from-bag: paired samples from a recording, as a user with a real sonar makes them."""
+
+import json
+
+import numpy as np
+
+from s2l_slam.cli import main as s2l
+from s2l_slam.pipeline import run
+from s2l_slam.sim.dataset import load_sample
+
+
+def test_dataset_from_a_recorded_bag_pairs_energyscapes_with_reprojected_scans(tmp_path):
+    run("odom_smoke", seed=1, out_dir=tmp_path / "live", record=True, max_steps=12, progress=False)
+    assert s2l(["dataset", "--from-bag", str(tmp_path / "live" / "bag"), "--out", str(tmp_path / "ds")]) == 0
+    manifest = json.loads((tmp_path / "ds" / "manifest.json").read_text())
+    assert manifest["shards"][0]["n"] + sum(manifest["skipped"].values()) == 12
+    sample = load_sample(tmp_path / "ds", 0)
+    assert sample["energyscape"].shape == (181, 500) and sample["ranges"].shape == (181,)
+    ranges = sample["ranges"]
+    assert np.all(np.isinf(ranges) | (ranges < 5.0)) and np.isfinite(ranges).sum() > 50
