@@ -14,6 +14,7 @@ Every other module (simulator, network, SLAM, selector, nodes) imports from here
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -61,6 +62,32 @@ ENERGYSCAPE_RANGE_MAX = 5.0
 ENERGYSCAPE_RANGE_BINS = 500  # 1 cm bins: the same resolution as the network's range classes
 ENERGYSCAPE_SCALE_LINEAR = "linear"
 ENERGYSCAPE_SCALE_DB = "dB"
+
+
+@dataclass(frozen=True)
+class EnergyscapeAxes:
+    """What an energyscape's numbers mean; consumers compare it with what they expect."""
+
+    azimuth_min: float = AZIMUTH_MIN
+    azimuth_max: float = AZIMUTH_MAX
+    azimuth_count: int = AZIMUTH_COUNT
+    range_min: float = ENERGYSCAPE_RANGE_MIN
+    range_max: float = ENERGYSCAPE_RANGE_MAX
+    range_count: int = ENERGYSCAPE_RANGE_BINS
+    energy_scale: str = ENERGYSCAPE_SCALE_DB
+    scale_reference: float = 1.0
+    scale_floor: float = 0.0
+
+    def mismatch(self, other: EnergyscapeAxes, tol: float = 1e-4) -> str | None:
+        """Why `other` cannot be read as this layout and scale, or None if it can."""
+        for name in ("azimuth_count", "range_count", "energy_scale"):
+            if getattr(self, name) != getattr(other, name):
+                return f"{name} is {getattr(other, name)!r}, expected {getattr(self, name)!r}"
+        for name in ("azimuth_min", "azimuth_max", "range_min", "range_max", "scale_reference", "scale_floor"):
+            # relative: the message carries float32, and a reference energy may be ~1e-7
+            if not math.isclose(getattr(self, name), getattr(other, name), rel_tol=tol, abs_tol=1e-12):
+                return f"{name} is {getattr(other, name):g}, expected {getattr(self, name):g}"
+        return None
 
 # --- frames (REP-105) --------------------------------------------------------------------------
 FRAME_WORLD = "world"  # simulator truth only

@@ -200,7 +200,7 @@ def test_energyscape_shape_scale_and_determinism(sonar):
     b = noisy.energyscape(segs, (0.0, 0.0, 0.1), np.random.default_rng(3))
     assert a.shape == (conventions.AZIMUTH_COUNT, conventions.ENERGYSCAPE_RANGE_BINS) and a.dtype == np.float32
     np.testing.assert_array_equal(a, b)
-    meta = noisy.metadata
+    meta = noisy.metadata.axes
     assert meta.energy_scale == conventions.ENERGYSCAPE_SCALE_DB and a.min() >= meta.scale_floor
     assert (meta.azimuth_count, meta.range_count, meta.range_max) == (181, 500, 5.0)
     # the same scene in world coordinates: the sonar frame follows the pose

@@ -14,6 +14,7 @@ from sensor_msgs.msg import LaserScan
 
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
+from s2l_slam.conventions import EnergyscapeAxes
 
 
 # --- time ----------------------------------------------------------------------------------------
@@ -141,31 +142,6 @@ def scan_arrays(msg: LaserScan) -> ScanArrays:
 
 
 # --- Energyscape ---------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class EnergyscapeAxes:
-    """What an energyscape's numbers mean; consumers compare it with what they expect."""
-
-    azimuth_min: float = conventions.AZIMUTH_MIN
-    azimuth_max: float = conventions.AZIMUTH_MAX
-    azimuth_count: int = conventions.AZIMUTH_COUNT
-    range_min: float = conventions.ENERGYSCAPE_RANGE_MIN
-    range_max: float = conventions.ENERGYSCAPE_RANGE_MAX
-    range_count: int = conventions.ENERGYSCAPE_RANGE_BINS
-    energy_scale: str = conventions.ENERGYSCAPE_SCALE_DB
-    scale_reference: float = 1.0
-    scale_floor: float = 0.0
-
-    def mismatch(self, other: EnergyscapeAxes, tol: float = 1e-4) -> str | None:
-        """Why `other` cannot be read as this layout and scale, or None if it can."""
-        for name in ("azimuth_count", "range_count", "energy_scale"):
-            if getattr(self, name) != getattr(other, name):
-                return f"{name} is {getattr(other, name)!r}, expected {getattr(self, name)!r}"
-        for name in ("azimuth_min", "azimuth_max", "range_min", "range_max", "scale_reference", "scale_floor"):
-            if abs(getattr(self, name) - getattr(other, name)) > tol * max(1.0, abs(getattr(self, name))):
-                return f"{name} is {getattr(other, name):g}, expected {getattr(self, name):g}"
-        return None
-
-
 def make_energyscape(
     image: np.ndarray,
     axes: EnergyscapeAxes,

@@ -20,7 +20,8 @@ from s2l_slam import conventions
 from s2l_slam.net.predict import Predictor
 from s2l_slam.net.weights import SHIPPED_WEIGHTS, convert_config_of, load_weights
 from s2l_slam.nodes.base import SENSOR_QOS, LatencyMeter, S2LNode, run_node
-from s2l_slam.nodes.messages import EnergyscapeAxes, energyscape_arrays, make_scan
+from s2l_slam.conventions import EnergyscapeAxes
+from s2l_slam.nodes.messages import energyscape_arrays, make_scan
 
 
 @dataclass

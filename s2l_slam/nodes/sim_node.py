@@ -25,7 +25,6 @@ from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
 from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, S2LNode, run_node
 from s2l_slam.nodes.messages import (
-    EnergyscapeAxes,
     make_energyscape,
     make_scan,
     pose_to_odometry,
@@ -165,13 +164,10 @@ class SimNode(S2LNode):
     def _publish_energyscape(self, frame, stamp) -> None:
         image = self.sonar.energyscape(self.scenario.world, compose(frame.true_pose, self.sonar_mount), self.sonar_rng)
         meta = self.sonar.metadata
-        axes = EnergyscapeAxes(
-            **{name: getattr(meta, name) for name in EnergyscapeAxes.__dataclass_fields__}
-        )
         self.es_pub.publish(
             make_energyscape(
                 image,
-                axes,
+                meta.axes,
                 stamp,
                 speed_of_sound=meta.speed_of_sound,
                 frequency_min=meta.frequency_min,
@@ -179,7 +175,7 @@ class SimNode(S2LNode):
             )
         )
         # For viewers: 8-bit grey, floor -> 0, strongest possible (0 dB) -> 255.
-        grey = np.clip(255.0 * (1.0 - image / meta.scale_floor), 0, 255).astype(np.uint8)
+        grey = np.clip(255.0 * (1.0 - image / meta.axes.scale_floor), 0, 255).astype(np.uint8)
         view = Image(height=grey.shape[0], width=grey.shape[1], encoding="mono8", step=grey.shape[1])
         view.header.stamp, view.header.frame_id = stamp, conventions.FRAME_SONAR
         view.data = grey.tobytes()

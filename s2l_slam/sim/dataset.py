@@ -16,6 +16,8 @@ workers or on resuming.
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import multiprocessing
 from dataclasses import dataclass
@@ -105,10 +107,7 @@ def make_samples(world, poses: np.ndarray, sonar: Sonar, rng: np.random.Generato
 
 
 def energyscape_metadata(sonar: Sonar) -> dict:
-    m = sonar.metadata
-    return {"azimuth_count": m.azimuth_count, "range_count": m.range_count, "range_min": m.range_min,
-            "range_max": m.range_max, "energy_scale": m.energy_scale,
-            "scale_reference": m.scale_reference, "scale_floor": m.scale_floor}
+    return dataclasses.asdict(sonar.metadata.axes)
 
 
 def _world_task(args) -> tuple[int, int, str]:

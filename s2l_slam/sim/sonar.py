@@ -124,20 +124,12 @@ class SonarConfig:
 
 @dataclass(frozen=True)
 class EnergyscapeMetadata:
-    """Axes and scale of an energyscape (the fields of the Energyscape message)."""
+    """What an energyscape's numbers mean (the fields of the Energyscape message)."""
 
-    azimuth_min: float
-    azimuth_max: float
-    azimuth_count: int
-    range_min: float
-    range_max: float
-    range_count: int
+    axes: conventions.EnergyscapeAxes
     speed_of_sound: float
     frequency_min: float
     frequency_max: float
-    energy_scale: str
-    scale_reference: float
-    scale_floor: float
 
 
 def microphone_layout(config: SonarConfig) -> np.ndarray:
@@ -228,13 +220,14 @@ class Sonar:
     @property
     def metadata(self) -> EnergyscapeMetadata:
         c = self.config
-        return EnergyscapeMetadata(
+        axes = conventions.EnergyscapeAxes(
             azimuth_min=float(self.azimuths[0]), azimuth_max=float(self.azimuths[-1]),
             azimuth_count=len(self.azimuths), range_min=float(self.range_edges[0]),
             range_max=float(self.range_edges[-1]), range_count=len(self.range_edges) - 1,
-            speed_of_sound=c.speed_of_sound, frequency_min=min(c.sweep_start, c.sweep_end),
-            frequency_max=max(c.sweep_start, c.sweep_end), energy_scale=conventions.ENERGYSCAPE_SCALE_DB,
-            scale_reference=self.scale_reference, scale_floor=c.db_floor)
+            energy_scale=conventions.ENERGYSCAPE_SCALE_DB, scale_reference=self.scale_reference,
+            scale_floor=c.db_floor)
+        return EnergyscapeMetadata(axes, speed_of_sound=c.speed_of_sound, frequency_min=min(c.sweep_start, c.sweep_end),
+                                   frequency_max=max(c.sweep_start, c.sweep_end))
 
     def echoes(self, world_or_segments, pose) -> Echoes:
         segments = np.asarray(getattr(world_or_segments, "segments", world_or_segments), dtype=np.float64)
