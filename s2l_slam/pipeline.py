@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 from nav_msgs.msg import Odometry
+from s2l_interfaces.msg import SelectorState
 from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
@@ -34,6 +35,7 @@ from s2l_slam.nodes.sim_node import SimNode
 from s2l_slam.nodes.slam_node import SlamNode
 from s2l_slam.sim.scenario import SimConfig
 from s2l_slam.sim.world import default_world_path, load_world
+from s2l_slam.slam.grid import OccupancyGrid
 from s2l_slam.slam.io import write_map_png, write_map_server, write_tum
 from s2l_slam.slam.pose import compose
 
@@ -79,7 +81,31 @@ class RunResult:
     final_poses: np.ndarray
     online_poses: np.ndarray
     truth_anchored: np.ndarray
-    grid: object
+    grid: OccupancyGrid
+
+    def save(self, out: Path) -> None:
+        """Everything a summary or a figure needs later (run.npz + metrics.json)."""
+        np.savez_compressed(
+            out / RUN_FILE,
+            final_stamps=self.final_stamps, final_poses=self.final_poses, online_poses=self.online_poses,
+            truth_anchored=self.truth_anchored, log_odds=self.grid.log_odds, observed=self.grid.observed,
+            origin=self.grid.origin, resolution=self.grid.resolution,
+        )
+        info = {"configuration": self.configuration, "seed": self.seed, "smoke": self.smoke, "scans": self.scans,
+                "wall_s": self.wall_s}
+        (out / "metrics.json").write_text(json.dumps({**info, **self.metrics}, indent=2) + "\n")
+
+    @classmethod
+    def load(cls, out: Path) -> RunResult:
+        info = json.loads((out / "metrics.json").read_text())
+        with np.load(out / RUN_FILE, allow_pickle=False) as a:
+            grid = OccupancyGrid(a["log_odds"], a["observed"], a["origin"], float(a["resolution"]))
+            arrays = {k: a[k] for k in ("final_stamps", "final_poses", "online_poses", "truth_anchored")}
+        head = {k: info.pop(k) for k in ("configuration", "seed", "smoke", "scans", "wall_s")}
+        return cls(**head, metrics=info, grid=grid, **arrays)
+
+
+RUN_FILE = "run.npz"
 
 
 # What a replay publishes from a recorded bag: the sensors, odometry and static TF (and ground
@@ -166,6 +192,7 @@ def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, prog
             h.add(RecorderNode, output=str(out / "bag"))
         truth = h.collect(conventions.TOPIC_GROUND_TRUTH, Odometry)
         odometry = h.collect(conventions.TOPIC_ODOM, Odometry)
+        states = h.collect(conventions.TOPIC_SELECTOR_STATE, SelectorState)
         transforms = h.collect(conventions.TOPIC_TF, TFMessage)
         bar = _progress(cfg.name, seed) if progress else None
         h.run(steps=max_steps, progress=bar.update_to if bar is not None else None)
@@ -186,7 +213,13 @@ def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, prog
     walls = visible_wall_points(world.segments, truth_world, sim_config.lidar.mount, sim_config.lidar.max_range)
     occupied = occupied_points(grid.probabilities(), grid.observed, grid.origin, grid.resolution)
     mapm = map_metrics(occupied, world.start, walls)
-    metrics = {**dataclasses.asdict(traj), **dataclasses.asdict(mapm), "scans_total": len(truth)}
+    metrics = {
+        **dataclasses.asdict(traj),
+        **dataclasses.asdict(mapm),
+        "scans_total": len(truth),
+        "scans_predicted": sum(s.source in (SelectorState.SOURCE_PREDICTED, SelectorState.SOURCE_FUSED) for s in states),
+        "switches": states[-1].switches if states else 0,
+    }
     result = RunResult(
         cfg.name, seed, cfg.smoke, len(truth), wall_s, metrics, final_stamps, final_poses, online_poses,
         anchor(world.start, truth_world), grid,
@@ -201,8 +234,7 @@ def write_outputs(result: RunResult, out: Path) -> None:
     write_map_server(result.grid, out / "map")
     write_map_png(result.grid, out / "map.png")
     write_tum(out / "trajectory.tum", result.final_stamps, result.final_poses)
-    (out / "metrics.json").write_text(json.dumps({"configuration": result.configuration, "seed": result.seed,
-                                                   "wall_s": result.wall_s, **result.metrics}, indent=2) + "\n")
+    result.save(out)
 
 
 def online_estimate(odometry: list[Odometry], transforms: list[TFMessage]) -> tuple[np.ndarray, np.ndarray]:

@@ -43,3 +43,14 @@ def test_node_outputs_are_byte_identical_with_and_without_ground_truth():
     with_truth, without = outputs(True), outputs(False)
     assert all(len(v) > 0 for v in with_truth.values())
     assert with_truth == without
+
+
+def test_a_saved_run_loads_back_for_summaries_and_figures(tmp_path):
+    from s2l_slam.pipeline import RunResult
+
+    live = run("odom_smoke", seed=1, out_dir=tmp_path / "run", max_steps=20, progress=False)
+    loaded = RunResult.load(tmp_path / "run")
+    assert loaded.metrics == live.metrics and loaded.configuration == "odom_smoke" and loaded.smoke
+    assert np.array_equal(loaded.final_poses, live.final_poses)
+    assert np.array_equal(loaded.grid.log_odds, live.grid.log_odds)
+    assert {"scans_total", "scans_predicted", "switches"} <= set(loaded.metrics)

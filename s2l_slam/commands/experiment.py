@@ -12,6 +12,9 @@ def register(sub) -> None:
     p.add_argument("--configs", nargs="*", default=list(CONFIGURATIONS), choices=list(CONFIGURATIONS), metavar="NAME",
                    help=f"configurations (default all: {', '.join(CONFIGURATIONS)})")
     p.add_argument("--out", default="out/experiment", help="output directory")
+    p.add_argument("--model", help="S2L-Net weights (default: the shipped model)")
+    p.add_argument("--force", action="store_true",
+                   help="rerun every run (default: a run already complete under --out for this world is reused)")
     p.set_defaults(func=run)
 
 
@@ -22,6 +25,7 @@ def run(args) -> int:
     import numpy as np
 
     from s2l_slam.evaluation.figures import plot_runs
+    from s2l_slam.pipeline import RUN_FILE, RunResult
     from s2l_slam.pipeline import run as run_once
     from s2l_slam.sim.world import default_world_path, load_world
 
@@ -31,9 +35,19 @@ def run(args) -> int:
     out = Path(args.out)
     per_config: dict[str, list[dict]] = {}
     first_seed = []
+    # Runs already under --out are reused only if they were made with this world and model.
+    inputs = {"world": world_path, "model": args.model or "shipped"}
+    inputs_file = out / "inputs.json"
+    reuse = not args.force and inputs_file.exists() and json.loads(inputs_file.read_text()) == inputs
+    out.mkdir(parents=True, exist_ok=True)
+    inputs_file.write_text(json.dumps(inputs) + "\n")
     for name in args.configs:
         for seed in seeds:
-            result = run_once(name, world_path=world_path, seed=seed, out_dir=out / name / f"seed{seed}")
+            run_dir = out / name / f"seed{seed}"
+            if reuse and (run_dir / RUN_FILE).exists():
+                result = RunResult.load(run_dir)
+            else:
+                result = run_once(name, world_path=world_path, seed=seed, out_dir=run_dir, model=args.model)
             per_config.setdefault(name, []).append(result.metrics)
             if seed == seeds[0]:
                 first_seed.append(result)
@@ -49,7 +63,6 @@ def run(args) -> int:
             }
             for key in runs[0]
         }
-    out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
     plot_runs(first_seed, world, out / "figure.png", title=f"{world.name}, seed {seeds[0]}")
     print(f"wrote {out / 'metrics.json'} and {out / 'figure.png'}")
