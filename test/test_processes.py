@@ -1,5 +1,6 @@
 """Nodes as separate processes (console scripts) exchange messages over loopback DDS."""
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -69,24 +70,39 @@ def test_sigkilled_recorder_leaves_a_bag_that_recover_rebuilds(tmp_path):
 
 
 def test_the_graph_runs_as_separate_processes_at_real_time(tmp_path):
-    """sim_node, slam_node and recorder as their own processes, parameters from config/."""
+    """sim_node, s2l_predictor, selector, slam_node and recorder as their own processes, at real
+    time, parameters from config/: the map and path come out, the bag is written, and (almost)
+    no energyscape is dropped on the way to a prediction."""
+    import torch
+
+    from s2l_slam.net.model import build_model, improved_config
+    from s2l_slam.net.weights import save_weights
+    from s2l_slam.sim.sonar import Sonar
+
+    torch.manual_seed(0)
+    model = tmp_path / "model.safetensors"
+    axes = dataclasses.asdict(Sonar().metadata.axes)
+    save_weights(model, build_model(improved_config(channels=(4, 6), input_offset_db=-60, input_scale_db=10)),
+                 {"energyscape": axes})
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     config = TEST_DIR.parent / "config"
     bag = tmp_path / "graph"
 
     def node(name, config_file, *params):
-        args = [BIN / name, "--ros-args"] + (["--params-file", config / config_file] if config_file else [])
+        args = [BIN / name, "--ros-args", "--params-file", config / config_file]
         for p in params:
             args += ["-p", p]
         return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
     processes = [
         node("recorder", "recorder.yaml", f"output:={bag}", "discovery_period_s:=0.1"),
-        node("slam_node", "slam.yaml", "use_sim_time:=true", "scan_topic:=lidar/scan", "map_update_interval:=1.0"),
+        node("slam_node", "slam.yaml", "use_sim_time:=true", "map_update_interval:=1.0"),
+        node("selector", "selector.yaml", "use_sim_time:=true"),
+        node("s2l_predictor", "predictor.yaml", "use_sim_time:=true", f"model:={model}"),
     ]
-    time.sleep(2.0)  # let the recorder and SLAM subscribe before the simulator starts
-    processes.append(node("sim_node", None, "use_sim_time:=false", "simulate_sonar:=false"))
-    time.sleep(12.0)
+    time.sleep(4.0)  # let every node subscribe before the simulator starts the clock
+    processes.append(node("sim_node", "sim.yaml"))
+    time.sleep(15.0)
     outputs = []
     for p in reversed(processes):
         p.send_signal(signal.SIGINT)
@@ -94,5 +110,8 @@ def test_the_graph_runs_as_separate_processes_at_real_time(tmp_path):
     assert all(p.returncode == 0 for p in processes), "\n".join(outputs)
     with Reader(bag) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-    assert counts.get("/lidar/scan", 0) > 50, (counts, outputs)
-    assert counts.get("/map", 0) >= 2 and counts.get("/path", 0) >= 5, (counts, outputs)
+    report = (counts, "\n".join(outputs)[-3000:])
+    assert counts.get("/lidar/scan", 0) > 50 and counts.get("/scan", 0) > 50, report
+    assert counts.get("/map", 0) >= 2 and counts.get("/path", 0) >= 5, report
+    # the last energyscape or two may still be in flight when the processes stop
+    assert counts["/s2l/scan"] >= 0.99 * counts["/sonar/energyscape"] - 2, report
