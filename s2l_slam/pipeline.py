@@ -29,7 +29,7 @@ from s2l_slam.harness import Harness
 from s2l_slam.nodes.messages import odometry_to_pose, stamp_to_seconds, transform_to_pose
 from s2l_slam.nodes.player_node import PlayerNode
 from s2l_slam.nodes.predictor_node import PredictorNode
-from s2l_slam.nodes.recorder_node import RecorderNode
+from s2l_slam.nodes.recorder_node import RecorderConfig, RecorderNode
 from s2l_slam.nodes.selector_node import SelectorNode
 from s2l_slam.nodes.sim_node import SimNode
 from s2l_slam.nodes.slam_node import SlamNode
@@ -189,7 +189,9 @@ def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, prog
         if record:
             if out is None:
                 raise ValueError("recording needs an output directory")
-            h.add(RecorderNode, output=str(out / "bag"))
+            # Everything but the viewers' copy of the energyscape, which is the energyscape again.
+            exclude = (*RecorderConfig().exclude, "/" + conventions.TOPIC_ENERGYSCAPE_IMAGE)
+            h.add(RecorderNode, output=str(out / "bag"), exclude=list(exclude))
         truth = h.collect(conventions.TOPIC_GROUND_TRUTH, Odometry)
         odometry = h.collect(conventions.TOPIC_ODOM, Odometry)
         states = h.collect(conventions.TOPIC_SELECTOR_STATE, SelectorState)

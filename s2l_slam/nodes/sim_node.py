@@ -37,6 +37,9 @@ from s2l_slam.sim.world import load_world, default_world_path
 from s2l_slam.slam.pose import compose
 
 
+DB_STEPS = 8  # energyscape values per dB as published
+
+
 @dataclass
 class SimNodeConfig:
     seed: int = 0
@@ -163,6 +166,9 @@ class SimNode(S2LNode):
 
     def _publish_energyscape(self, frame, stamp) -> None:
         image = self.sonar.energyscape(self.scenario.world, compose(frame.true_pose, self.sonar_mount), self.sonar_rng)
+        # Published in steps of 1/8 dB, far below the noise: the float32 image then compresses to
+        # about 30 % in a bag instead of 80 %.
+        image = np.round(image * DB_STEPS) / DB_STEPS
         meta = self.sonar.metadata
         self.es_pub.publish(
             make_energyscape(
