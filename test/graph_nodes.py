@@ -12,7 +12,7 @@ from rclpy.time import Time
 
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
-from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, S2LNode, run_node
+from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, S2LNode
 from std_msgs.msg import String
 
 
