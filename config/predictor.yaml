@@ -4,3 +4,4 @@ s2l_predictor:
     model: ''
     confidence_threshold: -1.0
     diagnostics_every: 50
+    threads: 1

@@ -13,6 +13,7 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
+import torch
 from sensor_msgs.msg import LaserScan
 
 from s2l_interfaces.msg import Energyscape
@@ -32,6 +33,9 @@ class PredictorConfig:
     """Minimum confidence for a return; negative: the threshold stored with the model."""
     diagnostics_every: int = 50
     """Publish /diagnostics every this many predictions."""
+    threads: int = 1
+    """torch CPU threads: one keeps a batch-1 prediction fast beside the rest of the graph (two
+    threads fighting the simulator and SLAM for two cores are several times slower)."""
 
 
 def expected_axes(training: dict) -> EnergyscapeAxes:
@@ -49,6 +53,7 @@ class PredictorNode(S2LNode):
         super().__init__("s2l_predictor", **kwargs)
         self.config: PredictorConfig = self.declare_config(PredictorConfig)
         path = Path(self.config.model) if self.config.model else SHIPPED_WEIGHTS
+        torch.set_num_threads(self.config.threads)
         model, training = load_weights(path)  # FileNotFoundError / ValueError name the file
         convert = convert_config_of(training)
         if self.config.confidence_threshold >= 0:
