@@ -9,6 +9,11 @@ from s2l_slam.net.convert import ConvertConfig, range_image_to_scan
 from s2l_slam.net.model import S2LNet, fuse_for_inference
 
 
+# One torch thread: a batch-1 prediction stays fast beside the rest of the graph, while two
+# threads fighting the simulator and SLAM for two cores are several times slower.
+DEFAULT_THREADS = 1
+
+
 class Predictor:
     """Callable: (A, R) or (N, A, R) energyscapes in dB -> (ranges, confidences), shaped
     (A,) or (N, A); see s2l_slam.net.convert for the rule."""

@@ -18,7 +18,7 @@ from sensor_msgs.msg import LaserScan
 
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
-from s2l_slam.net.predict import Predictor
+from s2l_slam.net.predict import DEFAULT_THREADS, Predictor
 from s2l_slam.net.weights import SHIPPED_WEIGHTS, convert_config_of, load_weights
 from s2l_slam.nodes.base import SENSOR_QOS, LatencyMeter, S2LNode, run_node
 from s2l_slam.conventions import EnergyscapeAxes
@@ -33,9 +33,8 @@ class PredictorConfig:
     """Minimum confidence for a return; negative: the threshold stored with the model."""
     diagnostics_every: int = 50
     """Publish /diagnostics every this many predictions."""
-    threads: int = 1
-    """torch CPU threads: one keeps a batch-1 prediction fast beside the rest of the graph (two
-    threads fighting the simulator and SLAM for two cores are several times slower)."""
+    threads: int = DEFAULT_THREADS
+    """torch CPU threads (see s2l_slam.net.predict.DEFAULT_THREADS)."""
 
 
 def expected_axes(training: dict) -> EnergyscapeAxes:
