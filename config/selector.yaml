@@ -10,7 +10,7 @@ selector:
     recover_above: 0.9
     min_dwell_s: 1.0
     fusion_tolerance: 0.1
-    drop_weak_echoes: false
+    drop_weak_echoes: true
     base_frame: base_link
     lidar_frame: lidar_link
     lidar_mount: [0.0, 0.0, 0.0]  # fallbacks until /tf_static gives the mountings

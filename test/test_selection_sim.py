@@ -74,7 +74,7 @@ def test_the_quality_measures_do_the_job_without_the_detector(smoke_runs):
 
 
 def test_lidar_mode_lets_the_smoke_through():
-    run = run_selection(office(True), SelectorConfig(mode="lidar"), SONAR)
+    run = run_selection(office(True), SelectorConfig(mode="lidar", drop_weak_echoes=False), SONAR)
     assert set(run.sources) == {"lidar"} and run.final.switches == 0
     assert run.final.degraded_lidar_scans_published > 100
     assert run.degraded_published(0.5) > 100

@@ -66,10 +66,13 @@ class SelectorConfig:
     fusion_tolerance: float = 0.1
     """m, fusion mode: a degraded LiDAR's beam is kept where it is this close to the
     prediction (a smoke echo kept that way is off by no more)."""
-    drop_weak_echoes: bool = False
+    drop_weak_echoes: bool = True
     """Send the LiDAR's weak echoes (see QualityConfig.weak_echo_level) as invalid (NaN)
     wherever the LiDAR's scan goes out as it is: a fog filter for the scans that glance into
-    smoke from outside. Off: the paper's switch, which passes them."""
+    smoke from outside, which otherwise pull the SLAM off (with a perfect predictor, the office
+    run's largest error in smoke drops from 0.18 m to 0.05 m). Off: the paper's switch, which
+    passes them. Set quality.weak_echo_level to 0 for a LiDAR whose intensities are not the
+    received power over its detection threshold."""
     base_frame: str = conventions.FRAME_BASE
     """Frame the mountings are given in (/tf_static base_frame -> sensor frame)."""
     lidar_frame: str = conventions.FRAME_LIDAR
