@@ -50,20 +50,25 @@ class Configuration:
     predictor: bool
     selector_mode: str
     use_smoke_detector: bool
+    fog_filter: bool
+    """The selector drops the LiDAR's weak echoes (smoke seen from outside); off for the
+    LiDAR-only baselines, which feed the SLAM the LiDAR as it is."""
     description: str
 
 
 CONFIGURATIONS = {
     c.name: c
     for c in (
-        Configuration("lidar_clean", False, False, "lidar", True, "no smoke, LiDAR only"),
-        Configuration("lidar_smoke", True, False, "lidar", True, "smoke, LiDAR only"),
-        Configuration("odom_smoke", True, False, "odom", True,
+        Configuration("lidar_clean", False, False, "lidar", True, False, "no smoke, LiDAR only"),
+        Configuration("lidar_smoke", True, False, "lidar", True, False, "smoke, LiDAR only"),
+        Configuration("lidar_fogfilter_smoke", True, False, "lidar", True, True,
+                      "smoke, LiDAR only, its weak (smoke) echoes dropped: the sceptic's baseline"),
+        Configuration("odom_smoke", True, False, "odom", True, True,
                       "smoke; no scans while the LiDAR is degraded: the SLAM rides on odometry"),
-        Configuration("s2l_smoke", True, True, "switch", True, "smoke; the selector switches to S2L-Net"),
-        Configuration("s2l_smoke_nodetector", True, True, "switch", False,
+        Configuration("s2l_smoke", True, True, "switch", True, True, "smoke; the selector switches to S2L-Net"),
+        Configuration("s2l_smoke_nodetector", True, True, "switch", False, True,
                       "as s2l_smoke, without the smoke detector"),
-        Configuration("fusion_smoke", True, True, "fusion", True,
+        Configuration("fusion_smoke", True, True, "fusion", True, True,
                       "smoke; per beam, the LiDAR where trusted, S2L-Net where not"),
     )
 }
@@ -184,7 +189,8 @@ def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, prog
         add_source(h)
         if cfg.predictor:
             h.add(PredictorNode, **({"model": str(model)} if model else {}))
-        h.add(SelectorNode, mode=cfg.selector_mode, use_smoke_detector=cfg.use_smoke_detector)
+        h.add(SelectorNode, mode=cfg.selector_mode, use_smoke_detector=cfg.use_smoke_detector,
+              drop_weak_echoes=cfg.fog_filter)
         slam = h.add(SlamNode)
         if record:
             if out is None:
