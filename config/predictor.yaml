@@ -2,6 +2,6 @@
 s2l_predictor:
   ros__parameters:
     model: ''
-    confidence_threshold: -1.0
+    confidence_threshold: 0.5
     diagnostics_every: 50
     threads: 1

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-DEFAULT_CONFIGURATION = "lidar_smoke"
+DEFAULT_CONFIGURATION = "s2l_smoke"
 
 
 def register(sub) -> None:
@@ -34,5 +34,9 @@ def run(args) -> int:
     print(f"  online ATE {m['ate_rmse_m']:.3f} m, final ATE {m['final_ate_rmse_m']:.3f} m, "
           f"max error in smoke {m['max_error_in_smoke_m']:.3f} m")
     print(f"  map F1 {m['map_f1']:.3f} (precision {m['map_precision']:.3f}, recall {m['map_recall']:.3f})")
+    print(f"  {m['scans_predicted']} of {m['scans_total']} scans predicted from the sonar, {m['switches']} switches")
+    if not args.no_bag:
+        size = sum(f.stat().st_size for f in (out / "bag").iterdir())
+        print(f"  bag: {out / 'bag'} ({size / 1e6:.0f} MB)")
     print(f"  wrote {out}/: bag/, map.pgm, map.yaml, map.png, trajectory.tum, metrics.json, figure.png")
     return 0

@@ -29,8 +29,11 @@ from s2l_slam.nodes.messages import energyscape_arrays, make_scan
 class PredictorConfig:
     model: str = ""
     """S2L-Net weights (safetensors); empty: the model shipped with the package."""
-    confidence_threshold: float = -1.0
-    """Minimum confidence for a return; negative: the threshold stored with the model."""
+    confidence_threshold: float = 0.5
+    """Minimum confidence for a return; negative: the threshold stored with the model (fitted
+    to get the most beams right). A SLAM is hurt more by a wrong return than by a missing one,
+    so the default keeps the surer returns: with the shipped model, 91 % of the returns at 0.5
+    are within 10 cm of the truth on held-out generated worlds (72 % at the fitted 0.06)."""
     diagnostics_every: int = 50
     """Publish /diagnostics every this many predictions."""
     threads: int = DEFAULT_THREADS
