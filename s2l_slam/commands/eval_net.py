@@ -30,9 +30,11 @@ def run(args) -> int:
     from pathlib import Path
 
     import numpy as np
+    import torch
     from tqdm import tqdm
 
     from s2l_slam.net.evaluate import evaluate
+    from s2l_slam.net.predict import DEFAULT_THREADS
     from s2l_slam.net.weights import SHIPPED_WEIGHTS, convert_config_of, load_weights
     from s2l_slam.sim.dataset import make_samples, random_poses, world_seed
     from s2l_slam.sim.generator import generate_world
@@ -41,6 +43,7 @@ def run(args) -> int:
     from s2l_slam.sim.world import load_world, world_hash
 
     model_path = Path(args.model) if args.model else SHIPPED_WEIGHTS
+    torch.set_num_threads(DEFAULT_THREADS)  # as the predictor node runs it
     model, training = load_weights(model_path)
     seen = {w["hash"]: w.get("seed") for w in training.get("training_worlds", []) + training.get("validation_worlds", [])}
     if args.world:
