@@ -20,6 +20,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     import json
+    import os
     from pathlib import Path
 
     import numpy as np
@@ -40,7 +41,9 @@ def run(args) -> int:
     inputs_file = out / "inputs.json"
     reuse = not args.force and inputs_file.exists() and json.loads(inputs_file.read_text()) == inputs
     out.mkdir(parents=True, exist_ok=True)
-    inputs_file.write_text(json.dumps(inputs) + "\n")
+    tmp = inputs_file.with_suffix(f".{os.getpid()}.tmp")  # atomic: another run may be reading it
+    tmp.write_text(json.dumps(inputs) + "\n")
+    tmp.replace(inputs_file)
     for name in args.configs:
         for seed in seeds:
             run_dir = out / name / f"seed{seed}"
