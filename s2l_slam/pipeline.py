@@ -277,7 +277,8 @@ def _progress(configuration: str, seed: int):
 
 def bench(quick: bool = False) -> dict:
     """graph.realtime_factor: simulated seconds per wall-clock second of the whole default
-    scenario in lock-step (quick: its first 100 scans)."""
-    result = run("lidar_smoke", max_steps=100 if quick else None, progress=False)
+    scenario (s2l_smoke: simulator with sonar, predictor, selector, SLAM) in lock-step (quick:
+    its first 100 scans)."""
+    result = run("s2l_smoke", max_steps=100 if quick else None, progress=False)
     sim_seconds = result.scans / SimConfig().lidar.rate_hz
     return {"realtime_factor": sim_seconds / result.wall_s}
