@@ -3,6 +3,7 @@ Odometry / TransformStamped / PoseStamped, and stamps."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -157,27 +158,16 @@ def make_energyscape(
         raise ValueError(f"energyscape image has shape {image.shape}, axes say {(axes.azimuth_count, axes.range_count)}")
     msg = Energyscape()
     msg.header.stamp, msg.header.frame_id = stamp, frame_id
-    msg.azimuth_min, msg.azimuth_max, msg.azimuth_count = axes.azimuth_min, axes.azimuth_max, axes.azimuth_count
-    msg.range_min, msg.range_max, msg.range_count = axes.range_min, axes.range_max, axes.range_count
+    for field in dataclasses.fields(axes):  # the message's fields carry the same names
+        setattr(msg, field.name, getattr(axes, field.name))
     msg.speed_of_sound, msg.frequency_min, msg.frequency_max = speed_of_sound, frequency_min, frequency_max
-    msg.energy_scale, msg.scale_reference, msg.scale_floor = axes.energy_scale, axes.scale_reference, axes.scale_floor
     msg.image = image.ravel()  # [azimuth][range], row-major
     return msg
 
 
 def energyscape_arrays(msg: Energyscape) -> tuple[np.ndarray, EnergyscapeAxes]:
     """(image [azimuth][range], axes); raises ValueError if the image does not fit its axes."""
-    axes = EnergyscapeAxes(
-        azimuth_min=msg.azimuth_min,
-        azimuth_max=msg.azimuth_max,
-        azimuth_count=msg.azimuth_count,
-        range_min=msg.range_min,
-        range_max=msg.range_max,
-        range_count=msg.range_count,
-        energy_scale=msg.energy_scale,
-        scale_reference=msg.scale_reference,
-        scale_floor=msg.scale_floor,
-    )
+    axes = EnergyscapeAxes(**{f.name: getattr(msg, f.name) for f in dataclasses.fields(EnergyscapeAxes)})
     image = np.asarray(msg.image, dtype=np.float32)
     if image.size != axes.azimuth_count * axes.range_count or image.size == 0:
         raise ValueError(
