@@ -39,8 +39,9 @@ class HarnessError(RuntimeError):
 
 
 def default_domain_id() -> int:
-    """ROS_DOMAIN_ID if set, else one derived from the process id, so that parallel runs on one
-    machine do not hear each other (ids 1..100 stay clear of the default 0)."""
+    """ROS_DOMAIN_ID if set, else one derived from the process id (1..100, clear of the default
+    0), so that parallel runs on one machine are unlikely to share a domain; runs that must never
+    meet pass their own domain_id."""
     env = os.environ.get("ROS_DOMAIN_ID")
     return int(env) if env else 1 + os.getpid() % 100
 

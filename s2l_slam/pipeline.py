@@ -196,7 +196,7 @@ def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, prog
             if out is None:
                 raise ValueError("recording needs an output directory")
             # Everything but the viewers' copy of the energyscape, which is the energyscape again.
-            exclude = (*RecorderConfig().exclude, "/" + conventions.TOPIC_ENERGYSCAPE_IMAGE)
+            exclude = (*RecorderConfig().exclude, conventions.TOPIC_ENERGYSCAPE_IMAGE)
             h.add(RecorderNode, output=str(out / "bag"), exclude=list(exclude))
         truth = h.collect(conventions.TOPIC_GROUND_TRUTH, Odometry)
         odometry = h.collect(conventions.TOPIC_ODOM, Odometry)

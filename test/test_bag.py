@@ -21,7 +21,9 @@ from s2l_slam.nodes.player_node import PlayerNode
 from s2l_slam.nodes.recorder_node import RecorderNode
 
 TICKS = 12
-EXPECTED = {"/clock": TICKS, "/lidar/scan": TICKS, "/sonar/energyscape": TICKS, "/echo": TICKS, "/latched": 1}
+EXPECTED = {"/clock": TICKS, "/lidar/scan": TICKS, "/sonar/energyscape": TICKS, "/echo": TICKS, "/latched": 1,
+            "/diagnostics": 0}  # every node offers /diagnostics; these publish none
+WITH_MESSAGES = {topic: n for topic, n in EXPECTED.items() if n}
 
 
 def record(path, seed=1):
@@ -49,7 +51,7 @@ def test_bag_counts_agree_in_metadata_rosbags_and_mcap_readers(tmp_path):
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         decoded = list(reader.iter_decoded_messages())
         summary = reader.get_summary()
-    assert Counter(channel.topic for _, channel, _, _ in decoded) == EXPECTED
+    assert Counter(channel.topic for _, channel, _, _ in decoded) == WITH_MESSAGES
     assert {type(msg).__name__ for _, _, _, msg in decoded} >= {"LaserScan", "Energyscape"}
     assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
     assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}

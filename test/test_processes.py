@@ -64,7 +64,7 @@ def test_sigkilled_recorder_leaves_a_bag_that_recover_rebuilds(tmp_path):
     report = recover_bag(bag)
     with Reader(bag) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-    assert counts == report.per_topic
+    assert {t: n for t, n in counts.items() if n} == report.per_topic
     # chunks close every MiB: at most the unfinished one (a few energyscapes) is lost
     assert counts["/sonar/energyscape"] >= 30 - 4
 

@@ -138,7 +138,7 @@ def read_bag(path: str | Path, contents: BagContents | None = None) -> Iterator[
                             channel.topic, contents.topics[channel.topic].msgtype, record.log_time, record.data
                         )
         except (McapError, BagError, ValueError, EOFError, OSError) as err:
-            problem = f"{file}: unreadable after {count} messages ({type(err).__name__}: {err or 'truncated'})"
+            problem = f"{file}: unreadable after {count} messages ({type(err).__name__}: {str(err) or 'truncated'})"
             contents.problems.append(problem)
             log.warning(problem)
 

@@ -30,19 +30,22 @@ def recover_bag(path: str | Path) -> RecoveryReport:
     original = path.with_name(path.name + ".damaged")
     if original.exists():
         raise FileExistsError(f"{original} exists already: move it away before recovering {path} again")
-    shutil.move(path, original)
     bag_dir = path.with_suffix("") if path.suffix == ".mcap" else path
+    if bag_dir != path and bag_dir.exists():
+        raise FileExistsError(f"{bag_dir} exists already: the recovered bag of {path} would go there")
+    shutil.move(path, original)
     contents = BagContents(files=[])
     counts: Counter[str] = Counter()
     skipped: set[str] = set()
     writer = BagWriter(bag_dir)
     try:
         for msg in read_bag(original, contents):
+            if msg.topic in skipped:
+                continue
             if msg.topic not in writer.topics and not writer.add_topic(
                 msg.topic, msg.msgtype, contents.topics[msg.topic].qos
             ):
                 skipped.add(msg.topic)
-            if msg.topic in skipped:
                 continue
             writer.write(msg.topic, msg.timestamp_ns, msg.data)
             counts[msg.topic] += 1

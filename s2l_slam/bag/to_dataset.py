@@ -62,14 +62,20 @@ def dataset_from_bag(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     energyscapes, targets, shards, axes = [], [], [], None
-    skipped = {"no_scan_near": 0, "smoke": 0}
+    skipped = {"no_scan_near": 0, "smoke": 0, "malformed": 0}
     for msg in read_bag(bag):
         if msg.topic != energyscape_topic:
             continue
         energyscape = deserialize_message(msg.data, Energyscape)
-        image, axes = energyscape_arrays(energyscape)
+        try:
+            image, axes = energyscape_arrays(energyscape)
+        except ValueError:
+            skipped["malformed"] += 1
+            continue
         t = stamp_to_ns(energyscape.header.stamp)
-        nearest = stamps[np.argmin(np.abs(stamps - t))]
+        i = np.searchsorted(stamps, t)
+        candidates = stamps[max(i - 1, 0) : i + 1]  # the scans just before and after
+        nearest = candidates[np.argmin(np.abs(candidates - t))]
         if abs(nearest - t) > max_dt * 1e9:
             skipped["no_scan_near"] += 1
             continue

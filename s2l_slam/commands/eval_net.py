@@ -45,7 +45,7 @@ def run(args) -> int:
     model_path = Path(args.model) if args.model else SHIPPED_WEIGHTS
     torch.set_num_threads(DEFAULT_THREADS)  # as the predictor node runs it
     model, training = load_weights(model_path)
-    seen = {w["hash"]: w.get("seed") for w in training.get("training_worlds", []) + training.get("validation_worlds", [])}
+    seen = {w["hash"] for w in training.get("training_worlds", []) + training.get("validation_worlds", [])}
     if args.world:
         worlds = [load_world(args.world)]
     else:
@@ -56,11 +56,11 @@ def run(args) -> int:
                 f"{args.world or f'generated world {world.name}'} was used to train {model_path} "
                 "(its hash is in the training record): evaluate on a world the model never saw"
             )
-    rng = np.random.default_rng(args.seed)
     per_world = np.diff(np.linspace(0, args.samples, len(worlds) + 1).round().astype(int))
     sonar_config = SimConfig().sonar
 
     def samples(config):
+        rng = np.random.default_rng(args.seed)  # the same poses and noise for every physics
         sonar = Sonar(config)
         pairs = [make_samples(w, random_poses(w, n, rng), sonar, rng) for w, n in tqdm(list(zip(worlds, per_world)), desc="eval-net", unit="world")]
         return np.concatenate([p[0] for p in pairs]), np.concatenate([p[1] for p in pairs])

@@ -26,7 +26,7 @@ def run(args) -> int:
     import numpy as np
 
     from s2l_slam.evaluation.figures import plot_runs
-    from s2l_slam.pipeline import RUN_FILE, RunResult
+    from s2l_slam.pipeline import RunResult
     from s2l_slam.pipeline import run as run_once
     from s2l_slam.sim.world import default_world_path, load_world
 
@@ -41,13 +41,10 @@ def run(args) -> int:
     inputs_file = out / "inputs.json"
     reuse = not args.force and inputs_file.exists() and json.loads(inputs_file.read_text()) == inputs
     out.mkdir(parents=True, exist_ok=True)
-    tmp = inputs_file.with_suffix(f".{os.getpid()}.tmp")  # atomic: another run may be reading it
-    tmp.write_text(json.dumps(inputs) + "\n")
-    tmp.replace(inputs_file)
     for name in args.configs:
         for seed in seeds:
             run_dir = out / name / f"seed{seed}"
-            if reuse and (run_dir / RUN_FILE).exists():
+            if reuse and (run_dir / "run.json").exists():  # written last: the run is complete
                 result = RunResult.load(run_dir)
             else:
                 result = run_once(name, world_path=world_path, seed=seed, out_dir=run_dir, model=args.model)
@@ -67,6 +64,10 @@ def run(args) -> int:
             for key in runs[0]
         }
     (out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
+    # Recorded once every run is complete, so an interrupted run is never mistaken for this one.
+    tmp = inputs_file.with_suffix(f".{os.getpid()}.tmp")  # atomic: a parallel run may be reading it
+    tmp.write_text(json.dumps(inputs) + "\n")
+    tmp.replace(inputs_file)
     plot_runs(first_seed, world, out / "figure.png", title=f"{world.name}, seed {seeds[0]}")
     print(f"wrote {out / 'metrics.json'} and {out / 'figure.png'}")
     return 0

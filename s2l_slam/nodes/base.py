@@ -84,7 +84,8 @@ class S2LNode(Node):
             parameter_overrides=overrides,
             allow_undeclared_parameters=False,
         )
-        self._diagnostics_pub = None
+        # Created now, not on first use, so that the harness and the recorder see it from the start.
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, conventions.TOPIC_DIAGNOSTICS, RELIABLE_QOS)
 
     # --- lock-step hooks ---------------------------------------------------------------------
     def attach_lockstep(self, hook: LockStepHook | None) -> None:
@@ -139,10 +140,6 @@ class S2LNode(Node):
     # --- diagnostics -------------------------------------------------------------------------
     def publish_diagnostics(self, values: dict[str, object], level: int = 0, message: str = "ok") -> None:
         """Publish one DiagnosticStatus for this node on /diagnostics."""
-        if self._diagnostics_pub is None:
-            self._diagnostics_pub = self.create_publisher(
-                DiagnosticArray, conventions.TOPIC_DIAGNOSTICS, RELIABLE_QOS
-            )
         status = DiagnosticStatus(
             level=bytes([level]),
             name=self.get_fully_qualified_name(),

@@ -57,6 +57,8 @@ class PlayerNode(S2LNode):
             raise ValueError("player: parameter 'bag' is required")
         if self.config.rate <= 0:
             raise ValueError(f"player: rate must be > 0, got {self.config.rate}")
+        self._only = {self.resolve_topic_name(t) for t in self.config.topics}
+        self._excluded = {self.resolve_topic_name(t) for t in self.config.exclude}
         self.contents = BagContents(files=[], topics=bag_topics(self.config.bag))
         self._messages = read_bag(self.config.bag, self.contents)
         self._topic_publishers: dict[str, object] = {}
@@ -78,14 +80,16 @@ class PlayerNode(S2LNode):
         self._created = time.monotonic()
 
     def _wanted(self, topic: str) -> bool:
-        only = {self.resolve_topic_name(t) for t in self.config.topics}
-        if topic in {self.resolve_topic_name(t) for t in self.config.exclude} or (only and topic not in only):
+        if topic in self._excluded or (self._only and topic not in self._only):
             return False
         return not (self.config.publish_clock and topic == conventions.TOPIC_CLOCK)
 
     def _publisher_for(self, topic: str):
-        if topic in self._topic_publishers or topic in self._skipped or not self._wanted(topic):
+        if topic in self._topic_publishers or topic in self._skipped:
             return self._topic_publishers.get(topic)
+        if not self._wanted(topic):
+            self._skipped.add(topic)
+            return None
         info = self.contents.topics[topic]
         msg_class = import_message_class(info.msgtype)
         if msg_class is None:

@@ -54,6 +54,8 @@ class PredictorNode(S2LNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("s2l_predictor", **kwargs)
         self.config: PredictorConfig = self.declare_config(PredictorConfig)
+        if self.config.diagnostics_every < 1 or self.config.threads < 1:
+            raise ValueError("s2l_predictor: diagnostics_every and threads must be at least 1")
         path = Path(self.config.model) if self.config.model else SHIPPED_WEIGHTS
         torch.set_num_threads(self.config.threads)
         model, training = load_weights(path)  # FileNotFoundError / ValueError name the file

@@ -58,9 +58,10 @@ class RecorderNode(S2LNode):
             self.discover()
 
     def discover(self) -> None:
-        wanted = set(self.config.topics)
+        wanted = {self.resolve_topic_name(t) for t in self.config.topics}
+        excluded = {self.resolve_topic_name(t) for t in self.config.exclude}
         for topic, types in self.get_topic_names_and_types():
-            if topic in self.counts or topic in self._skipped or topic in self.config.exclude:
+            if topic in self.counts or topic in self._skipped or topic in excluded:
                 continue
             if wanted and topic not in wanted:
                 continue

@@ -61,6 +61,8 @@ class SimNode(S2LNode):
         super().__init__("sim_node", **kwargs)
         self.sim_config: SimConfig = self.declare_config(SimConfig)
         self.config: SimNodeConfig = self.declare_config(SimNodeConfig)
+        if not self.config.realtime_factor > 0:
+            raise ValueError(f"sim_node: realtime_factor must be > 0, got {self.config.realtime_factor}")
         world = load_world(self.sim_config.world.path or default_world_path())
         if not self.config.simulate_smoke:
             world = dataclasses.replace(world, smoke=[])

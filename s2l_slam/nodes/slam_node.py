@@ -233,7 +233,7 @@ class SlamNode(S2LNode):
         return out / name
 
     def save_map(self) -> Path:
-        pgm, meta = write_map_server(self.slam.occupancy_grid(), self._output("map"))
+        _, meta = write_map_server(self.slam.occupancy_grid(), self._output("map"))
         return meta
 
     def save_trajectory(self) -> Path:
