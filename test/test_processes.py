@@ -27,6 +27,16 @@ def start_recorder(bag: Path) -> subprocess.Popen:
     )
 
 
+def stop(process: subprocess.Popen, timeout: float = 60.0) -> str:
+    """SIGINT, as Ctrl-C would; the output, with a note if it had to be killed."""
+    process.send_signal(signal.SIGINT)
+    try:
+        return process.communicate(timeout=timeout)[0]
+    except subprocess.TimeoutExpired:
+        process.kill()
+        return process.communicate()[0] + f"\n[killed: still running {timeout:.0f} s after SIGINT]"
+
+
 def run_ticker(ticks: int, period_s: float = 0.05) -> None:
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONPATH": str(TEST_DIR)}
     subprocess.run(
@@ -103,10 +113,7 @@ def test_the_graph_runs_as_separate_processes_at_real_time(tmp_path):
     time.sleep(4.0)  # let every node subscribe before the simulator starts the clock
     processes.append(node("sim_node", "sim.yaml"))
     time.sleep(15.0)
-    outputs = []
-    for p in reversed(processes):
-        p.send_signal(signal.SIGINT)
-        outputs.append(p.communicate(timeout=30)[0])
+    outputs = [stop(p) for p in reversed(processes)]
     assert all(p.returncode == 0 for p in processes), "\n".join(outputs)
     with Reader(bag) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
