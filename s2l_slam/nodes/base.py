@@ -17,6 +17,7 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 import numpy as np
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
@@ -228,6 +229,11 @@ def run_node(node_cls, args: list[str] | None = None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
+    except RCLError:
+        # A Ctrl-C can shut the context down while the executor builds its wait set; only an
+        # error while the context is still valid is a real one.
+        if rclpy.ok():
+            raise
     finally:
         node.close()
         node.destroy_node()
