@@ -71,6 +71,14 @@ def _coerce(hint, value, where: str):
     return value
 
 
+def whole_multiple(value: float, unit: float, message: str) -> int:
+    """value / unit as an int, or ValueError(message) if it is not a positive whole number."""
+    ratio = value / unit
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ValueError(message)
+    return round(ratio)
+
+
 def load_ros_yaml(cls, path: str | Path, node_name: str, *, strict: bool = True):
     """The config of `node_name` in a ROS 2 parameter file (missing fields keep defaults).
     strict=False leaves unknown top-level fields to the node's other configs (sections are

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from s2l_slam import conventions
+from s2l_slam.config import whole_multiple
 from s2l_slam.sim.geometry import compose, ray_cast
 from s2l_slam.sim.world import World
 
@@ -103,18 +104,15 @@ class Lidar:
     """Scans a world from given robot poses."""
 
     def __init__(self, world: World, config: LidarConfig, smoke: SmokeConfig, rng: np.random.Generator):
-        cells = smoke.pulse_length / smoke.step
-        if abs(cells - round(cells)) > 1e-9 or round(cells) < 1:
-            raise ValueError(
-                f"smoke.pulse_length ({smoke.pulse_length}) must be a whole number of "
-                f"smoke.step ({smoke.step})"
-            )
+        self.steps_per_cell = whole_multiple(
+            smoke.pulse_length, smoke.step,
+            f"smoke.pulse_length ({smoke.pulse_length}) must be a whole number of smoke.step ({smoke.step})",
+        )
         self.world = world
         self.config = config
         self.smoke = smoke
         self.rng = rng
         self.threshold = config.detection_reflectance / math.pi / config.max_range**2
-        self.steps_per_cell = round(cells)
         n_cells = math.ceil(config.max_range / smoke.pulse_length)
         self.sample_ranges = (np.arange(n_cells * self.steps_per_cell) + 0.5) * smoke.step
         s = self.sample_ranges

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from s2l_slam.config import load_ros_yaml
+from s2l_slam.config import load_ros_yaml, whole_multiple
 from s2l_slam.sim.lidar import Lidar, LidarConfig, LidarScan, SmokeConfig
 from s2l_slam.sim.robot import Robot, RobotConfig
 from s2l_slam.sim.sonar import SonarConfig
@@ -95,16 +95,14 @@ class Scenario:
             world = load_world(config.world.path or default_world_path())
         if config.world.laps:
             world = dataclasses.replace(world, laps=config.world.laps)
-        ticks = config.robot.control_rate_hz / config.lidar.rate_hz
-        if abs(ticks - round(ticks)) > 1e-9 or round(ticks) < 1:
-            raise ValueError(
-                f"robot.control_rate_hz ({config.robot.control_rate_hz}) must be a whole multiple "
-                f"of lidar.rate_hz ({config.lidar.rate_hz})"
-            )
+        self.ticks_per_scan = whole_multiple(
+            config.robot.control_rate_hz, config.lidar.rate_hz,
+            f"robot.control_rate_hz ({config.robot.control_rate_hz}) must be a whole multiple "
+            f"of lidar.rate_hz ({config.lidar.rate_hz})",
+        )
         self.config = config
         self.world = world
         self.dt = 1.0 / config.robot.control_rate_hz
-        self.ticks_per_scan = round(ticks)
         robot_rng, lidar_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
         self.robot = Robot(world, config.robot, robot_rng)
         self.lidar = Lidar(world, config.lidar, config.smoke, lidar_rng)
