@@ -69,11 +69,9 @@ def run_recover(args) -> int:
 
 
 def run_play(args) -> int:
-    import rclpy
-
+    from s2l_slam.nodes.base import run_node
     from s2l_slam.nodes.player_node import PlayerNode
 
-    rclpy.init()
     params = {
         "bag": args.bag,
         "rate": args.rate,
@@ -82,13 +80,6 @@ def run_play(args) -> int:
         "exclude": list(args.exclude),
         "publish_clock": not args.no_clock,
     }
-    node = PlayerNode(parameter_overrides={k: v for k, v in params.items() if v != []})
-    try:
-        while rclpy.ok() and not node.finished:
-            rclpy.spin_once(node, timeout_sec=0.05)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    overrides = {k: v for k, v in params.items() if v != []}
+    node = run_node(PlayerNode, [], until=lambda n: n.finished, parameter_overrides=overrides)
     return 1 if node.contents.problems else 0

@@ -221,12 +221,15 @@ def _format_value(value) -> str:
     return str(value)
 
 
-def run_node(node_cls, args: list[str] | None = None) -> None:
-    """Entry point of a node's console script: `ros2 run s2l_slam <node> --ros-args ...`."""
+def run_node(node_cls, args: list[str] | None = None, *, until: Callable[[S2LNode], bool] | None = None,
+             **kwargs) -> S2LNode:
+    """Create and spin a node as its own process until Ctrl-C (or `until(node)`), then close it.
+    The entry point of every console script: `ros2 run s2l_slam <node> --ros-args ...`."""
     rclpy.init(args=args if args is not None else sys.argv)
-    node = node_cls()
+    node = node_cls(**kwargs)
     try:
-        rclpy.spin(node)
+        while rclpy.ok() and not (until and until(node)):
+            rclpy.spin_once(node, timeout_sec=0.05)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     except RCLError:
@@ -238,3 +241,4 @@ def run_node(node_cls, args: list[str] | None = None) -> None:
         node.close()
         node.destroy_node()
         rclpy.try_shutdown()
+    return node
