@@ -208,7 +208,8 @@ def train(
 
     manifest = read_manifest(data_dir)
     train_worlds, val_worlds = split_worlds(manifest, config.validation_fraction, config.seed)
-    train_set = ShardDataset(manifest, train_worlds)
+    # the cache holds a whole sampler window: a smaller one decompresses a shard per sample
+    train_set = ShardDataset(manifest, train_worlds, cache_shards=config.shard_window)
     val_set = ShardDataset(manifest, val_worlds, cache_shards=1) if val_worlds else None
     say(f"train: {len(train_set)} training samples from {len(train_worlds)} worlds, "
         f"{len(val_set) if val_set else 0} validation samples from {len(val_worlds)} worlds")
