@@ -7,6 +7,7 @@ The nodes never see ground truth: /ground_truth/odom is collected here, by the e
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import time
 from dataclasses import dataclass
@@ -150,9 +151,31 @@ def run(
 
     result = _execute(cfg, world_path, seed, source, out_dir, record, max_steps, progress, model)
     if out_dir is not None:
-        info = {"configuration": configuration, "seed": seed, "world": world_path}
+        info = {"configuration": configuration, "seed": seed, "world": world_path,
+                "inputs": run_inputs(configuration, world_path, seed, model, max_steps)}
         (Path(out_dir) / "run.json").write_text(json.dumps(info, indent=2) + "\n")
     return result
+
+
+def _sha256(path: str | Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def run_inputs(configuration: str, world_path: str | Path, seed: int,
+               model: str | Path | None = None, max_steps: int | None = None) -> dict:
+    """What a run's result depends on besides the code: the world file's and (for the
+    configurations with S2L-Net) the weights' content, the seed and the length. A finished run
+    records it in run.json, and `s2l experiment` reuses a run only when it is the same."""
+    from s2l_slam.net.weights import SHIPPED_WEIGHTS
+
+    uses_model = CONFIGURATIONS[configuration].predictor
+    return {
+        "configuration": configuration,
+        "seed": seed,
+        "world_sha256": _sha256(world_path),
+        "model_sha256": _sha256(model or SHIPPED_WEIGHTS) if uses_model else None,
+        "max_steps": max_steps,
+    }
 
 
 def replay(

@@ -1,10 +1,13 @@
 """The whole graph in lock-step: a recorded run replays to the same poses and metrics, and the
 nodes' outputs do not depend on ground truth being published."""
 
+import json
+
 import numpy as np
 
 from s2l_slam.bag.io import read_bag
-from s2l_slam.pipeline import run, replay
+from s2l_slam.pipeline import replay, run, run_inputs
+from s2l_slam.sim.world import default_world_path
 
 STEPS = 60
 
@@ -54,3 +57,16 @@ def test_a_saved_run_loads_back_for_summaries_and_figures(tmp_path):
     assert np.array_equal(loaded.final_poses, live.final_poses)
     assert np.array_equal(loaded.grid.log_odds, live.grid.log_odds)
     assert {"scans_total", "scans_predicted", "switches"} <= set(loaded.metrics)
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["inputs"] == run_inputs(
+        "odom_smoke", default_world_path(), 1, max_steps=20)
+
+
+def test_run_inputs_name_the_weights_only_where_the_configuration_uses_them(tmp_path):
+    world = default_world_path()
+    other_weights = tmp_path / "other.safetensors"
+    other_weights.write_bytes(b"not the shipped weights")
+    lidar, s2l = run_inputs("lidar_clean", world, 0), run_inputs("s2l_smoke", world, 0)
+    assert lidar["model_sha256"] is None and len(s2l["model_sha256"]) == 64
+    assert run_inputs("lidar_clean", world, 0, other_weights) == lidar  # new weights: LiDAR runs stay valid
+    assert run_inputs("s2l_smoke", world, 0, other_weights) != s2l
+    assert run_inputs("s2l_smoke", world, 1) != s2l

@@ -14,19 +14,19 @@ def register(sub) -> None:
     p.add_argument("--out", default="out/experiment", help="output directory")
     p.add_argument("--model", help="S2L-Net weights (default: the shipped model)")
     p.add_argument("--force", action="store_true",
-                   help="rerun every run (default: a run already complete under --out for this world is reused)")
+                   help="rerun every run (default: a complete run under --out is reused when its world file, "
+                        "weights (for the S2L configurations) and seed are the same; code changes need --force)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     import json
-    import os
     from pathlib import Path
 
     import numpy as np
 
     from s2l_slam.evaluation.figures import plot_runs
-    from s2l_slam.pipeline import RunResult
+    from s2l_slam.pipeline import RunResult, run_inputs
     from s2l_slam.pipeline import run as run_once
     from s2l_slam.sim.world import default_world_path, load_world
 
@@ -36,15 +36,11 @@ def run(args) -> int:
     out = Path(args.out)
     per_config: dict[str, list[dict]] = {}
     first_seed = []
-    # Runs already under --out are reused only if they were made with this world and model.
-    inputs = {"world": world_path, "model": args.model or "shipped"}
-    inputs_file = out / "inputs.json"
-    reuse = not args.force and inputs_file.exists() and json.loads(inputs_file.read_text()) == inputs
     out.mkdir(parents=True, exist_ok=True)
     for name in args.configs:
         for seed in seeds:
             run_dir = out / name / f"seed{seed}"
-            if reuse and (run_dir / "run.json").exists():  # written last: the run is complete
+            if not args.force and _recorded_inputs(run_dir) == run_inputs(name, world_path, seed, args.model):
                 result = RunResult.load(run_dir)
             else:
                 result = run_once(name, world_path=world_path, seed=seed, out_dir=run_dir, model=args.model)
@@ -64,10 +60,16 @@ def run(args) -> int:
             for key in runs[0]
         }
     (out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
-    # Recorded once every run is complete, so an interrupted run is never mistaken for this one.
-    tmp = inputs_file.with_suffix(f".{os.getpid()}.tmp")  # atomic: a parallel run may be reading it
-    tmp.write_text(json.dumps(inputs) + "\n")
-    tmp.replace(inputs_file)
     plot_runs(first_seed, world, out / "figure.png", title=f"{world.name}, seed {seeds[0]}")
     print(f"wrote {out / 'metrics.json'} and {out / 'figure.png'}")
     return 0
+
+
+def _recorded_inputs(run_dir) -> dict | None:
+    """The inputs a complete run under run_dir was made with (run.json is written last)."""
+    import json
+
+    try:
+        return json.loads((run_dir / "run.json").read_text()).get("inputs")
+    except (OSError, ValueError, AttributeError):
+        return None
