@@ -24,6 +24,7 @@ BENCHMARKS: dict[str, str] = {
     "net": "s2l_slam.net.bench:run",
     "selector": "s2l_slam.selection.bench:run",
     "slam": "s2l_slam.slam.bench:run",
+    "soak": "s2l_slam.slam.soak:run",
 }
 
 

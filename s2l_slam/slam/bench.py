@@ -11,7 +11,6 @@ INTEL_LOG = Path("/work/shared/datasets/intel/intel_odom.clf")
 
 def run(quick: bool = False) -> dict[str, list[float]]:
     from s2l_slam.slam.carmen import read_carmen
-    from s2l_slam.slam.grid import GridBuilder
     from s2l_slam.slam.slam import Slam
 
     if not INTEL_LOG.exists():
@@ -24,11 +23,20 @@ def run(quick: bool = False) -> dict[str, list[float]]:
         t0 = time.perf_counter()
         slam.add_scan(s.stamp, s.ranges, s.angles, odom_pose=s.odom_pose, range_max=s.range_max, sensor_pose=s.laser_pose)
         scan_ms.append((time.perf_counter() - t0) * 1e3)
+    return {"scan": scan_ms, "map_rebuild": map_rebuild_ms(slam, 1 if quick else 3)}
+
+
+def map_rebuild_ms(slam, repeats: int) -> list[float]:
+    """Milliseconds to draw the grid of all of `slam`'s keyframes from scratch (what a loop
+    closure that moved them costs), `repeats` times; kept out of the per-scan time, since the
+    core draws the map only when asked for it."""
+    from s2l_slam.slam.grid import GridBuilder
+
     cfg = slam.config
-    rebuild_ms = []
-    for _ in range(1 if quick else 3):
+    out = []
+    for _ in range(repeats):
         builder = GridBuilder(cfg.resolution, cfg.hit_probability, cfg.miss_probability, cfg.max_laser_range)
         t0 = time.perf_counter()
         builder.update(slam.keyframes, slam.poses)
-        rebuild_ms.append((time.perf_counter() - t0) * 1e3)
-    return {"scan": scan_ms, "map_rebuild": rebuild_ms}
+        out.append((time.perf_counter() - t0) * 1e3)
+    return out
