@@ -11,7 +11,6 @@ selector:
     min_dwell_s: 1.0
     fusion_tolerance: 0.1
     drop_weak_echoes: true
-    predictions_clear: true
     base_frame: base_link
     lidar_frame: lidar_link
     lidar_mount: [0.0, 0.0, 0.0]  # fallbacks until /tf_static gives the mountings

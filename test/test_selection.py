@@ -347,17 +347,3 @@ def test_weak_echoes_can_be_dropped_from_the_lidar_scans_that_go_out():
         *_, d = s.lidar(Scan(700 * MS, conventions.FRAME_LIDAR, CLEAN, DEFAULT_GRID, 0.05, 10.0, intensities))
         assert d.state.source == "lidar"
         assert np.isnan(d.scan.ranges[:10]).all() == drop and (d.scan.ranges[10:] == 3.0).all()
-
-
-@pytest.mark.parametrize("mode, source", [("switch", "predicted"), ("fusion", "fused")])
-def test_predicted_no_returns_clear_or_say_nothing(mode, source):
-    prediction = np.full(N, 3.0)
-    prediction[150:] = np.inf
-    for clear in (True, False):
-        s = Selector(SelectorConfig(mode=mode, predictions_clear=clear))
-        s.predicted(predicted_scan(100, prediction))
-        (d,) = s.lidar(lidar_scan(100, RING))  # smoke: the prediction leads
-        assert d.state.source == source
-        tail = d.scan.ranges[150:]
-        assert (np.isinf(tail) if clear else np.isnan(tail)).all()
-        np.testing.assert_allclose(d.scan.ranges[50:100], 3.0)

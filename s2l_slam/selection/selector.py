@@ -73,10 +73,6 @@ class SelectorConfig:
     run's largest error in smoke drops from 0.18 m to 0.05 m). Off: the paper's switch, which
     passes them. Set quality.weak_echo_level to 0 for a LiDAR whose intensities are not the
     received power over its detection threshold."""
-    predictions_clear: bool = True
-    """A predicted beam without a return goes out as +inf (free up to the prediction's reach:
-    it clears what smoke put in the map); off: as NaN (it says nothing), for a network whose
-    "no return" is too often a wall it missed, which clearing would erase from the map."""
     base_frame: str = conventions.FRAME_BASE
     """Frame the mountings are given in (/tf_static base_frame -> sensor frame)."""
     lidar_frame: str = conventions.FRAME_LIDAR
@@ -345,14 +341,7 @@ class Selector:
     def _predicted_output(self, prediction: Scan, predicted) -> Scan:
         ranges, confidences, reach = predicted
         grid = self._grid or DEFAULT_GRID
-        return Scan(prediction.stamp_ns, self._lidar_frame, self._no_returns(ranges), grid, self._lidar_range_min,
-                    reach, confidences)
-
-    def _no_returns(self, predicted_ranges: np.ndarray) -> np.ndarray:
-        """The prediction's beams as they go out (see predictions_clear)."""
-        if self.config.predictions_clear:
-            return predicted_ranges
-        return np.where(np.isinf(predicted_ranges), np.nan, predicted_ranges)
+        return Scan(prediction.stamp_ns, self._lidar_frame, ranges, grid, self._lidar_range_min, reach, confidences)
 
     def _weak(self, lidar: Scan) -> np.ndarray:
         level = self.config.quality.weak_echo_level
@@ -374,7 +363,7 @@ class Selector:
         weak = self._weak(lidar)
         if degraded:
             use_lidar = agrees(lidar.ranges, ranges, self.config.fusion_tolerance) & ~weak
-            fused = np.where(use_lidar, lidar.ranges, self._no_returns(ranges))
+            fused = np.where(use_lidar, lidar.ranges, ranges)
             range_max = reach
         else:
             use_lidar = ~contradicted(lidar.ranges, ranges, quality.agreement_tolerance) & ~weak
