@@ -11,6 +11,8 @@ sim_node:
     sonar_mount: [0.1, -0.08, 0.0]  # sonar_link in base_link: x, y, yaw (beside the LiDAR)
     realtime_factor: 1.0         # as its own process: simulated seconds per wall second
     publish_ground_truth: true   # /ground_truth/odom, for evaluation only
+    lidar_until: -1.0            # fault injection: the LiDAR falls silent after this sim time (s); < 0: never
+    sonar_until: -1.0            # fault injection: the sonar falls silent after this sim time (s); < 0: never
     world:
       path: ''                     # world YAML; empty = the shipped office world
       laps: 0                      # 0 = the world file's own number of laps

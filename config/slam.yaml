@@ -59,5 +59,6 @@ slam_node:
     sensor_y: 0.0
     sensor_yaw: 0.0
     odom_max_age_s: 0.5
+    scan_timeout_s: 0.5            # no scan this long: map->odom and /pose ride on odometry; 0 = off
     output_directory: out/slam
     resume_state: ''

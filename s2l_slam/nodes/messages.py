@@ -128,6 +128,13 @@ def scan_arrays(msg: LaserScan) -> ScanArrays:
         raise ValueError(f"LaserScan angle_increment is {msg.angle_increment}")
     if not math.isfinite(msg.angle_min):
         raise ValueError(f"LaserScan angle_min is {msg.angle_min}")
+    # angle_max must agree with the count: else the ranges or the increment are wrong, and
+    # which one cannot be told.
+    if not abs(msg.angle_min + (n - 1) * msg.angle_increment - msg.angle_max) <= 0.5 * abs(msg.angle_increment):
+        raise ValueError(
+            f"LaserScan has {n} ranges, but its angles say "
+            f"{_beams_between(msg.angle_min, msg.angle_max, msg.angle_increment)}"
+        )
     if len(msg.intensities) not in (0, n):
         raise ValueError(f"LaserScan has {n} ranges but {len(msg.intensities)} intensities")
     ranges = np.asarray(msg.ranges, dtype=np.float64)
@@ -140,6 +147,11 @@ def scan_arrays(msg: LaserScan) -> ScanArrays:
         range_max=float(msg.range_max),
         intensities=np.asarray(msg.intensities, dtype=np.float64) if len(msg.intensities) else None,
     )
+
+
+def _beams_between(angle_min: float, angle_max: float, angle_increment: float) -> str:
+    count = (angle_max - angle_min) / angle_increment
+    return str(1 + round(count)) if math.isfinite(count) else f"angle_max {angle_max}"
 
 
 # --- Energyscape ---------------------------------------------------------------------------------
@@ -166,11 +178,15 @@ def make_energyscape(
 
 
 def energyscape_arrays(msg: Energyscape) -> tuple[np.ndarray, EnergyscapeAxes]:
-    """(image [azimuth][range], axes); raises ValueError if the image does not fit its axes."""
+    """(image [azimuth][range], axes); raises ValueError if the image does not fit its axes or
+    holds a NaN or infinite value."""
     axes = EnergyscapeAxes(**{f.name: getattr(msg, f.name) for f in dataclasses.fields(EnergyscapeAxes)})
     image = np.asarray(msg.image, dtype=np.float32)
     if image.size != axes.azimuth_count * axes.range_count or image.size == 0:
         raise ValueError(
             f"energyscape holds {image.size} values, axes say {axes.azimuth_count} x {axes.range_count}"
         )
+    if not np.isfinite(image).all():
+        # S2L-Net would turn them into "no return anywhere": a scan that clears the map.
+        raise ValueError("energyscape holds non-finite values (NaN or inf)")
     return image.reshape(axes.azimuth_count, axes.range_count), axes

@@ -32,11 +32,7 @@ DIAGNOSTICS_EVERY = 50  # decisions between two /diagnostics reports
 def scan_from_message(msg: LaserScan) -> Scan:
     """The selector's view of a LaserScan; ValueError if its fields do not fit together."""
     arrays = scan_arrays(msg)
-    n = len(arrays.ranges)
-    grid = AngleGrid(float(msg.angle_min), float(msg.angle_increment), n)
-    expected_max = grid.angle_min + (n - 1) * grid.angle_increment
-    if not abs(expected_max - msg.angle_max) <= 0.5 * abs(grid.angle_increment):
-        raise ValueError(f"LaserScan has {n} ranges, but its angles say {1 + round((msg.angle_max - msg.angle_min) / msg.angle_increment)}")
+    grid = AngleGrid(float(msg.angle_min), float(msg.angle_increment), len(arrays.ranges))
     return Scan(arrays.stamp_ns, arrays.frame_id, arrays.ranges, grid, arrays.range_min, arrays.range_max, arrays.intensities)
 
 

@@ -2,9 +2,11 @@
 
 Publishes /clock, /lidar/scan, /sonar/energyscape (and /sonar/energyscape_image for viewers),
 /smoke_detected, /odom with odom->base_link on /tf, /ground_truth/odom (for evaluation only) and
-the sensors' mountings on /tf_static. Under the lock-step harness every step() is one LiDAR
-tick; as its own process it runs at `realtime_factor` times real time and says in /diagnostics
-when it falls behind. Parameters: config/sim.yaml (SimConfig's sections and SimNodeConfig).
+the sensors' mountings on /tf_static. For fault tests, the LiDAR or the sonar can fall silent at
+a given sim time (lidar_until, sonar_until); the robot, odometry and /clock go on. Under the
+lock-step harness every step() is one LiDAR tick; as its own process it runs at
+`realtime_factor` times real time and says in /diagnostics when it falls behind. Parameters:
+config/sim.yaml (SimConfig's sections and SimNodeConfig).
 """
 
 from __future__ import annotations
@@ -54,6 +56,10 @@ class SimNodeConfig:
     """Simulate the sonar (one energyscape per LiDAR tick); false saves its time in LiDAR-only runs."""
     sonar_mount: tuple[float, float, float] = (0.1, -0.08, 0.0)
     """Pose (x, y, yaw) of sonar_link in base_link (m, m, rad): beside the LiDAR, facing forward."""
+    lidar_until: float = -1.0
+    """Fault injection: the LiDAR stops publishing after this sim time (s); negative: never."""
+    sonar_until: float = -1.0
+    """Fault injection: the sonar stops publishing after this sim time (s); negative: never."""
 
 
 class SimNode(S2LNode):
@@ -151,19 +157,20 @@ class SimNode(S2LNode):
             )
         self.smoke_pub.publish(Bool(data=bool(frame.smoke_detected)))
         lidar = self.sim_config.lidar
-        self.scan_pub.publish(
-            make_scan(
-                frame.scan.ranges,
-                stamp,
-                conventions.FRAME_LIDAR,
-                range_min=lidar.min_range,
-                range_max=lidar.max_range,
-                intensities=frame.scan.intensities,
-                scan_time=1.0 / lidar.rate_hz,
+        if _running(self.config.lidar_until, frame.time):
+            self.scan_pub.publish(
+                make_scan(
+                    frame.scan.ranges,
+                    stamp,
+                    conventions.FRAME_LIDAR,
+                    range_min=lidar.min_range,
+                    range_max=lidar.max_range,
+                    intensities=frame.scan.intensities,
+                    scan_time=1.0 / lidar.rate_hz,
+                )
             )
-        )
         self.scans += 1
-        if self.sonar is not None:
+        if self.sonar is not None and _running(self.config.sonar_until, frame.time):
             self._publish_energyscape(frame, stamp)
 
     def _publish_energyscape(self, frame, stamp) -> None:
@@ -188,6 +195,11 @@ class SimNode(S2LNode):
         view.header.stamp, view.header.frame_id = stamp, conventions.FRAME_SONAR
         view.data = grey.tobytes()
         self.es_image_pub.publish(view)
+
+
+def _running(until: float, time: float) -> bool:
+    """A sensor with a fault-injection stop time `until` (negative: never) still publishes."""
+    return until < 0.0 or time <= until + 1e-9
 
 
 def main(args=None) -> None:

@@ -3,9 +3,13 @@
 Subscribes /scan (sensor-data QoS) and odometry (/odom, or TF odom->base_link when no /odom
 arrives); the LiDAR's mounting comes from /tf_static (base_link->scan frame) or parameters.
 Publishes /map and /map_metadata (reliable, transient_local), /path, /pose, map->odom on /tf
-and /diagnostics. Parameters: config/slam.yaml (the SlamConfig fields, slam_toolbox-like names,
-plus SlamNodeConfig). Services (std_srvs/Trigger) ~/save_map, ~/save_trajectory and
-~/save_state write into `output_directory`.
+and /diagnostics. While no scan comes (a silent LiDAR, a selector with nothing to send), the pose
+rides on odometry: each odometry message republishes map->odom, held, and the /pose it gives
+(/path and /map grow with scans only). Parameters: config/slam.yaml (the SlamConfig fields,
+slam_toolbox-like names, plus SlamNodeConfig). Services (std_srvs/Trigger) ~/save_map,
+~/save_trajectory and ~/save_state write into `output_directory`. Malformed inputs (a scan whose
+fields do not fit together, a non-finite odometry pose or mounting) are logged, counted and
+dropped; NaN ranges are invalid beams (REP-117), and only those beams are left out.
 """
 
 from __future__ import annotations
@@ -53,6 +57,10 @@ class SlamNodeConfig:
     sensor_yaw: float = 0.0
     odom_max_age_s: float = 0.5
     """Odometry older than this (relative to a scan) is not used for it."""
+    scan_timeout_s: float = 0.5
+    """With no scan for this long (s, of odometry stamps), each odometry message republishes
+    map->odom (held) and /pose = map->odom * odometry, so that the map->base_link chain stays
+    current; 0: off."""
     output_directory: str = "out/slam"
     """Where the save services write map.pgm/.yaml, trajectory.tum and state.npz."""
     resume_state: str = ""
@@ -104,6 +112,9 @@ class SlamNode(S2LNode):
         self.map_to_odom = np.zeros(3)
         self.latency = LatencyMeter()
         self.rejected = 0
+        self.rejected_odometry = 0
+        self.odometry_poses = 0  # /pose messages from odometry alone, while no scan came
+        self._last_scan_stamp: float | None = None
         self._last_map_stamp = -math.inf
         self._rebuilds_published = self.slam.map_rebuilds
 
@@ -122,19 +133,36 @@ class SlamNode(S2LNode):
 
     # --- inputs ----------------------------------------------------------------------------------
     def on_odom(self, msg: Odometry) -> None:
+        self._add_odometry(msg.header.stamp, odometry_to_pose(msg), "odometry message")
         self._odom_from_topic = True
-        self.odometry.add(stamp_to_seconds(msg.header.stamp), odometry_to_pose(msg))
 
     def on_tf(self, msg: TFMessage) -> None:
         if self._odom_from_topic:
             return
         for t in msg.transforms:
             if t.header.frame_id == self.config.odom_frame and t.child_frame_id == self.config.base_frame:
-                self.odometry.add(stamp_to_seconds(t.header.stamp), transform_to_pose(t))
+                self._add_odometry(t.header.stamp, transform_to_pose(t), "odometry transform")
+
+    def _add_odometry(self, stamp_msg, pose: np.ndarray, what: str) -> None:
+        stamp = stamp_to_seconds(stamp_msg)
+        # One NaN pose would poison every later prediction and the pose graph's odometry factors.
+        if not np.isfinite(pose).all():
+            self.rejected_odometry += 1
+            self.get_logger().warning(f"dropped an {what} at {stamp:.3f} s: non-finite pose {pose}", throttle_duration_sec=5.0)
+            return
+        self.odometry.add(stamp, pose)
+        timeout = self.config.scan_timeout_s
+        if timeout > 0 and self._last_scan_stamp is not None and stamp - self._last_scan_stamp >= timeout - 1e-9:
+            self.odometry_poses += 1
+            self._publish_pose(compose(self.map_to_odom, pose), stamp_msg)
 
     def on_tf_static(self, msg: TFMessage) -> None:
         for t in msg.transforms:
-            self.static_transforms[(t.header.frame_id, t.child_frame_id)] = transform_to_pose(t)
+            mount = transform_to_pose(t)
+            if not np.isfinite(mount).all():
+                self.get_logger().warning(f"ignored a non-finite mounting of {t.child_frame_id}: {mount}")
+                continue
+            self.static_transforms[(t.header.frame_id, t.child_frame_id)] = mount
 
     def _sensor_pose(self, frame_id: str) -> np.ndarray:
         mounting = self.static_transforms.get((self.config.base_frame, frame_id))
@@ -162,9 +190,10 @@ class SlamNode(S2LNode):
         if result.pose is None:
             self.rejected += 1
             return
+        self._last_scan_stamp = stamp
         if odom is not None:
             self.map_to_odom = compose(result.pose, inverse(odom))
-        self._publish_pose(result, msg)
+        self._publish_pose(result.pose, msg.header.stamp)
         rebuilt = self.slam.map_rebuilds != self._rebuilds_published
         if result.accepted:
             self._publish_path()
@@ -174,15 +203,14 @@ class SlamNode(S2LNode):
             self._publish_map(msg)
 
     # --- outputs ---------------------------------------------------------------------------------
-    def _publish_pose(self, result, scan_msg: LaserScan) -> None:
-        stamp = scan_msg.header.stamp
+    def _publish_pose(self, pose: np.ndarray, stamp) -> None:
         self.tf_pub.publish(
             TFMessage(transforms=[pose_to_transform(self.map_to_odom, stamp, self.config.map_frame, self.config.odom_frame)])
         )
         msg = PoseWithCovarianceStamped()
         msg.header.stamp, msg.header.frame_id = stamp, self.config.map_frame
-        msg.pose.pose.position.x, msg.pose.pose.position.y = float(result.pose[0]), float(result.pose[1])
-        msg.pose.pose.orientation = yaw_to_quaternion(float(result.pose[2]))
+        msg.pose.pose.position.x, msg.pose.pose.position.y = float(pose[0]), float(pose[1])
+        msg.pose.pose.orientation = yaw_to_quaternion(float(pose[2]))
         self.pose_pub.publish(msg)
 
     def _publish_path(self) -> None:
@@ -212,6 +240,8 @@ class SlamNode(S2LNode):
                 "keyframes": len(self.slam.keyframes),
                 "map_rebuilds": self.slam.map_rebuilds,
                 "rejected_scans": self.rejected,
+                "rejected_odometry": self.rejected_odometry,
+                "odometry_only_poses": self.odometry_poses,
             }
         )
 
