@@ -6,13 +6,17 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
 from rclpy.time import Time
+from tf2_msgs.msg import TFMessage
 
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
 from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, S2LNode
+from s2l_slam.nodes.messages import make_scan, pose_to_odometry, pose_to_transform, seconds_to_stamp
+from s2l_slam.sim.geometry import ray_cast
 from std_msgs.msg import String
 
 
@@ -21,6 +25,59 @@ class TickerConfig:
     seed: int = 0
     ticks: int = 20
     period_s: float = 0.1
+
+
+# a 12 m x 4 m room with a short wall into it at x = 6 m
+CORRIDOR = np.array([[0, 0, 12, 0], [12, 0, 12, 4], [12, 4, 0, 4], [0, 4, 0, 0], [6, 0, 6, 1.2]], float)
+
+
+def corridor_scan(ranges, stamp, **kwargs) -> LaserScan:
+    """A scan of the corridor drivers' 10 m LiDAR."""
+    return make_scan(ranges, stamp, conventions.FRAME_LIDAR, range_min=0.05, range_max=10.0, **kwargs)
+
+
+class CorridorDriver(S2LNode):
+    """Drives along CORRIDOR (y = 2 m) at 0.5 m/s, one tick of 0.1 s per step, with odometry 5 %
+    short and a 181-beam LiDAR `mount` ahead of base_link (on /tf_static unless it is zero).
+    Subclasses add messages with `before_odometry` / `before_scan`, or change the scan."""
+
+    ticks = 80
+    mount = (0.0, 0.0, 0.0)
+
+    def __init__(self, **kwargs):
+        super().__init__("corridor_driver", **kwargs)
+        self.k = 0
+        self.clock = self.create_publisher(Clock, conventions.TOPIC_CLOCK, RELIABLE_QOS)
+        self.tf_static = self.create_publisher(TFMessage, conventions.TOPIC_TF_STATIC, LATCHED_QOS)
+        self.odom = self.create_publisher(Odometry, conventions.TOPIC_ODOM, SENSOR_QOS)
+        self.scan = self.create_publisher(LaserScan, conventions.TOPIC_SCAN, SENSOR_QOS)
+
+    def step(self):
+        if self.k >= self.ticks:
+            return False
+        k = self.k
+        stamp = seconds_to_stamp(0.1 * (k + 1))
+        x = 1.0 + 0.05 * k
+        self.clock.publish(Clock(clock=stamp))
+        if k == 0 and any(self.mount):
+            self.tf_static.publish(TFMessage(transforms=[
+                pose_to_transform(self.mount, stamp, conventions.FRAME_BASE, conventions.FRAME_LIDAR)]))
+        self.before_odometry(k, stamp)
+        self.odom.publish(pose_to_odometry((0.95 * (x - 1.0), 0.0, 0.0), stamp, conventions.FRAME_ODOM, conventions.FRAME_BASE))
+        self.before_scan(k, stamp)
+        ranges, _ = ray_cast(CORRIDOR, np.array([x + self.mount[0], 2.0]), conventions.azimuths(), 10.0)
+        self.scan.publish(self.scan_message(k, ranges, stamp))
+        self.k += 1
+        return True
+
+    def before_odometry(self, k: int, stamp) -> None:
+        pass
+
+    def before_scan(self, k: int, stamp) -> None:
+        pass
+
+    def scan_message(self, k: int, ranges: np.ndarray, stamp) -> LaserScan:
+        return corridor_scan(ranges, stamp)
 
 
 class TickerNode(S2LNode):

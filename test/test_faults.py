@@ -16,8 +16,8 @@ import re
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseWithCovarianceStamped
+from graph_nodes import CorridorDriver, corridor_scan
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
 from tf2_msgs.msg import TFMessage
 
@@ -26,10 +26,9 @@ from s2l_slam import conventions
 from s2l_slam.evaluation.metrics import anchor
 from s2l_slam.harness import Harness
 from s2l_slam.net.weights import SHIPPED_WEIGHTS, load_weights
-from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, S2LNode
+from s2l_slam.nodes.base import SENSOR_QOS, S2LNode
 from s2l_slam.nodes.messages import (
     make_energyscape,
-    make_scan,
     odometry_to_pose,
     pose_to_odometry,
     pose_to_transform,
@@ -42,7 +41,6 @@ from s2l_slam.nodes.predictor_node import PredictorNode, expected_axes
 from s2l_slam.nodes.selector_node import SelectorNode, scan_from_message
 from s2l_slam.nodes.sim_node import SimNode
 from s2l_slam.nodes.slam_node import SlamNode
-from s2l_slam.sim.geometry import ray_cast
 from s2l_slam.sim.world import default_world_path, load_world
 from s2l_slam.slam.pose import compose
 
@@ -238,23 +236,18 @@ def test_sonar_stops_in_smoke_the_slam_pose_rides_on_odometry(sonar_stops):
 # test_selection_node.py, the energyscape's shape and scale by test_predictor_node.py; here the
 # rest: every LaserScan consumer's field checks, the SLAM's inputs, and non-finite energyscapes.
 
-ROOM = np.array([[0, 0, 12, 0], [12, 0, 12, 4], [12, 4, 0, 4], [0, 4, 0, 0], [6, 0, 6, 1.2]], float)
 MOUNT = (0.1, 0.0, 0.0)
 TICKS = 60
 
 
-def _scan(ranges, stamp, **kwargs):
-    return make_scan(ranges, stamp, conventions.FRAME_LIDAR, range_min=0.05, range_max=10.0, **kwargs)
-
-
 def _wrong_length(stamp):
-    msg = _scan(np.ones(90), stamp)
+    msg = corridor_scan(np.ones(90), stamp)
     msg.angle_max = float(conventions.AZIMUTH_MAX)  # the angles say 181 beams
     return msg
 
 
 def _nan_angle_min(stamp):
-    msg = _scan(np.ones(181), stamp)
+    msg = corridor_scan(np.ones(181), stamp)
     msg.angle_min = math.nan
     return msg
 
@@ -262,8 +255,8 @@ def _nan_angle_min(stamp):
 # tick -> a malformed /scan sent half a tick before that tick's good one
 BAD_SCANS = {
     15: _wrong_length,
-    20: lambda stamp: _scan(np.ones(181), stamp, angle_increment=0.0),
-    25: lambda stamp: _scan(np.ones(181), stamp, intensities=np.ones(10)),
+    20: lambda stamp: corridor_scan(np.ones(181), stamp, angle_increment=0.0),
+    25: lambda stamp: corridor_scan(np.ones(181), stamp, intensities=np.ones(10)),
     30: _nan_angle_min,
 }
 NAN_SCAN_TICK = 5  # a scan of NaN ranges only: invalid beams, none of them drawn
@@ -271,48 +264,29 @@ NAN_ODOM_TICK = 10  # a NaN odometry pose, with the same stamp as that tick's go
 NAN_MOUNT_TICK = 2  # a NaN base_link -> lidar_link mounting on /tf_static
 
 
-class CorridorDriver(S2LNode):
-    """Drives along the room at 0.5 m/s with odometry 5 % short; with `faults`, it also sends
-    the malformed messages above (the good ones are the same either way)."""
+class Corridor(CorridorDriver):
+    """The corridor drive of the clean run; FaultyCorridor sends the same good messages."""
 
-    faults = False
+    ticks = TICKS
+    mount = MOUNT
 
-    def __init__(self, **kwargs):
-        super().__init__("corridor_driver", **kwargs)
-        self.k = 0
-        self.clock = self.create_publisher(Clock, conventions.TOPIC_CLOCK, RELIABLE_QOS)
-        self.tf_static = self.create_publisher(TFMessage, conventions.TOPIC_TF_STATIC, LATCHED_QOS)
-        self.odom = self.create_publisher(Odometry, conventions.TOPIC_ODOM, SENSOR_QOS)
-        self.scan = self.create_publisher(LaserScan, conventions.TOPIC_SCAN, SENSOR_QOS)
 
-    def step(self):
-        if self.k >= TICKS:
-            return False
-        k, t = self.k, 0.1 * (self.k + 1)
-        stamp, before = seconds_to_stamp(t), seconds_to_stamp(t - 0.05)
-        x = 1.0 + 0.05 * k
-        self.clock.publish(Clock(clock=stamp))
-        if k == 0:
-            self.tf_static.publish(TFMessage(transforms=[pose_to_transform(MOUNT, stamp, conventions.FRAME_BASE, conventions.FRAME_LIDAR)]))
-        if self.faults and k == NAN_MOUNT_TICK:
+class FaultyCorridor(Corridor):
+    """... and the malformed ones above besides."""
+
+    def before_odometry(self, k, stamp):
+        if k == NAN_MOUNT_TICK:
             nan_mount = (math.nan, 0.0, 0.0)
             self.tf_static.publish(TFMessage(transforms=[pose_to_transform(nan_mount, stamp, conventions.FRAME_BASE, conventions.FRAME_LIDAR)]))
-        odom = (0.95 * (x - 1.0), 0.0, 0.0)
-        if self.faults and k == NAN_ODOM_TICK:
+        if k == NAN_ODOM_TICK:
             self.odom.publish(pose_to_odometry((math.nan, 0.0, 0.0), stamp, conventions.FRAME_ODOM, conventions.FRAME_BASE))
-        self.odom.publish(pose_to_odometry(odom, stamp, conventions.FRAME_ODOM, conventions.FRAME_BASE))
-        if self.faults and k == NAN_SCAN_TICK:
-            self.scan.publish(_scan(np.full(181, np.nan), before))
-        if self.faults and k in BAD_SCANS:
+
+    def before_scan(self, k, stamp):
+        before = seconds_to_stamp(stamp_to_seconds(stamp) - 0.05)
+        if k == NAN_SCAN_TICK:
+            self.scan.publish(corridor_scan(np.full(181, np.nan), before))
+        if k in BAD_SCANS:
             self.scan.publish(BAD_SCANS[k](before))
-        ranges, _ = ray_cast(ROOM, np.array([x + MOUNT[0], 2.0]), conventions.azimuths(), 10.0)
-        self.scan.publish(_scan(ranges, stamp))
-        self.k += 1
-        return True
-
-
-class FaultyCorridorDriver(CorridorDriver):
-    faults = True
 
 
 def _map_slam(driver):
@@ -331,10 +305,10 @@ def _map_slam(driver):
     "make, problem",
     [
         (_wrong_length, "has 90 ranges, but its angles say 181"),
-        (lambda stamp: _scan(np.ones(181), stamp, angle_increment=0.0), "angle_increment is 0.0"),
-        (lambda stamp: _scan(np.ones(181), stamp, intensities=np.ones(10)), "181 ranges but 10 intensities"),
+        (lambda stamp: corridor_scan(np.ones(181), stamp, angle_increment=0.0), "angle_increment is 0.0"),
+        (lambda stamp: corridor_scan(np.ones(181), stamp, intensities=np.ones(10)), "181 ranges but 10 intensities"),
         (_nan_angle_min, "angle_min is nan"),
-        (lambda stamp: _scan(np.ones(0), stamp), "no ranges"),
+        (lambda stamp: corridor_scan(np.ones(0), stamp), "no ranges"),
     ],
     ids=["wrong length", "zero increment", "intensities", "NaN angle_min", "empty"],
 )
@@ -346,8 +320,8 @@ def test_every_scan_consumer_rejects_a_scan_whose_fields_do_not_fit(make, proble
 
 
 def test_slam_node_drops_malformed_scans_odometry_and_mountings_and_maps_from_the_good_ones(capfd):
-    clean = _map_slam(CorridorDriver)
-    slam, paths, maps, grid, stamps, poses = _map_slam(FaultyCorridorDriver)
+    clean = _map_slam(Corridor)
+    slam, paths, maps, grid, stamps, poses = _map_slam(FaultyCorridor)
     assert slam.rejected == len(BAD_SCANS) and slam.rejected_odometry == 1
     err = capfd.readouterr().err
     assert "dropped a scan: LaserScan has 90 ranges, but its angles say 181" in err  # the first one; then throttled

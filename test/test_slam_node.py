@@ -2,54 +2,26 @@
 map->odom out; malformed scans dropped."""
 
 import numpy as np
-from nav_msgs.msg import OccupancyGrid, Odometry, Path
+from graph_nodes import CorridorDriver, corridor_scan
+from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import LaserScan
 from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
 from s2l_slam.harness import Harness
-from s2l_slam.nodes.base import RELIABLE_QOS, SENSOR_QOS, S2LNode
-from s2l_slam.nodes.messages import make_scan, pose_to_odometry, seconds_to_stamp
 from s2l_slam.nodes.slam_node import SlamNode
-from s2l_slam.sim.geometry import ray_cast
-
-# a 12 m x 4 m room
-ROOM = np.array([[0, 0, 12, 0], [12, 0, 12, 4], [12, 4, 0, 4], [0, 4, 0, 0], [6, 0, 6, 1.2]], float)
 
 
-class CorridorDriver(S2LNode):
-    """Drives along the room at 0.5 m/s; odometry 5% short; every 7th scan malformed."""
+class CorridorWithBadScans(CorridorDriver):
+    """The corridor drive; every 7th scan malformed (zero angle increment)."""
 
-    def __init__(self, **kwargs):
-        super().__init__("corridor_driver", **kwargs)
-        self.k = 0
-        self.clock = self.create_publisher(Clock, conventions.TOPIC_CLOCK, RELIABLE_QOS)
-        self.odom = self.create_publisher(Odometry, conventions.TOPIC_ODOM, SENSOR_QOS)
-        self.scan = self.create_publisher(LaserScan, conventions.TOPIC_SCAN, SENSOR_QOS)
-
-    def step(self):
-        if self.k >= 80:
-            return False
-        t = 0.1 * (self.k + 1)
-        stamp = seconds_to_stamp(t)
-        x = 1.0 + 0.05 * self.k
-        self.clock.publish(Clock(clock=stamp))
-        self.odom.publish(pose_to_odometry((0.95 * (x - 1.0), 0.0, 0.0), stamp, "odom", "base_link"))
-        ranges, _ = ray_cast(ROOM, np.array([x, 2.0]), np.deg2rad(np.arange(-90, 91)), 10.0)
-        if self.k % 7 == 3:
-            msg = make_scan(ranges, stamp, "lidar_link", range_min=0.05, range_max=10.0, angle_increment=0.0)
-        else:
-            msg = make_scan(ranges, stamp, "lidar_link", range_min=0.05, range_max=10.0)
-        self.scan.publish(msg)
-        self.k += 1
-        return True
+    def scan_message(self, k, ranges, stamp):
+        return corridor_scan(ranges, stamp, angle_increment=0.0 if k % 7 == 3 else conventions.AZIMUTH_INCREMENT)
 
 
 def test_slam_node_maps_and_tracks_in_the_harness():
     with Harness() as h:
-        h.add(CorridorDriver)
+        h.add(CorridorWithBadScans)
         slam = h.add(SlamNode, map_update_interval=1.0)
         paths = h.collect(conventions.TOPIC_PATH, Path)
         tfs = h.collect(conventions.TOPIC_TF, TFMessage)
