@@ -27,6 +27,7 @@ from s2l_slam.evaluation.metrics import (
     visible_wall_points,
 )
 from s2l_slam.harness import Harness
+from s2l_slam.net.weights import SHIPPED_WEIGHTS
 from s2l_slam.nodes.messages import odometry_to_pose, stamp_to_seconds, transform_to_pose
 from s2l_slam.nodes.player_node import PlayerNode
 from s2l_slam.nodes.predictor_node import PredictorNode
@@ -166,8 +167,6 @@ def run_inputs(configuration: str, world_path: str | Path, seed: int,
     """What a run's result depends on besides the code: the world file's and (for the
     configurations with S2L-Net) the weights' content, the seed and the length. A finished run
     records it in run.json, and `s2l experiment` reuses a run only when it is the same."""
-    from s2l_slam.net.weights import SHIPPED_WEIGHTS
-
     uses_model = CONFIGURATIONS[configuration].predictor
     return {
         "configuration": configuration,
