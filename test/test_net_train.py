@@ -93,6 +93,26 @@ def test_short_training_lowers_the_loss_and_resumes(tmp_path, toy):
     assert len(resumed["history"]) == 3
 
 
+def test_fine_tuning_starts_from_the_weights_and_keeps_their_worlds_out_of_validation(tmp_path, toy):
+    first = tmp_path / "first.safetensors"
+    train(toy, first, TINY, log=lambda *_: None)
+    _, before = load_weights(first)
+    seen = {w["seed"] for w in before["training_worlds"]}
+    for seed in (0, 1):  # the first run's split, and one that holds out a world it trained on
+        record = train(toy, tmp_path / f"tuned{seed}.safetensors",
+                       TrainConfig(**{**TINY.__dict__, "epochs": 1, "seed": seed}),
+                       init=first, log=lambda *_: None)
+        assert seen <= {w["seed"] for w in record["training_worlds"]}
+        assert not seen & {w["seed"] for w in record["validation_worlds"]}
+        assert record["init"]["weights"] == str(first.resolve())
+        assert record["init"]["history"] == before["history"]
+        # it goes on from the first run's weights, not from scratch
+        assert record["history"][0]["train_loss"] < before["history"][0]["train_loss"]
+    with pytest.raises(ValueError, match="'improved' model, not the 'paper'"):
+        train(toy, tmp_path / "paper.safetensors", TrainConfig(**{**TINY.__dict__, "model": "paper"}),
+              init=first, log=lambda *_: None)
+
+
 def _free_local_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -8,6 +8,10 @@ their hashes, configs, the fitted convert config, history) in its metadata. A ch
 (`<out>.ckpt`: tensors and plain data, loaded weights-only) is written after every epoch;
 `resume=True` continues from it.
 
+`init` fine-tunes an earlier model (its config and input normalisation) instead of starting
+from random weights. Validation then holds out only worlds that model never trained on, and the
+new record lists that model's worlds too, so eval-net refuses every world either run saw.
+
 Under torchrun (or any launcher that sets MASTER_ADDR, MASTER_PORT, RANK, WORLD_SIZE,
 LOCAL_RANK) the process group comes from the environment; see _init_process_group for how a
 single-machine run keeps every socket on 127.0.0.1.
@@ -43,7 +47,7 @@ from s2l_slam.net.data import (
 )
 from s2l_slam.net.loss import LossConfig, s2l_loss
 from s2l_slam.net.model import MODEL_NAMES, ModelConfig, build_model, config_by_name
-from s2l_slam.net.weights import save_weights
+from s2l_slam.net.weights import load_weights, save_weights
 
 
 @dataclass(frozen=True)
@@ -191,10 +195,12 @@ def train(
     loss_config: LossConfig | None = None,
     convert: ConvertConfig | None = None,
     resume: bool = False,
+    init: str | Path | None = None,
     log=print,
 ) -> dict:
     """Train on the dataset in data_dir, write the best weights to `out`; returns the record.
-    The loss and convert configs default to those of the model preset (PRESET_RULES)."""
+    The loss and convert configs default to those of the model preset (PRESET_RULES); `init`:
+    weights to fine-tune (see the module's docstring)."""
     if config.model not in MODEL_NAMES:
         raise ValueError(f"train: unknown model {config.model!r}; choose {', '.join(MODEL_NAMES)}")
     preset_loss, preset_convert = PRESET_RULES[config.model]
@@ -208,6 +214,9 @@ def train(
 
     manifest = read_manifest(data_dir)
     train_worlds, val_worlds = split_worlds(manifest, config.validation_fraction, config.seed)
+    init_model, init_record = _load_init(init, config) if init else (None, {})
+    init_trained = {int(w["seed"]) for w in init_record.get("training_worlds", [])}
+    train_worlds, val_worlds = train_worlds | (val_worlds & init_trained), val_worlds - init_trained
     # the cache holds a whole sampler window: a smaller one decompresses a shard per sample
     train_set = ShardDataset(manifest, train_worlds, cache_shards=config.shard_window)
     val_set = ShardDataset(manifest, val_worlds, cache_shards=1) if val_worlds else None
@@ -221,10 +230,15 @@ def train(
             raise FileNotFoundError(f"{ckpt_file}: no checkpoint to resume from")
         checkpoint = torch.load(ckpt_file, map_location="cpu", weights_only=True)
         model_config = ModelConfig.from_json(checkpoint["model_config"])
+    elif init_model is not None:
+        model_config = init_model.config
     else:
         offset, scale = energyscape_statistics(train_set, seed=config.seed)
         model_config = config_by_name(config.model, input_offset_db=offset, input_scale_db=scale)
-    model = build_model(model_config).to(device)
+    model = build_model(model_config)
+    if init_model is not None and checkpoint is None:
+        model.load_state_dict(init_model.state_dict())
+    model = model.to(device)
     sampler = ShardWindowSampler(train_set, config.shard_window, config.seed, rank=rank,
                                  world_size=world_size)
     loader = DataLoader(train_set, batch_size=config.batch_size, sampler=sampler)
@@ -252,14 +266,20 @@ def train(
         "energyscape": manifest.energyscape,  # the layout and scale the model expects
         "sonar": manifest.sonar,
         # (a dataset still being written lists its unfinished worlds as null)
-        "training_worlds": [w for w in manifest.worlds if w and int(w["seed"]) in train_worlds],
-        "validation_worlds": [w for w in manifest.worlds if w and int(w["seed"]) in val_worlds],
+        "training_worlds": _union(init_record.get("training_worlds", []),
+                                  [w for w in manifest.worlds if w and int(w["seed"]) in train_worlds]),
+        "validation_worlds": _union(init_record.get("validation_worlds", []),
+                                    [w for w in manifest.worlds if w and int(w["seed"]) in val_worlds]),
         "train_config": dataclasses.asdict(config),
         "loss_config": dataclasses.asdict(loss_config),
         "processes": world_size,
         "device": device.type,
         "threads": torch.get_num_threads(),
     }
+    if init:
+        record["init"] = {key: init_record.get(key) for key in (
+            "dataset", "dataset_seed", "train_config", "loss_config", "epoch", "history", "init")}
+        record["init"]["weights"] = str(Path(init).resolve())
     for epoch in range(start_epoch, config.epochs):
         started = time.perf_counter()
         sampler.set_epoch(epoch)
@@ -293,3 +313,23 @@ def train(
     if distributed:
         dist.destroy_process_group()
     return {**record, "history": history, "best_score": best, "weights": str(out)}
+
+
+def _load_init(path: str | Path, config: TrainConfig):
+    """The model to fine-tune and its training record; its preset must be config.model."""
+    model, record = load_weights(path)
+    preset = record.get("train_config", {}).get("model")
+    if preset != config.model:
+        raise ValueError(f"train: {path} is a {preset!r} model, not the {config.model!r} asked for "
+                         "(--model must match the weights being fine-tuned)")
+    return model, record
+
+
+def _union(*world_lists: list[dict]) -> list[dict]:
+    """Worlds of all lists, each once (by hash), in order of appearance."""
+    seen, out = set(), []
+    for world in (w for worlds in world_lists for w in worlds):
+        if world["hash"] not in seen:
+            seen.add(world["hash"])
+            out.append(world)
+    return out
