@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from s2l_slam.conventions import AZIMUTH_COUNT, ENERGYSCAPE_RANGE_BINS, RANGE_CLASS_COUNT
-from s2l_slam.evaluation.net_metrics import best_threshold, scan_metrics
+from s2l_slam.evaluation.net_metrics import best_threshold, scan_metrics, within_10cm_by_range
 from s2l_slam.net.baseline import baseline_ranges, fit_threshold
 from s2l_slam.net.convert import ConvertConfig, range_image_to_scan
 
@@ -68,6 +68,10 @@ def test_scan_metrics_by_hand():
     assert m["detect_mcc"] == pytest.approx(
         (tp * tn - fp * fn) / math.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn)))
     assert m["no_return_recall"] == pytest.approx(tn / (tn + fp))
+    by_range = within_10cm_by_range(pred, true)
+    assert math.isnan(by_range.pop("0-1m"))  # no true return under 1 m
+    # 1-2 m: 1.04 right, 1.2 wrong; 2-3 m: 2.08 and 2.0 right; 3-4 m: missed; 4-5 m: right
+    assert by_range == {"1-2m": 0.5, "2-3m": 1.0, "3-4m": 0.0, "4-5m": 1.0}
 
 
 def test_chamfer_by_hand():

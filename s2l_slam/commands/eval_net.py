@@ -82,6 +82,7 @@ def run(args) -> int:
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2) + "\n")
-    keys = ("within_10cm", "baseline_within_10cm", "detect_f1", "no_return_recall", "chamfer_m", "latency_ms_p50")
+    keys = ("within_10cm", "baseline_within_10cm", "within_10cm_by_range", "detect_f1", "no_return_recall",
+            "chamfer_m", "latency_ms_p50")
     print(json.dumps({k: report.get(k) for k in keys}, indent=2))
     return 0

@@ -15,6 +15,8 @@ Inputs are predicted and true ranges (N samples, A beams) in metres on the share
   the predicted and the true points (beam endpoints in the sensor plane), averaged over the
   samples where both sets are non-empty; chamfer_empty_true / chamfer_empty_pred count the
   samples left out because that set was empty (a sample may count in both).
+- within_10cm_by_range: within_10cm over the truly returning beams in each one-metre band of
+  the true range ("0-1m" ... "4-5m"), where a sonar's echoes grow weak.
 Ratios with an empty denominator are NaN.
 """
 
@@ -69,6 +71,17 @@ def scan_metrics(predicted: np.ndarray, true: np.ndarray) -> dict[str, float]:
         "return_fraction": _ratio(n_true, true.size),
         **chamfer(predicted, true),
     }
+
+
+def within_10cm_by_range(predicted: np.ndarray, true: np.ndarray) -> dict[str, float]:
+    """within_10cm per one-metre band of the true range (see the module docstring)."""
+    predicted, true = np.asarray(predicted, dtype=np.float64), np.asarray(true, dtype=np.float64)
+    returns = has_return(true)
+    close = returns & has_return(predicted) & (np.abs(np.where(returns, predicted - true, np.inf)) <= 0.10)
+    band = np.floor(np.where(returns, true, 0.0)).clip(0, RANGE_CLASS_MAX - 1)
+    edges = range(int(RANGE_CLASS_MAX))
+    return {f"{lo}-{lo + 1}m": _ratio((close & (band == lo)).sum(), (returns & (band == lo)).sum())
+            for lo in edges}
 
 
 def best_threshold(scores: np.ndarray, ranges: np.ndarray, true: np.ndarray,

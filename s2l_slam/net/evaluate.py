@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from s2l_slam.evaluation.net_metrics import scan_metrics
+from s2l_slam.evaluation.net_metrics import scan_metrics, within_10cm_by_range
 from s2l_slam.net.baseline import BaselineConfig, baseline_ranges, fit_threshold
 from s2l_slam.net.convert import ConvertConfig
 from s2l_slam.net.model import S2LNet
@@ -50,8 +50,11 @@ def evaluate(
     threshold = baseline.threshold_db
     if threshold is None:
         threshold = fit_threshold(energyscapes, true_ranges)
+    baseline_predicted = baseline_ranges(energyscapes, threshold)
     metrics = scan_metrics(predicted, true_ranges)
-    base = scan_metrics(baseline_ranges(energyscapes, threshold), true_ranges)
+    metrics["within_10cm_by_range"] = within_10cm_by_range(predicted, true_ranges)
+    base = scan_metrics(baseline_predicted, true_ranges)
+    base["within_10cm_by_range"] = within_10cm_by_range(baseline_predicted, true_ranges)
     metrics.update({f"baseline_{k}": v for k, v in base.items()})
     metrics["baseline_threshold_db"] = threshold
     ms = latency_ms(predictor, energyscapes, latency_repeats)
