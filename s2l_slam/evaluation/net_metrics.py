@@ -77,7 +77,9 @@ def within_10cm_by_range(predicted: np.ndarray, true: np.ndarray) -> dict[str, f
     """within_10cm per one-metre band of the true range (see the module docstring)."""
     predicted, true = np.asarray(predicted, dtype=np.float64), np.asarray(true, dtype=np.float64)
     returns = has_return(true)
-    close = returns & has_return(predicted) & (np.abs(np.where(returns, predicted - true, np.inf)) <= 0.10)
+    both = returns & has_return(predicted)
+    close = np.zeros_like(returns)
+    close[both] = np.abs(predicted[both] - true[both]) <= 0.10
     band = np.floor(np.where(returns, true, 0.0)).clip(0, RANGE_CLASS_MAX - 1)
     edges = range(int(RANGE_CLASS_MAX))
     return {f"{lo}-{lo + 1}m": _ratio((close & (band == lo)).sum(), (returns & (band == lo)).sum())
