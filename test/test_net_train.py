@@ -108,6 +108,10 @@ def test_fine_tuning_starts_from_the_weights_and_keeps_their_worlds_out_of_valid
         assert record["init"]["history"] == before["history"]
         # it goes on from the first run's weights, not from scratch
         assert record["history"][0]["train_loss"] < before["history"][0]["train_loss"]
+    resumed = train(toy, tmp_path / "tuned1.safetensors", TrainConfig(**{**TINY.__dict__, "seed": 1}),
+                    resume=True, log=lambda *_: None)  # without init: the checkpoint remembers it
+    assert seen <= {w["seed"] for w in resumed["training_worlds"]}
+    assert resumed["init"]["weights"] == str(first.resolve()) and len(resumed["history"]) == 2
     with pytest.raises(ValueError, match="'improved' model, not the 'paper'"):
         train(toy, tmp_path / "paper.safetensors", TrainConfig(**{**TINY.__dict__, "model": "paper"}),
               init=first, log=lambda *_: None)

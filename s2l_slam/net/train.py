@@ -214,7 +214,15 @@ def train(
 
     manifest = read_manifest(data_dir)
     train_worlds, val_worlds = split_worlds(manifest, config.validation_fraction, config.seed)
-    init_model, init_record = _load_init(init, config) if init else (None, {})
+    ckpt_file = checkpoint_path(out)
+    checkpoint = None
+    if resume:
+        if not ckpt_file.is_file():
+            raise FileNotFoundError(f"{ckpt_file}: no checkpoint to resume from")
+        checkpoint = torch.load(ckpt_file, map_location="cpu", weights_only=True)
+    init_model, init_record = _load_init(init, config) if init and checkpoint is None else (None, {})
+    if checkpoint is not None:  # a resumed fine-tuning keeps the worlds of the weights it started from
+        init_record = json.loads(checkpoint.get("init", "{}"))
     init_trained = {int(w["seed"]) for w in init_record.get("training_worlds", [])}
     train_worlds, val_worlds = train_worlds | (val_worlds & init_trained), val_worlds - init_trained
     # the cache holds a whole sampler window: a smaller one decompresses a shard per sample
@@ -223,12 +231,7 @@ def train(
     say(f"train: {len(train_set)} training samples from {len(train_worlds)} worlds, "
         f"{len(val_set) if val_set else 0} validation samples from {len(val_worlds)} worlds")
 
-    ckpt_file = checkpoint_path(out)
-    checkpoint = None
-    if resume:
-        if not ckpt_file.is_file():
-            raise FileNotFoundError(f"{ckpt_file}: no checkpoint to resume from")
-        checkpoint = torch.load(ckpt_file, map_location="cpu", weights_only=True)
+    if checkpoint is not None:
         model_config = ModelConfig.from_json(checkpoint["model_config"])
     elif init_model is not None:
         model_config = init_model.config
@@ -236,7 +239,7 @@ def train(
         offset, scale = energyscape_statistics(train_set, seed=config.seed)
         model_config = config_by_name(config.model, input_offset_db=offset, input_scale_db=scale)
     model = build_model(model_config)
-    if init_model is not None and checkpoint is None:
+    if init_model is not None:
         model.load_state_dict(init_model.state_dict())
     model = model.to(device)
     sampler = ShardWindowSampler(train_set, config.shard_window, config.seed, rank=rank,
@@ -276,10 +279,9 @@ def train(
         "device": device.type,
         "threads": torch.get_num_threads(),
     }
-    if init:
+    if init_record:
         record["init"] = {key: init_record.get(key) for key in (
-            "dataset", "dataset_seed", "train_config", "loss_config", "epoch", "history", "init")}
-        record["init"]["weights"] = str(Path(init).resolve())
+            "weights", "dataset", "dataset_seed", "train_config", "loss_config", "epoch", "history", "init")}
     for epoch in range(start_epoch, config.epochs):
         started = time.perf_counter()
         sampler.set_epoch(epoch)
@@ -304,7 +306,7 @@ def train(
                 "model": model.state_dict(), "optimizer": optimizer.state_dict(),
                 "schedule": schedule.state_dict(), "epoch": epoch + 1, "best": best,
                 "elapsed_s": elapsed, "history": json.dumps(history),
-                "model_config": model_config.to_json(),
+                "model_config": model_config.to_json(), "init": json.dumps(init_record),
             }, ckpt_file)
             say("train: " + " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                      for k, v in entry.items()))
@@ -322,7 +324,7 @@ def _load_init(path: str | Path, config: TrainConfig):
     if preset != config.model:
         raise ValueError(f"train: {path} is a {preset!r} model, not the {config.model!r} asked for "
                          "(--model must match the weights being fine-tuned)")
-    return model, record
+    return model, {**record, "weights": str(Path(path).resolve())}
 
 
 def _union(*world_lists: list[dict]) -> list[dict]:
