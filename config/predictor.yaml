@@ -5,3 +5,4 @@ s2l_predictor:
     confidence_threshold: 0.5
     diagnostics_every: 50
     threads: 1
+    precision: auto  # auto: bfloat16 where the CPU has it natively, else float32

@@ -27,6 +27,7 @@ from s2l_slam.evaluation.metrics import (
     visible_wall_points,
 )
 from s2l_slam.harness import Harness
+from s2l_slam.net.predict import inference_dtype
 from s2l_slam.net.weights import SHIPPED_WEIGHTS
 from s2l_slam.nodes.messages import odometry_to_pose, stamp_to_seconds, transform_to_pose
 from s2l_slam.nodes.player_node import PlayerNode
@@ -165,7 +166,8 @@ def _sha256(path: str | Path) -> str:
 def run_inputs(configuration: str, world_path: str | Path, seed: int,
                model: str | Path | None = None, max_steps: int | None = None) -> dict:
     """What a run's result depends on besides the code: the world file's and (for the
-    configurations with S2L-Net) the weights' content, the seed and the length. A finished run
+    configurations with S2L-Net) the weights' content and the inference precision, the seed and
+    the length. A finished run
     records it in run.json, and `s2l experiment` reuses a run only when it is the same."""
     uses_model = CONFIGURATIONS[configuration].predictor
     return {
@@ -174,6 +176,8 @@ def run_inputs(configuration: str, world_path: str | Path, seed: int,
         "world_sha256": _sha256(world_path),
         "model_sha256": _sha256(model or SHIPPED_WEIGHTS) if uses_model else None,
         "max_steps": max_steps,
+        # the predictor node's default precision as this CPU resolves it (bfloat16 or float32)
+        **({"precision": str(inference_dtype("auto")).removeprefix("torch.")} if uses_model else {}),
     }
 
 

@@ -23,6 +23,7 @@ from s2l_slam.net.model import (
     fuse_for_inference,
     paper_config,
 )
+from s2l_slam.net.predict import Predictor, inference_dtype, native_bfloat16
 from s2l_slam.net.train import TrainConfig
 from s2l_slam.net.weights import load_weights, save_weights
 
@@ -92,6 +93,24 @@ def test_smoothed_target():
     assert target[1].tolist() == [0.0] * 500 + [1.0]
     # 500 classes: no return is an all-zero column
     assert float(target_image(torch.tensor([[-1]]), RANGE_CLASS_COUNT, 2.0).sum()) == 0.0
+
+
+def test_inference_precision_names():
+    assert inference_dtype("float32") == torch.float32
+    assert inference_dtype("bfloat16") == torch.bfloat16
+    assert inference_dtype("auto") == (torch.bfloat16 if native_bfloat16() else torch.float32)
+    with pytest.raises(ValueError, match="precision 'half'"):
+        inference_dtype("half")
+
+
+def test_bfloat16_predictor_keeps_the_input_normalisation_in_float32():
+    """dB values near the normalisation offset differ by less than bfloat16 resolves at -64;
+    the predictor normalises in float32 first, so the two inputs still differ for the network."""
+    model = build_model(ModelConfig(input_offset_db=-64.0, input_scale_db=4.0)).eval()
+    predictor = Predictor(model, precision="bfloat16")
+    a = np.full((AZIMUTH_COUNT, ENERGYSCAPE_RANGE_BINS), -64.0, np.float32)
+    assert torch.tensor(-64.1, dtype=torch.bfloat16) == torch.tensor(-64.0, dtype=torch.bfloat16)
+    assert not np.array_equal(predictor.probabilities(a), predictor.probabilities(a - 0.1))
 
 
 def test_weights_round_trip(tmp_path):

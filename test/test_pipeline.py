@@ -67,6 +67,7 @@ def test_run_inputs_name_the_weights_only_where_the_configuration_uses_them(tmp_
     other_weights.write_bytes(b"not the shipped weights")
     lidar, s2l = run_inputs("lidar_clean", world, 0), run_inputs("s2l_smoke", world, 0)
     assert lidar["model_sha256"] is None and len(s2l["model_sha256"]) == 64
+    assert "precision" not in lidar and s2l["precision"] in ("float32", "bfloat16")
     assert run_inputs("lidar_clean", world, 0, other_weights) == lidar  # new weights: LiDAR runs stay valid
     assert run_inputs("s2l_smoke", world, 0, other_weights) != s2l
     assert run_inputs("s2l_smoke", world, 1) != s2l

@@ -20,6 +20,8 @@ def register(sub) -> None:
     p.add_argument("--perturb", action="store_true", help="also evaluate with shifted sonar physics")
     p.add_argument("--samples", type=int, default=500, help="samples in all (default 500)")
     p.add_argument("--seed", type=int, default=12345, help="seed of the worlds, poses and noise")
+    p.add_argument("--precision", choices=("auto", "float32", "bfloat16"), default="auto",
+                   help="inference precision (default auto: bfloat16 where the CPU has it natively)")
     p.add_argument("--json", required=True, metavar="OUT")
     p.set_defaults(func=run)
 
@@ -70,7 +72,7 @@ def run(args) -> int:
         "model": str(model_path),
         "worlds": [{"name": w.name, "hash": world_hash(w)} for w in worlds],
         "samples": int(len(ranges)),
-        **evaluate(model, energyscapes, ranges, convert_config_of(training)),
+        **evaluate(model, energyscapes, ranges, convert_config_of(training), precision=args.precision),
     }
     if args.perturb:
         report["perturbed"] = {}
@@ -78,11 +80,12 @@ def run(args) -> int:
             if "noise_rms_factor" in change:
                 change = {"noise_rms": sonar_config.noise_rms * change["noise_rms_factor"]}
             es, r = samples(dataclasses.replace(sonar_config, **change))
-            report["perturbed"][name] = evaluate(model, es, r, convert_config_of(training), latency_repeats=5)
+            report["perturbed"][name] = evaluate(model, es, r, convert_config_of(training), latency_repeats=5,
+                                                     precision=args.precision)
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2) + "\n")
     keys = ("within_10cm", "baseline_within_10cm", "within_10cm_by_range", "detect_f1", "no_return_recall",
-            "chamfer_m", "latency_ms_p50")
+            "chamfer_m", "latency_ms_p50", "precision")
     print(json.dumps({k: report.get(k) for k in keys}, indent=2))
     return 0

@@ -1,5 +1,5 @@
 """`s2l bench` entry for S2L-Net: predict_ms, one energyscape (batch 1) -> scan on the CPU with
-the predictor node's thread count, the shipped model (random weights of the default model if
+the predictor node's thread count and precision, the shipped model (random weights of the default model if
 none is shipped)."""
 
 from __future__ import annotations
@@ -22,4 +22,5 @@ def run(quick: bool = False) -> dict:
     energyscape = np.random.default_rng(0).normal(
         -40.0, 10.0, (AZIMUTH_COUNT, ENERGYSCAPE_RANGE_BINS)).astype(np.float32)
     samples = timed(lambda: predictor(energyscape), repeats=20 if quick else 200, warmup=5)
-    return {"predict": samples, "parameters": float(parameter_count(model))}
+    return {"predict": samples, "parameters": float(parameter_count(model)),
+            "bfloat16": float(predictor.dtype == torch.bfloat16)}

@@ -1,6 +1,6 @@
 """`evaluate`: S2L-Net and the baseline on the same energyscapes, with the metrics of
 s2l_slam.evaluation.net_metrics (baseline keys prefixed `baseline_`) and the network's latency
-(batch 1, CPU) as latency_ms_p50 / latency_ms_p99."""
+(batch 1, CPU) as latency_ms_p50 / latency_ms_p99, in the inference precision it reports."""
 
 from __future__ import annotations
 
@@ -34,6 +34,7 @@ def evaluate(
     baseline: BaselineConfig = BaselineConfig(),
     batch_size: int = 64,
     latency_repeats: int = 100,
+    precision: str = "auto",
 ) -> dict[str, float]:
     """Metrics of `model` on (N, A, R) dB energyscapes against (N, A) true ranges."""
     energyscapes = np.asarray(energyscapes)
@@ -42,7 +43,7 @@ def evaluate(
             f"evaluate: {len(energyscapes)} energyscapes and {len(true_ranges)} true scans; "
             "need the same, non-zero number"
         )
-    predictor = Predictor(model, convert)
+    predictor = Predictor(model, convert, precision)
     predicted = np.concatenate([
         predictor(energyscapes[i:i + batch_size])[0]
         for i in range(0, len(energyscapes), batch_size)
@@ -61,4 +62,5 @@ def evaluate(
     metrics["latency_ms_p50"] = float(np.percentile(ms, 50))
     metrics["latency_ms_p99"] = float(np.percentile(ms, 99))
     metrics["samples"] = len(energyscapes)
+    metrics["precision"] = str(predictor.dtype).removeprefix("torch.")
     return metrics

@@ -134,7 +134,9 @@ class S2LNet(nn.Module):
                 f"S2LNet expects energyscapes of shape (batch, {AZIMUTH_COUNT}, "
                 f"{ENERGYSCAPE_RANGE_BINS}), got {tuple(energyscape_db.shape)}"
             )
-        x = (energyscape_db - cfg.input_offset_db) / cfg.input_scale_db
+        # normalised in the input's precision (float32: dB near the offset would lose their
+        # fraction in bfloat16), then computed in the weights' precision
+        x = ((energyscape_db - cfg.input_offset_db) / cfg.input_scale_db).to(self.head.weight.dtype)
         fold = cfg.range_fold
         # space-to-depth along range: channel k holds bins fold*j + k
         folded = x.reshape(b, a, r // fold, fold).permute(0, 3, 1, 2)

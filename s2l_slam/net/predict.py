@@ -1,4 +1,5 @@
-"""Energyscapes -> scans with a trained S2L-Net (CPU inference, batch norm folded)."""
+"""Energyscapes -> scans with a trained S2L-Net (CPU inference, batch norm folded, in bfloat16
+where the CPU computes it natively)."""
 
 from __future__ import annotations
 
@@ -13,20 +14,44 @@ from s2l_slam.net.model import S2LNet, fuse_for_inference
 # threads fighting the simulator and SLAM for two cores are several times slower.
 DEFAULT_THREADS = 1
 
+PRECISIONS = ("auto", "float32", "bfloat16")
+
+
+def native_bfloat16() -> bool:
+    """Whether this CPU has bfloat16 arithmetic (AVX512-BF16 or AMX). There a bfloat16 S2L-Net
+    takes about 60 % of the float32 time and gets the same beams right (docs/MODEL_CARD.md);
+    elsewhere torch emulates bfloat16, which is slower than float32."""
+    probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")  # torch >= 2.1
+    return any(getattr(torch.cpu, probe, lambda: False)() for probe in probes)
+
+
+def inference_dtype(precision: str) -> torch.dtype:
+    """torch dtype of a precision name; "auto" is bfloat16 on CPUs with native bfloat16."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision {precision!r}: choose one of {', '.join(PRECISIONS)}")
+    if precision == "auto":
+        precision = "bfloat16" if native_bfloat16() else "float32"
+    return getattr(torch, precision)
+
 
 class Predictor:
     """Callable: (A, R) or (N, A, R) energyscapes in dB -> (ranges, confidences), shaped
-    (A,) or (N, A); see s2l_slam.net.convert for the rule."""
+    (A,) or (N, A); see s2l_slam.net.convert for the rule. The network runs in `precision`
+    (see inference_dtype); the input normalisation and the softmax stay in float32."""
 
-    def __init__(self, model: S2LNet, convert: ConvertConfig = ConvertConfig()):
-        self.model = fuse_for_inference(model).cpu()
+    def __init__(self, model: S2LNet, convert: ConvertConfig = ConvertConfig(),
+                 precision: str = "auto"):
+        self.dtype = inference_dtype(precision)
+        # channels-last: the folded input already is, and oneDNN's convolutions prefer it
+        self.model = fuse_for_inference(model).cpu().to(self.dtype).to(
+            memory_format=torch.channels_last)
         self.convert = convert
 
     def probabilities(self, energyscapes: np.ndarray) -> np.ndarray:
         x = torch.as_tensor(np.asarray(energyscapes, dtype=np.float32))
         single = x.ndim == 2
         with torch.inference_mode():
-            p = self.model(x[None] if single else x).softmax(dim=-1).numpy()
+            p = self.model(x[None] if single else x).float().softmax(dim=-1).numpy()
         return p[0] if single else p
 
     def __call__(self, energyscapes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

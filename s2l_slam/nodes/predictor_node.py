@@ -38,6 +38,9 @@ class PredictorConfig:
     """Publish /diagnostics every this many predictions."""
     threads: int = DEFAULT_THREADS
     """torch CPU threads (see s2l_slam.net.predict.DEFAULT_THREADS)."""
+    precision: str = "auto"
+    """Inference precision: auto (bfloat16 where the CPU has it natively), float32 or bfloat16
+    (see s2l_slam.net.predict.inference_dtype)."""
 
 
 def expected_axes(training: dict) -> EnergyscapeAxes:
@@ -62,9 +65,10 @@ class PredictorNode(S2LNode):
         convert = convert_config_of(training)
         if self.config.confidence_threshold >= 0:
             convert = dataclasses.replace(convert, threshold=self.config.confidence_threshold)
-        self.predictor = Predictor(model, convert)
+        self.predictor = Predictor(model, convert, self.config.precision)
         self.axes = expected_axes(training)
-        self.get_logger().info(f"S2L-Net from {path} (confidence threshold {convert.threshold:g})")
+        self.get_logger().info(f"S2L-Net from {path} (confidence threshold {convert.threshold:g}, "
+                               f"{self.predictor.dtype})")
         self.latency = LatencyMeter()
         self.dropped = 0
         self._reported: set[str] = set()
