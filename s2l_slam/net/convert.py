@@ -41,15 +41,12 @@ def range_image_to_scan(
     if config.window_bins < 0:
         raise ValueError(f"convert config: window_bins must be >= 0, got {config.window_bins}")
     p_range = p[..., :RANGE_CLASS_COUNT]
-    best = p_range.argmax(axis=-1)[..., None]
-    cumulative = np.concatenate(
-        [np.zeros(p.shape[:-1] + (1,), np.float64), np.cumsum(p_range, axis=-1, dtype=np.float64)],
-        axis=-1,
-    )
-    lo = np.maximum(best - config.window_bins, 0)
-    hi = np.minimum(best + config.window_bins + 1, RANGE_CLASS_COUNT)
-    confidence = (
-        np.take_along_axis(cumulative, hi, -1) - np.take_along_axis(cumulative, lo, -1)
-    )[..., 0]
-    ranges = np.where(confidence >= config.threshold, class_to_range(best[..., 0]), np.inf)
-    return ranges.astype(np.float32), confidence.astype(np.float32)
+    best = p_range.argmax(axis=-1)
+    # the window's classes only (not a cumulative sum over all of them: this runs per scan)
+    window = best[..., None] + np.arange(-config.window_bins, config.window_bins + 1)
+    inside = (window >= 0) & (window < RANGE_CLASS_COUNT)
+    confidence = np.where(
+        inside, np.take_along_axis(p_range, np.clip(window, 0, RANGE_CLASS_COUNT - 1), -1), 0.0
+    ).sum(axis=-1, dtype=np.float32)
+    ranges = np.where(confidence >= config.threshold, class_to_range(best), np.inf)
+    return ranges.astype(np.float32), confidence
