@@ -167,8 +167,8 @@ def run_inputs(configuration: str, world_path: str | Path, seed: int,
                model: str | Path | None = None, max_steps: int | None = None) -> dict:
     """What a run's result depends on besides the code: the world file's and (for the
     configurations with S2L-Net) the weights' content and the inference precision, the seed and
-    the length. A finished run
-    records it in run.json, and `s2l experiment` reuses a run only when it is the same."""
+    the length. A finished run records it in run.json, and `s2l experiment` reuses a run only
+    when it is the same."""
     uses_model = CONFIGURATIONS[configuration].predictor
     return {
         "configuration": configuration,
