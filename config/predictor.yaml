@@ -2,7 +2,7 @@
 s2l_predictor:
   ros__parameters:
     model: ''
-    confidence_threshold: 0.5
+    confidence_threshold: 0.95
     diagnostics_every: 50
     threads: 1
     precision: auto  # auto: bfloat16 where the CPU has it natively, else float32

@@ -331,9 +331,11 @@ def test_slam_node_drops_malformed_scans_odometry_and_mountings_and_maps_from_th
     # The all-NaN scan draws nothing: its pose comes from odometry, between its neighbours'.
     i = int(np.flatnonzero(np.isclose(stamps, 0.1 * (NAN_SCAN_TICK + 1) - 0.05))[0])
     assert poses[i - 1][0] < poses[i][0] < poses[i + 1][0]
-    # The node kept going: /path (on keyframes) and /map as in the clean run, to the end, and
-    # exactly the clean run's map and final path at the good scans' stamps.
-    assert len(paths) == len(clean[1]) and paths[-1].header.stamp == clean[1][-1].header.stamp
+    # The node kept going: /path (on keyframes, and once more on the all-NaN scan, too sparse to
+    # match) and /map as in the clean run, to the end, and exactly the clean run's map and final
+    # path at the good scans' stamps.
+    assert len(paths) == len(clean[1]) + 1 and paths[-1].header.stamp == clean[1][-1].header.stamp
+    assert any(_t(p.header.stamp) == pytest.approx(stamps[i]) for p in paths)
     assert _t(paths[-1].header.stamp) > 0.1 * TICKS - 1.0 and len(maps) == len(clean[2]) >= 5
     assert np.array_equal(grid.log_odds, clean[3].log_odds)
     good = ~np.isclose(stamps, 0.1 * (NAN_SCAN_TICK + 1) - 0.05)

@@ -29,11 +29,14 @@ from s2l_slam.nodes.messages import energyscape_arrays, make_scan
 class PredictorConfig:
     model: str = ""
     """S2L-Net weights (safetensors); empty: the model shipped with the package."""
-    confidence_threshold: float = 0.5
+    confidence_threshold: float = 0.95
     """Minimum confidence for a return; negative: the threshold stored with the model (fitted
-    to get the most beams right). A SLAM is hurt more by a wrong return than by a missing one,
-    so the default keeps the surer returns: with the shipped model, 91 % of the returns at 0.5
-    are within 10 cm of the truth on held-out generated worlds (72 % at the fitted 0.06)."""
+    to get the most beams right). The SLAM is hurt by wrong returns far more than by missing
+    ones: the network's errors repeat from scan to scan, so the scan matcher accepts them and
+    the graph drifts (docs/EXPERIMENT.md). Of the returns the shipped model makes on held-out
+    generated worlds, 0.99 are within 10 cm at 0.95 (a fifth of the beams kept), 0.94 at 0.5
+    (three fifths) and 0.83 at the fitted 0.07; where too few are left, the SLAM skips the scan
+    and carries on with odometry."""
     diagnostics_every: int = 50
     """Publish /diagnostics every this many predictions."""
     threads: int = DEFAULT_THREADS

@@ -5,7 +5,8 @@ arrives); the LiDAR's mounting comes from /tf_static (base_link->scan frame) or 
 Publishes /map and /map_metadata (reliable, transient_local), /path, /pose, map->odom on /tf
 and /diagnostics. While no scan comes (a silent LiDAR, a selector with nothing to send), the pose
 rides on odometry: each odometry message republishes map->odom, held, and the /pose it gives
-(/path and /map grow with scans only). Parameters: config/slam.yaml (the SlamConfig fields,
+(/path and /map grow with scans only: /path on each keyframe and on each scan too sparse to
+match, whose pose comes from odometry). Parameters: config/slam.yaml (the SlamConfig fields,
 slam_toolbox-like names, plus SlamNodeConfig). Services (std_srvs/Trigger) ~/save_map,
 ~/save_trajectory and ~/save_state write into `output_directory`. Malformed inputs (a scan whose
 fields do not fit together, a non-finite odometry pose or mounting) are logged, counted and
@@ -195,7 +196,9 @@ class SlamNode(S2LNode):
             self.map_to_odom = compose(result.pose, inverse(odom))
         self._publish_pose(result.pose, msg.header.stamp)
         rebuilt = self.slam.map_rebuilds != self._rebuilds_published
-        if result.accepted:
+        if result.accepted or result.status == "too_few_points":
+            # a keyframe moves the path; so does a run of scans too sparse to match, which
+            # would otherwise leave /path behind while the pose rides on odometry
             self._publish_path()
         if rebuilt or stamp - self._last_map_stamp >= self.slam_config.map_update_interval:
             self._last_map_stamp = stamp
