@@ -1,11 +1,14 @@
 """The shipped S2L-Net on a small fixed held-out set: the hand-made evaluation worlds, which the
 generator never made and the training record does not hold."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from s2l_slam.net.evaluate import evaluate
 from s2l_slam.net.weights import SHIPPED_WEIGHTS, convert_config_of, load_weights
+from s2l_slam.nodes.predictor_node import PredictorConfig
 from s2l_slam.sim.dataset import make_samples, random_poses
 from s2l_slam.sim.scenario import SimConfig
 from s2l_slam.sim.sonar import Sonar
@@ -36,12 +39,18 @@ def test_shipped_model_beats_the_baseline_by_the_margin(held_out):
     assert metrics["within_10cm"] >= metrics["baseline_within_10cm"] + 0.3
 
 
-def test_bfloat16_inference_gets_the_same_beams_right(held_out):
+@pytest.mark.parametrize("threshold", [None, PredictorConfig().confidence_threshold])
+def test_bfloat16_inference_gets_the_same_beams_right(held_out, threshold):
+    """At the fitted threshold and at the predictor node's much higher one, where the bfloat16
+    rounding of the logits could matter most."""
     model, convert, energyscapes, ranges = held_out
+    if threshold is not None:
+        convert = dataclasses.replace(convert, threshold=threshold)
     scores = {
         precision: evaluate(model, energyscapes, ranges, convert, latency_repeats=1,
                             precision=precision)
         for precision in ("float32", "bfloat16")
     }
     assert scores["bfloat16"]["precision"] == "bfloat16"
-    assert abs(scores["bfloat16"]["within_10cm"] - scores["float32"]["within_10cm"]) <= 0.01
+    for key in ("within_10cm", "detect_recall"):
+        assert abs(scores["bfloat16"][key] - scores["float32"][key]) <= 0.01, key

@@ -47,6 +47,6 @@ def range_image_to_scan(
     inside = (window >= 0) & (window < RANGE_CLASS_COUNT)
     confidence = np.where(
         inside, np.take_along_axis(p_range, np.clip(window, 0, RANGE_CLASS_COUNT - 1), -1), 0.0
-    ).sum(axis=-1, dtype=np.float32)
+    ).sum(axis=-1, dtype=np.float64)
     ranges = np.where(confidence >= config.threshold, class_to_range(best), np.inf)
-    return ranges.astype(np.float32), confidence
+    return ranges.astype(np.float32), confidence.astype(np.float32)

@@ -37,7 +37,9 @@ def inference_dtype(precision: str) -> torch.dtype:
 class Predictor:
     """Callable: (A, R) or (N, A, R) energyscapes in dB -> (ranges, confidences), shaped
     (A,) or (N, A); see s2l_slam.net.convert for the rule. The network runs in `precision`
-    (see inference_dtype); the input normalisation and the softmax stay in float32."""
+    (see inference_dtype); the input normalisation and the softmax stay in float32 (the logits
+    carry bfloat16's rounding: about 8 % of the beams move by a bin or two, and the within_10cm
+    score does not change, docs/MODEL_CARD.md)."""
 
     def __init__(self, model: S2LNet, convert: ConvertConfig = ConvertConfig(),
                  precision: str = "auto"):
