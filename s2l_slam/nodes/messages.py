@@ -3,6 +3,7 @@ Odometry / TransformStamped / PoseStamped, and stamps."""
 
 from __future__ import annotations
 
+import array
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -173,7 +174,9 @@ def make_energyscape(
     for field in dataclasses.fields(axes):  # the message's fields carry the same names
         setattr(msg, field.name, getattr(axes, field.name))
     msg.speed_of_sound, msg.frequency_min, msg.frequency_max = speed_of_sound, frequency_min, frequency_max
-    msg.image = image.ravel()  # [azimuth][range], row-major
+    # [azimuth][range], row-major; as an array.array, which the message takes as it is (a numpy
+    # array would be checked value by value in Python: 7 ms per energyscape)
+    msg.image = array.array("f", image.tobytes())
     return msg
 
 
