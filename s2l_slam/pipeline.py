@@ -27,11 +27,11 @@ from s2l_slam.evaluation.metrics import (
     visible_wall_points,
 )
 from s2l_slam.harness import Harness
-from s2l_slam.net.predict import inference_dtype
+from s2l_slam.net.predict import resolved_precision
 from s2l_slam.net.weights import SHIPPED_WEIGHTS
 from s2l_slam.nodes.messages import odometry_to_pose, stamp_to_seconds, transform_to_pose
 from s2l_slam.nodes.player_node import PlayerNode
-from s2l_slam.nodes.predictor_node import PredictorNode
+from s2l_slam.nodes.predictor_node import PredictorConfig, PredictorNode
 from s2l_slam.nodes.recorder_node import RecorderConfig, RecorderNode
 from s2l_slam.nodes.selector_node import SelectorNode
 from s2l_slam.nodes.sim_node import SimNode
@@ -177,7 +177,7 @@ def run_inputs(configuration: str, world_path: str | Path, seed: int,
         "model_sha256": _sha256(model or SHIPPED_WEIGHTS) if uses_model else None,
         "max_steps": max_steps,
         # the predictor node's default precision as this CPU resolves it (bfloat16 or float32)
-        **({"precision": str(inference_dtype("auto")).removeprefix("torch.")} if uses_model else {}),
+        **({"precision": resolved_precision(PredictorConfig().precision)} if uses_model else {}),
     }
 
 

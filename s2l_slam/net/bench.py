@@ -23,4 +23,4 @@ def run(quick: bool = False) -> dict:
         -40.0, 10.0, (AZIMUTH_COUNT, ENERGYSCAPE_RANGE_BINS)).astype(np.float32)
     samples = timed(lambda: predictor(energyscape), repeats=20 if quick else 200, warmup=5)
     return {"predict": samples, "parameters": float(parameter_count(model)),
-            "bfloat16": float(predictor.dtype == torch.bfloat16)}
+            "bfloat16": float(predictor.precision == "bfloat16")}

@@ -62,5 +62,5 @@ def evaluate(
     metrics["latency_ms_p50"] = float(np.percentile(ms, 50))
     metrics["latency_ms_p99"] = float(np.percentile(ms, 99))
     metrics["samples"] = len(energyscapes)
-    metrics["precision"] = str(predictor.dtype).removeprefix("torch.")
+    metrics["precision"] = predictor.precision
     return metrics

@@ -25,13 +25,19 @@ def native_bfloat16() -> bool:
     return any(getattr(torch.cpu, probe, lambda: False)() for probe in probes)
 
 
-def inference_dtype(precision: str) -> torch.dtype:
-    """torch dtype of a precision name; "auto" is bfloat16 on CPUs with native bfloat16."""
+def resolved_precision(precision: str) -> str:
+    """float32 or bfloat16 for a precision name; "auto" is bfloat16 on CPUs with native
+    bfloat16."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision {precision!r}: choose one of {', '.join(PRECISIONS)}")
     if precision == "auto":
-        precision = "bfloat16" if native_bfloat16() else "float32"
-    return getattr(torch, precision)
+        return "bfloat16" if native_bfloat16() else "float32"
+    return precision
+
+
+def inference_dtype(precision: str) -> torch.dtype:
+    """torch dtype of a precision name (see resolved_precision)."""
+    return getattr(torch, resolved_precision(precision))
 
 
 class Predictor:
@@ -43,7 +49,8 @@ class Predictor:
 
     def __init__(self, model: S2LNet, convert: ConvertConfig = ConvertConfig(),
                  precision: str = "auto"):
-        self.dtype = inference_dtype(precision)
+        self.precision = resolved_precision(precision)
+        self.dtype = inference_dtype(self.precision)
         # channels-last: the folded input already is, and oneDNN's convolutions prefer it
         self.model = fuse_for_inference(model).cpu().to(self.dtype).to(
             memory_format=torch.channels_last)

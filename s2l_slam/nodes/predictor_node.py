@@ -71,7 +71,7 @@ class PredictorNode(S2LNode):
         self.predictor = Predictor(model, convert, self.config.precision)
         self.axes = expected_axes(training)
         self.get_logger().info(f"S2L-Net from {path} (confidence threshold {convert.threshold:g}, "
-                               f"{self.predictor.dtype})")
+                               f"{self.predictor.precision})")
         self.latency = LatencyMeter()
         self.dropped = 0
         self._reported: set[str] = set()
