@@ -37,12 +37,16 @@ def test_conversion_with_no_return_class():
     p[1, 2] = 0
     p[1, 2, 250] = 0.7  # ... except one column at class 250 -> 2.505 m
     p[1, 2, RANGE_CLASS_COUNT] = 0.3
+    p[0, 1] = 0
+    p[0, 1, [100, 300]] = 0.3  # ... and one the model can place neither way: no valid reading
+    p[0, 1, RANGE_CLASS_COUNT] = 0.4
     ranges, confidences = range_image_to_scan(p, ConvertConfig(threshold=0.5))
     expected = np.full((2, 3), INF)
     expected[1, 2] = 2.505
+    expected[0, 1] = np.nan
     np.testing.assert_allclose(ranges, expected)
     assert confidences[1, 2] == pytest.approx(0.7)
-    assert confidences[0].tolist() == [0.0, 0.0, 0.0]
+    assert confidences[0].tolist() == pytest.approx([0.0, 0.3, 0.0])
 
 
 def test_conversion_rejects_wrong_class_count():

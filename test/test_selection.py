@@ -1,6 +1,7 @@
 """The selector's core on hand-made scans: quality measures, hysteresis and dwell, reprojection,
 pairing on stamps, fusion, source timeouts and malformed input."""
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -157,6 +158,18 @@ def test_reprojection_keeps_the_nearest_return_and_turns_with_yaw():
     # a sonar turned 90 deg left sees its "ahead" on the LiDAR's left
     out, _ = reproject(ranges, grid.angles(), (0.0, 0.0, math.pi / 2), (0.0, 0.0, 0.0), grid)
     assert out[180] == pytest.approx(2.0) and out[179] == pytest.approx(1.0)
+
+
+def test_reprojection_keeps_no_valid_reading_apart_from_no_return():
+    grid = DEFAULT_GRID
+    ranges = np.full(N, np.inf)
+    ranges[:60] = np.nan  # the model could place nothing on the right ...
+    ranges[60] = 2.0  # ... one return in between
+    out, _ = reproject(ranges, grid.angles(), (0.1, -0.08, 0.0), (0.1, 0.0, 0.0), grid)
+    # the return lands two beams to the right (the sonar sits 8 cm right of the LiDAR); beams in
+    # the unknown directions stay unknown (nothing to clear there), the rest have no return
+    assert np.flatnonzero(np.isfinite(out)).tolist() == [58]
+    assert np.isnan(np.delete(out[:60], 58)).all() and np.isinf(out[60:]).all()
 
 
 def test_beams_outside_the_grid_are_dropped():
@@ -331,9 +344,9 @@ def test_malformed_lidar_scans_are_refused_and_change_nothing(make, match):
 
 def test_malformed_predictions_and_stale_stamps_are_refused():
     s = Selector()
-    with pytest.raises(ValueError, match="NaN ranges"):
-        s.predicted(predicted_scan(100, np.where(np.arange(N) == 3, np.nan, 3.0)))
-    s.lidar(lidar_scan(100, np.where(np.arange(N) == 3, np.nan, 3.0)))  # a NaN LiDAR reading is just invalid
+    with pytest.raises(ValueError, match="range limits"):
+        s.predicted(dataclasses.replace(predicted_scan(100, np.full(N, 3.0)), range_max=math.inf))
+    s.lidar(lidar_scan(100, np.where(np.arange(N) == 3, np.nan, 3.0)))  # a NaN reading is just invalid
     with pytest.raises(ValueError, match="not after the previous one"):
         s.lidar(lidar_scan(100, CLEAN))
     assert published(s.lidar(lidar_scan(600, CLEAN))) == [(100, "lidar"), (600, "lidar")]

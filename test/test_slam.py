@@ -230,3 +230,29 @@ def test_noisy_short_range_scans_with_many_no_returns():
     errors = position_errors(slam, truth)
     odom_errors = np.hypot(*(odom[:, :2] - truth[:, :2]).T)
     assert errors.mean() < 0.25 and errors.mean() < 0.2 * odom_errors.mean()
+
+
+def test_a_sparse_scan_is_matched_with_a_wider_covariance_than_a_dense_one():
+    # The same room seen by every beam and by every seventh one: each point counts once up to
+    # match_independent_points, so the sparse scan must not come out as certain as the dense one.
+    from s2l_slam.slam.matcher import ScanMatcher
+    from s2l_slam.slam.scan import make_scan
+
+    cfg = SlamConfig()
+    room = box(-3, -2, 4, 3)
+    ranges = ray_cast(room, (0.0, 0.0, 0.0))
+    scans = {
+        every: make_scan(0.0, ranges[::every], azimuths()[::every], LIDAR_RANGE, cfg.max_laser_range, 0.0,
+                         (0.0, 0.0, 0.0), cfg.surface_max_point_gap)
+        for every in (1, 7)
+    }
+    dense = scans[1]
+    matcher = ScanMatcher(dense.points, dense.normals, cfg, cfg.search_linear_window)
+    sigma = {}
+    for every, scan in scans.items():
+        m = matcher.match(scan.points, np.zeros(3), cfg.search_linear_window, cfg.search_angular_window)
+        assert np.abs(m.pose).max() < 0.02
+        sigma[every] = np.sqrt(np.diag(m.covariance))
+    assert len(scans[7].points) < cfg.match_independent_points / 3
+    # 181 points count as 100, 26 as 26: about sqrt(100 / 26) ~ 2 times the standard deviation
+    assert (sigma[7] / sigma[1] > 1.6).all()

@@ -84,7 +84,8 @@ def dataset_from_bag(
             continue
         ranges, angles, _ = scans[nearest]
         target, _ = reproject(ranges, angles, lidar_mount, sonar_mount, SONAR_GRID)
-        target[target >= conventions.RANGE_CLASS_MAX] = np.inf
+        # NaN (no valid reading) is what many LiDAR drivers publish for no echo: no return
+        target[np.isnan(target) | (target >= conventions.RANGE_CLASS_MAX)] = np.inf
         energyscapes.append(image.astype(np.float16))
         targets.append(target.astype(np.float32))
         if len(energyscapes) == shard_size:

@@ -1,8 +1,9 @@
 """`s2l_predictor`: S2L-Net on ROS topics — /sonar/energyscape in, /s2l/scan out.
 
 The predicted scan keeps the energyscape's stamp and frame (sonar_link), lies on the shared
-181-direction grid, holds +inf where the network sees no return (REP-117) and the confidences
-as intensities. An energyscape whose axes or energy scale differ from what the model was
+181-direction grid, holds +inf where the network is sure of no return, NaN where it can place
+neither a return nor its absence (REP-117; s2l_slam.net.convert), and the confidences as
+intensities. An energyscape whose axes or energy scale differ from what the model was
 trained on is reported once, clearly, and such messages are dropped. The model loads once, at
 start; a missing or incompatible weights file stops the node with an error naming the file.
 """

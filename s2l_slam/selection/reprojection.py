@@ -3,7 +3,8 @@
 The predicted scan comes from the sonar's origin; the SLAM expects every /scan in the LiDAR's
 frame on the LiDAR's grid. Each return becomes a point in base_link, then in the target frame,
 and is re-binned to the nearest target beam; where several land in one beam the nearest wins
-(it would hide the others), and a beam nothing lands in has no return (+inf).
+(it would hide the others). A beam nothing lands in takes what the source said in its direction
+(the mountings are centimetres apart): no return (+inf), or no valid reading (NaN, REP-117).
 """
 
 from __future__ import annotations
@@ -45,9 +46,10 @@ def reproject(
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Ranges of a scan taken at `source_mount`, as seen from `target_mount` on `target_grid`.
 
-    Mountings are (x, y, yaw) in base_link. Non-finite ranges carry no point and are dropped.
-    Returns (ranges on the target grid, +inf where no return lands; the `values` (for example
-    intensities) of the return each beam kept, 0 where none; None without `values`).
+    Mountings are (x, y, yaw) in base_link; `angles` increase. Non-finite ranges carry no
+    point. Returns (ranges on the target grid, where no return lands +inf or NaN as the source
+    beam nearest in direction has it; the `values` (for example intensities) of the return each
+    beam kept, 0 where none; None without `values`).
     """
     ranges = np.asarray(ranges, dtype=np.float64)
     angles = np.asarray(angles, dtype=np.float64)
@@ -61,6 +63,9 @@ def reproject(
     beam, target_ranges = beam[inside], target_ranges[inside]
     out = np.full(target_grid.count, np.inf)
     np.minimum.at(out, beam, target_ranges)
+    source_beam = np.rint(np.interp(target_grid.angles() + target_mount[2] - source_mount[2], angles,
+                                    np.arange(len(angles)))).astype(np.int64)
+    out[np.isinf(out) & np.isnan(ranges[source_beam])] = np.nan
     if values is None:
         return out, None
     # The value of the return each beam kept: of the points in a beam, the one at its minimum.

@@ -134,7 +134,7 @@ class Decision:
     """What to publish on /scan; None: nothing."""
 
 
-def check_scan(scan: Scan, what: str, allow_nan: bool) -> None:
+def check_scan(scan: Scan, what: str) -> None:
     """Raise ValueError naming `what` if no consumer can read the scan."""
     for name in ("angle_min", "angle_increment"):
         if not math.isfinite(getattr(scan.grid, name)):
@@ -147,8 +147,6 @@ def check_scan(scan: Scan, what: str, allow_nan: bool) -> None:
         raise ValueError(f"{what}: {len(scan.ranges)} ranges on a grid of {scan.grid.count} beams")
     if scan.intensities is not None and len(scan.intensities) != len(scan.ranges):
         raise ValueError(f"{what}: {len(scan.ranges)} ranges but {len(scan.intensities)} intensities")
-    if not allow_nan and np.isnan(scan.ranges).any():
-        raise ValueError(f"{what}: NaN ranges (no return is +inf)")
 
 
 @dataclass
@@ -190,7 +188,7 @@ class Selector:
 
     def lidar(self, scan: Scan) -> list[Decision]:
         """A LiDAR scan; raises ValueError (and changes nothing) for one it cannot use."""
-        check_scan(scan, "lidar scan", allow_nan=True)
+        check_scan(scan, "lidar scan")
         if self._grid is not None and scan.grid != self._grid:
             raise ValueError(f"lidar scan: grid {scan.grid} differs from the LiDAR's {self._grid}")
         self._check_order(scan.stamp_ns, self._last_lidar_ns, "lidar scan")
@@ -205,7 +203,7 @@ class Selector:
 
     def predicted(self, scan: Scan) -> list[Decision]:
         """A predicted scan (in the sonar's frame); raises ValueError for one it cannot use."""
-        check_scan(scan, "predicted scan", allow_nan=False)
+        check_scan(scan, "predicted scan")
         self._check_order(scan.stamp_ns, self._last_predicted_ns, "predicted scan")
         self._last_predicted_ns = scan.stamp_ns
         self._predictions.append(scan)

@@ -72,7 +72,8 @@ class SlamConfig:
     match_point_sigma: float = 0.03
     """Per-point noise (m) that scales the match covariance."""
     match_independent_points: float = 100.0
-    """Correlated scan points count as this many independent measurements in the covariance."""
+    """Correlated scan points count as this many independent measurements in the covariance
+    (a scan with fewer points counts each once)."""
     search_prior_weight: float = 0.2
     """Score penalty at the edge of the search window, so ties go to the predicted pose."""
     search_minimum_gain: float = 0.1

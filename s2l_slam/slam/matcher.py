@@ -197,8 +197,10 @@ def refine(
     lever = q[ok] - pose[:2]
     jac = np.column_stack([n[:, 0], n[:, 1], n[:, 1] * lever[:, 0] - n[:, 0] * lever[:, 1]])
     # Neighbouring points of a scan are far from independent: the information of the mean
-    # point, counted `independent_points` times, keeps the covariance realistic.
-    information = jac.T @ jac * (independent_points / max(len(jac), 1)) / point_sigma**2 + INFORMATION_PRIOR
+    # point, counted `independent_points` times (or once per point, if fewer), keeps the
+    # covariance realistic; a sparse scan must not look as certain as a dense one.
+    counted = min(1.0, independent_points / max(len(jac), 1))
+    information = jac.T @ jac * counted / point_sigma**2 + INFORMATION_PRIOR
     return pose, np.linalg.inv(information), float(ok.mean()) if len(ok) else 0.0
 
 
