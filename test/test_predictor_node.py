@@ -62,7 +62,8 @@ def test_predicts_one_scan_per_energyscape_with_its_stamp(weights):
     assert scan.header.frame_id == conventions.FRAME_SONAR and len(scan.ranges) == conventions.AZIMUTH_COUNT
     assert np.isclose(scan.angle_min, conventions.AZIMUTH_MIN) and np.isclose(scan.angle_increment, np.pi / 180)
     ranges = np.asarray(scan.ranges)
-    assert np.all(np.isinf(ranges) | ((ranges > 0) & (ranges < 5.0)))
+    # a return within 5 m, no return (+inf) or no valid reading (NaN: the model is sure of neither)
+    assert np.all(np.isposinf(ranges) | np.isnan(ranges) | ((ranges > 0) & (ranges < 5.0)))
     assert len(scan.intensities) == len(ranges)
 
 
