@@ -9,6 +9,7 @@ from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
 from s2l_slam.harness import Harness
+from s2l_slam.nodes.messages import quaternion_to_yaw, stamp_to_seconds
 from s2l_slam.nodes.slam_node import SlamNode
 
 
@@ -40,3 +41,12 @@ def test_slam_node_maps_and_tracks_in_the_harness():
     # truth: x = 1 + 0.05 * 79 in the start frame; odometry alone says 95 % of it
     assert abs((final.x + 1.0) - (1.0 + 0.05 * 79)) < 0.1
     assert tfs and tfs[-1].transforms[0].header.frame_id == "map"
+    # /path is the whole optimised path as of its last keyframe (the message is updated in place,
+    # not rebuilt; scans tracked after that keyframe have not moved the graph)
+    last = paths[-1].poses
+    stamps, poses = (a[: len(last)] for a in slam.slam.path())
+    assert [len(p.poses) for p in paths] == sorted(len(p.poses) for p in paths) and len(last) > 60
+    np.testing.assert_allclose([stamp_to_seconds(p.header.stamp) for p in last], stamps)
+    published = np.array([(p.pose.position.x, p.pose.position.y, quaternion_to_yaw(p.pose.orientation)) for p in last])
+    np.testing.assert_allclose(published[:, :2], poses[:, :2], atol=1e-9)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (published[:, 2] - poses[:, 2]))), 0.0, atol=1e-9)

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
-from geometry_msgs.msg import PoseStamped, Quaternion, TransformStamped
+from geometry_msgs.msg import Pose, PoseStamped, Quaternion, TransformStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import LaserScan
 
@@ -75,12 +75,17 @@ def transform_to_pose(msg: TransformStamped) -> np.ndarray:
 
 
 def pose_to_pose_stamped(pose, stamp: TimeMsg, frame_id: str) -> PoseStamped:
-    x, y, yaw = (float(v) for v in pose)
     msg = PoseStamped()
     msg.header.stamp, msg.header.frame_id = stamp, frame_id
-    msg.pose.position.x, msg.pose.position.y = x, y
-    msg.pose.orientation = yaw_to_quaternion(yaw)
+    set_pose(msg.pose, pose)
     return msg
+
+
+def set_pose(msg: Pose, pose) -> None:
+    """Write the planar pose (x, y, yaw) into a geometry_msgs/Pose."""
+    x, y, yaw = (float(v) for v in pose)
+    msg.position.x, msg.position.y = x, y
+    msg.orientation = yaw_to_quaternion(yaw)
 
 
 # --- LaserScan -----------------------------------------------------------------------------------

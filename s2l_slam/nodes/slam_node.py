@@ -35,9 +35,9 @@ from s2l_slam.nodes.messages import (
     pose_to_transform,
     scan_arrays,
     seconds_to_stamp,
+    set_pose,
     stamp_to_seconds,
     transform_to_pose,
-    yaw_to_quaternion,
 )
 from s2l_slam.slam.config import SlamConfig
 from s2l_slam.slam.io import write_map_server, write_tum
@@ -122,6 +122,9 @@ class SlamNode(S2LNode):
         self.map_pub = self.create_publisher(OccupancyGrid, conventions.TOPIC_MAP, LATCHED_QOS)
         self.map_meta_pub = self.create_publisher(MapMetaData, conventions.TOPIC_MAP_METADATA, LATCHED_QOS)
         self.path_pub = self.create_publisher(PathMsg, conventions.TOPIC_PATH, RELIABLE_QOS)
+        self._path_msg = PathMsg()
+        self._path_msg.header.frame_id = self.config.map_frame
+        self._path_poses = np.zeros((0, 3))  # the poses _path_msg holds
         self.pose_pub = self.create_publisher(PoseWithCovarianceStamped, conventions.TOPIC_POSE, RELIABLE_QOS)
         self.tf_pub = self.create_publisher(TFMessage, conventions.TOPIC_TF, RELIABLE_QOS)
         self.create_subscription(LaserScan, cfg.scan_topic, self.on_scan, SENSOR_QOS)
@@ -212,17 +215,22 @@ class SlamNode(S2LNode):
         )
         msg = PoseWithCovarianceStamped()
         msg.header.stamp, msg.header.frame_id = stamp, self.config.map_frame
-        msg.pose.pose.position.x, msg.pose.pose.position.y = float(pose[0]), float(pose[1])
-        msg.pose.pose.orientation = yaw_to_quaternion(float(pose[2]))
+        set_pose(msg.pose.pose, pose)
         self.pose_pub.publish(msg)
 
     def _publish_path(self) -> None:
+        # The path only grows, and an optimisation moves only some of its poses: the message's
+        # poses are kept and only the moved and the new ones rewritten (building all of them
+        # each time cost 20 ms at 1,500 poses).
         stamps, poses = self.slam.path()
-        msg = PathMsg()
-        msg.header.frame_id = self.config.map_frame
-        msg.header.stamp = seconds_to_stamp(float(stamps[-1]))
-        msg.poses = [pose_to_pose_stamped(p, seconds_to_stamp(float(t)), self.config.map_frame) for t, p in zip(stamps, poses)]
-        self.path_pub.publish(msg)
+        known = len(self._path_poses)
+        for k in np.flatnonzero((poses[:known] != self._path_poses).any(axis=1)):
+            set_pose(self._path_msg.poses[k].pose, poses[k])
+        self._path_msg.poses += [pose_to_pose_stamped(p, seconds_to_stamp(float(t)), self.config.map_frame)
+                                 for t, p in zip(stamps[known:], poses[known:])]
+        self._path_poses = poses
+        self._path_msg.header.stamp = seconds_to_stamp(float(stamps[-1]))
+        self.path_pub.publish(self._path_msg)
 
     def _publish_map(self, scan_msg: LaserScan) -> None:
         grid = self.slam.occupancy_grid()
