@@ -138,14 +138,16 @@ def test_reprojection_onto_the_lidar_grid_is_exact():
     ranges[180] = 1.0  # to the sonar's left
     ranges[0] = 0.05  # to its right, close: behind the LiDAR's field of view
     values = np.arange(N, dtype=float)
-    out, kept = reproject(ranges, grid.angles(), (0.3, 0.0, 0.0), (0.1, 0.0, 0.0), grid, values)
+    out, kept = reproject(ranges, grid, (0.3, 0.0, 0.0), (0.1, 0.0, 0.0), grid, values)
     # ahead: (1.3, 0) in base_link is (1.2, 0) from the LiDAR
     assert out[90] == pytest.approx(1.2) and kept[90] == 90
     # left: (0.3, 1.0) in base_link is (0.2, 1.0) from the LiDAR: 78.69 deg -> beam 79 deg
     assert out[90 + 79] == pytest.approx(math.hypot(0.2, 1.0)) and kept[90 + 79] == 180
     # right, close: (0.3, -0.05) is (0.2, -0.05) from the LiDAR: -14.04 deg -> beam -14 deg
     assert out[90 - 14] == pytest.approx(math.hypot(0.2, 0.05)) and kept[90 - 14] == 0
-    assert np.isinf(np.delete(out, [90, 169, 76])).all() and (np.delete(kept, [90, 169, 76]) == 0).all()
+    # the LiDAR's own beams towards the left and right returns saw them land elsewhere: unknown
+    assert np.isnan(out[[180, 0]]).all()
+    assert np.isinf(np.delete(out, [90, 169, 76, 180, 0])).all() and (np.delete(kept, [90, 169, 76]) == 0).all()
 
 
 def test_reprojection_keeps_the_nearest_return_and_turns_with_yaw():
@@ -153,11 +155,13 @@ def test_reprojection_keeps_the_nearest_return_and_turns_with_yaw():
     ranges = np.full(N, np.inf)
     ranges[90], ranges[89] = 2.0, 1.0  # both land in one coarse beam
     coarse = AngleGrid(-math.pi / 2, math.pi / 18, 19)  # 10 deg beams
-    out, _ = reproject(ranges, grid.angles(), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), coarse)
+    out, _ = reproject(ranges, grid, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), coarse)
     assert out[9] == 1.0 and np.isinf(np.delete(out, 9)).all()
     # a sonar turned 90 deg left sees its "ahead" on the LiDAR's left
-    out, _ = reproject(ranges, grid.angles(), (0.0, 0.0, math.pi / 2), (0.0, 0.0, 0.0), grid)
+    out, _ = reproject(ranges, grid, (0.0, 0.0, math.pi / 2), (0.0, 0.0, 0.0), grid)
     assert out[180] == pytest.approx(2.0) and out[179] == pytest.approx(1.0)
+    # its field of view covers the LiDAR's left half only: the right half is unknown, not free
+    assert np.isnan(out[:90]).all() and np.isinf(out[90:179]).all()
 
 
 def test_reprojection_keeps_no_valid_reading_apart_from_no_return():
@@ -165,11 +169,12 @@ def test_reprojection_keeps_no_valid_reading_apart_from_no_return():
     ranges = np.full(N, np.inf)
     ranges[:60] = np.nan  # the model could place nothing on the right ...
     ranges[60] = 2.0  # ... one return in between
-    out, _ = reproject(ranges, grid.angles(), (0.1, -0.08, 0.0), (0.1, 0.0, 0.0), grid)
+    out, _ = reproject(ranges, grid, (0.1, -0.08, 0.0), (0.1, 0.0, 0.0), grid)
     # the return lands two beams to the right (the sonar sits 8 cm right of the LiDAR); beams in
-    # the unknown directions stay unknown (nothing to clear there), the rest have no return
+    # the unknown directions stay unknown (nothing to clear there), and so does the one towards
+    # the return (the wall is there, its point landed next to it); the rest have no return
     assert np.flatnonzero(np.isfinite(out)).tolist() == [58]
-    assert np.isnan(np.delete(out[:60], 58)).all() and np.isinf(out[60:]).all()
+    assert np.isnan(np.delete(out[:61], 58)).all() and np.isinf(out[61:]).all()
 
 
 def test_beams_outside_the_grid_are_dropped():
@@ -262,6 +267,23 @@ def test_fusion_takes_each_beam_from_the_source_it_trusts():
     # where the prediction sees nothing it says: free up to its reach
     assert np.isinf(d.scan.ranges[150:]).all() and d.scan.range_max == 5.0
     assert d.scan.frame_id == conventions.FRAME_LIDAR
+
+
+def test_unsure_predicted_beams_reach_slam_as_no_valid_reading():
+    # In smoke (a clutter ring), a prediction sure of a wall on the left half and of nothing on
+    # the right, unsure in between: the wall comes through (reprojected), the free beams as +inf,
+    # the unsure ones as NaN, so that nothing clears free space where the network could not say.
+    prediction = np.where(np.arange(N) >= 120, 3.0, np.inf)
+    prediction[60:120] = np.nan
+    for mode in ("switch", "fusion"):
+        s = Selector(SelectorConfig(mode=mode))
+        s.predicted(predicted_scan(100, prediction))
+        (d,) = s.lidar(lidar_scan(100, RING))
+        assert d.state.source == ("predicted" if mode == "switch" else "fused"), mode
+        out = d.scan.ranges
+        assert np.isfinite(out[125:]).all() and np.isnan(out[62:118]).all(), mode
+        if mode == "switch":
+            assert np.isposinf(out[:58]).all()
 
 
 def test_lidar_stops_the_prediction_takes_over_within_the_timeout():

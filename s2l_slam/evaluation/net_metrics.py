@@ -2,7 +2,8 @@
 
 Inputs are predicted and true ranges (N samples, A beams) in metres on the shared azimuth grid,
 +inf = no return. A beam "has a return" when its range is finite and at most RANGE_CLASS_MAX
-(5 m); true ranges must not be NaN.
+(5 m); true ranges must not be NaN. A predicted NaN (no valid reading: the model sure of neither)
+counts as predicting no return, as it puts no point in a map.
 
 - within_5cm / within_10cm: fraction of truly returning beams whose prediction is a return at
   most 5 / 10 cm away (a missed return counts as a miss).

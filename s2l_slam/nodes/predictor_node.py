@@ -31,7 +31,8 @@ class PredictorConfig:
     model: str = ""
     """S2L-Net weights (safetensors); empty: the model shipped with the package."""
     confidence_threshold: float = 0.95
-    """Minimum confidence for a return; negative: the threshold stored with the model (fitted
+    """Minimum confidence for a return (and, for a model with a no-return class, for +inf;
+    below both the beam is NaN); negative: the threshold stored with the model (fitted
     to get the most beams right). The SLAM is hurt by wrong returns far more than by missing
     ones: the network's errors repeat from scan to scan, so the scan matcher accepts them and
     the graph drifts (docs/EXPERIMENT.md). Of the returns the shipped model makes on held-out

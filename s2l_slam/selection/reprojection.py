@@ -3,8 +3,10 @@
 The predicted scan comes from the sonar's origin; the SLAM expects every /scan in the LiDAR's
 frame on the LiDAR's grid. Each return becomes a point in base_link, then in the target frame,
 and is re-binned to the nearest target beam; where several land in one beam the nearest wins
-(it would hide the others). A beam nothing lands in takes what the source said in its direction
-(the mountings are centimetres apart): no return (+inf), or no valid reading (NaN, REP-117).
+(it would hide the others). A beam nothing lands in is +inf (no return) only where the source
+said no return in its direction (the mountings are centimetres apart); where the source had a
+return there that landed in a neighbouring beam, had no valid reading, or did not look, it is NaN
+(no valid reading, REP-117): it must not clear free space through a wall.
 """
 
 from __future__ import annotations
@@ -35,10 +37,16 @@ class AngleGrid:
         index = np.rint((wrapped - self.angle_min) / self.angle_increment).astype(np.int64)
         return np.where((index >= 0) & (index < self.count), index, -1)
 
+    @classmethod
+    def of(cls, angles: np.ndarray) -> AngleGrid:
+        """The grid of regularly spaced beam angles (a LaserScan's)."""
+        angles = np.asarray(angles, dtype=np.float64)
+        return cls(float(angles[0]), float(angles[1] - angles[0]) if len(angles) > 1 else 1.0, len(angles))
+
 
 def reproject(
     ranges: np.ndarray,
-    angles: np.ndarray,
+    source_grid: AngleGrid,
     source_mount,
     target_mount,
     target_grid: AngleGrid,
@@ -46,13 +54,12 @@ def reproject(
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Ranges of a scan taken at `source_mount`, as seen from `target_mount` on `target_grid`.
 
-    Mountings are (x, y, yaw) in base_link; `angles` increase. Non-finite ranges carry no
-    point. Returns (ranges on the target grid, where no return lands +inf or NaN as the source
-    beam nearest in direction has it; the `values` (for example intensities) of the return each
-    beam kept, 0 where none; None without `values`).
+    Mountings are (x, y, yaw) in base_link. Non-finite ranges carry no point. Returns (ranges
+    on the target grid, +inf or NaN where no return lands (see the module's doc); the `values`
+    (for example intensities) of the return each beam kept, 0 where none; None without `values`).
     """
     ranges = np.asarray(ranges, dtype=np.float64)
-    angles = np.asarray(angles, dtype=np.float64)
+    angles = source_grid.angles()
     hit = np.isfinite(ranges) & (ranges > 0.0)
     r, a = ranges[hit], angles[hit]
     source_to_target = compose(inverse(np.asarray(target_mount, float)), np.asarray(source_mount, float))
@@ -63,9 +70,10 @@ def reproject(
     beam, target_ranges = beam[inside], target_ranges[inside]
     out = np.full(target_grid.count, np.inf)
     np.minimum.at(out, beam, target_ranges)
-    source_beam = np.rint(np.interp(target_grid.angles() + target_mount[2] - source_mount[2], angles,
-                                    np.arange(len(angles)))).astype(np.int64)
-    out[np.isinf(out) & np.isnan(ranges[source_beam])] = np.nan
+    source_beam = source_grid.beam_of(target_grid.angles() + target_mount[2] - source_mount[2])
+    said_free = np.zeros(target_grid.count, bool)
+    said_free[source_beam >= 0] = np.isposinf(ranges[source_beam[source_beam >= 0]])
+    out[np.isinf(out) & ~said_free] = np.nan
     if values is None:
         return out, None
     # The value of the return each beam kept: of the points in a beam, the one at its minimum.

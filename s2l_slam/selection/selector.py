@@ -269,7 +269,7 @@ class Selector:
         sonar_mount = self._mount(prediction.frame_id, self.config.sonar_mount)
         values = prediction.intensities if prediction.intensities is not None else np.zeros(len(prediction.ranges))
         ranges, confidences = reproject(
-            prediction.ranges, prediction.grid.angles(), sonar_mount, lidar_mount, self._grid or DEFAULT_GRID, values
+            prediction.ranges, prediction.grid, sonar_mount, lidar_mount, self._grid or DEFAULT_GRID, values
         )
         reach = prediction.range_max - float(np.hypot(*(sonar_mount[:2] - lidar_mount[:2])))
         beyond = ranges > reach
@@ -354,8 +354,9 @@ class Selector:
         """Per beam, the LiDAR where it is trusted, else the prediction. A weak echo is never
         trusted. A trusted (clean) LiDAR loses only those and the beams the prediction
         contradicts. A degraded one keeps only the beams within fusion_tolerance of the
-        prediction, and the scan is the prediction's: up to its reach, with its no-returns
-        saying "free up to there" (which clears what smoke put in the map before the switch)."""
+        prediction, and the scan is the prediction's: up to its reach, with its sure no-returns
+        saying "free up to there" (which clears what smoke put in the map before the switch)
+        and its unsure beams NaN."""
         ranges, confidences, reach = predicted
         quality = self.config.quality
         weak = self._weak(lidar)
