@@ -175,6 +175,9 @@ def test_reprojection_keeps_no_valid_reading_apart_from_no_return():
     # the return (the wall is there, its point landed next to it); the rest have no return
     assert np.flatnonzero(np.isfinite(out)).tolist() == [58]
     assert np.isnan(np.delete(out[:61], 58)).all() and np.isinf(out[61:]).all()
+    # for training labels the beam towards the return takes its range instead
+    filled, _ = reproject(ranges, grid, (0.1, -0.08, 0.0), (0.1, 0.0, 0.0), grid, fill_gaps=True)
+    assert filled[60] == pytest.approx(out[58]) and np.array_equal(np.isnan(filled), np.isnan(out) & (np.arange(N) != 60))
 
 
 def test_beams_outside_the_grid_are_dropped():

@@ -83,10 +83,9 @@ def dataset_from_bag(
             skipped["smoke"] += 1
             continue
         ranges, angles, _ = scans[nearest]
-        target, _ = reproject(ranges, AngleGrid.of(angles), lidar_mount, sonar_mount, SONAR_GRID)
-        # NaN beams (LiDAR readings marked invalid, and sonar beams between two reprojected
-        # returns) are labelled no return, as before reprojection told them apart: a known
-        # limitation of bag-made targets (docs/MODEL_CARD.md)
+        target, _ = reproject(ranges, AngleGrid.of(angles), lidar_mount, sonar_mount, SONAR_GRID, fill_gaps=True)
+        # what stays NaN (LiDAR readings marked invalid, directions it did not cover) is
+        # labelled no return: a known limitation of bag-made targets (docs/MODEL_CARD.md)
         target[np.isnan(target) | (target >= conventions.RANGE_CLASS_MAX)] = np.inf
         energyscapes.append(image.astype(np.float16))
         targets.append(target.astype(np.float32))

@@ -51,12 +51,16 @@ def reproject(
     target_mount,
     target_grid: AngleGrid,
     values: np.ndarray | None = None,
+    fill_gaps: bool = False,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Ranges of a scan taken at `source_mount`, as seen from `target_mount` on `target_grid`.
 
     Mountings are (x, y, yaw) in base_link. Non-finite ranges carry no point. Returns (ranges
     on the target grid, +inf or NaN where no return lands (see the module's doc); the `values`
     (for example intensities) of the return each beam kept, 0 where none; None without `values`).
+    fill_gaps: a beam beside the returns, whose source direction has a return that landed in a
+    neighbouring beam, takes that return's range (a beam or so off its direction: for training
+    labels nearer the truth than no reading; a SLAM is better served by the NaN).
     """
     ranges = np.asarray(ranges, dtype=np.float64)
     angles = source_grid.angles()
@@ -64,16 +68,21 @@ def reproject(
     r, a = ranges[hit], angles[hit]
     source_to_target = compose(inverse(np.asarray(target_mount, float)), np.asarray(source_mount, float))
     points = transform_points(source_to_target, np.column_stack([r * np.cos(a), r * np.sin(a)]))
-    target_ranges = np.hypot(points[:, 0], points[:, 1])
+    hit_ranges = np.hypot(points[:, 0], points[:, 1])
     beam = target_grid.beam_of(np.arctan2(points[:, 1], points[:, 0]))
     inside = beam >= 0
-    beam, target_ranges = beam[inside], target_ranges[inside]
+    beam, target_ranges = beam[inside], hit_ranges[inside]
     out = np.full(target_grid.count, np.inf)
     np.minimum.at(out, beam, target_ranges)
     source_beam = source_grid.beam_of(target_grid.angles() + target_mount[2] - source_mount[2])
     said_free = np.zeros(target_grid.count, bool)
     said_free[source_beam >= 0] = np.isposinf(ranges[source_beam[source_beam >= 0]])
     out[np.isinf(out) & ~said_free] = np.nan
+    if fill_gaps:
+        seen_from_target = np.full(len(ranges), np.nan)
+        seen_from_target[hit] = hit_ranges
+        gap = np.isnan(out) & (source_beam >= 0)
+        out[gap] = seen_from_target[source_beam[gap]]
     if values is None:
         return out, None
     # The value of the return each beam kept: of the points in a beam, the one at its minimum.
