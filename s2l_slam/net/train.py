@@ -149,6 +149,8 @@ def validate(model, loader, device, loss_config: LossConfig,
     model.train()
     ranges, confidences, true = map(np.concatenate, (ranges, confidences, true))
     fitted = dataclasses.replace(convert, threshold=best_threshold(confidences, ranges, true))
+    # +inf here for what the conversion may make NaN: the metrics count both as no return, and
+    # the probabilities (with the no-return class) are not kept for the whole validation set
     metrics = scan_metrics(np.where(confidences >= fitted.threshold, ranges, np.inf), true)
     reported = ("within_5cm", "within_10cm", "mae_m", "detect_f1", "no_return_recall",
                 "chamfer_m")
