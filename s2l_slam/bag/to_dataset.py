@@ -82,8 +82,8 @@ def dataset_from_bag(
         if _smoke_at(smoke, t):
             skipped["smoke"] += 1
             continue
-        ranges, angles, _ = scans[nearest]
-        target, _ = reproject(ranges, AngleGrid.of(angles), lidar_mount, sonar_mount, SONAR_GRID, fill_gaps=True)
+        ranges, grid, _ = scans[nearest]
+        target, _ = reproject(ranges, grid, lidar_mount, sonar_mount, SONAR_GRID, fill_gaps=True)
         # what stays NaN (LiDAR readings marked invalid, directions it did not cover) is
         # labelled no return: a known limitation of bag-made targets (docs/MODEL_CARD.md)
         target[np.isnan(target) | (target >= conventions.RANGE_CLASS_MAX)] = np.inf
@@ -116,8 +116,10 @@ def _scans_mounts_and_smoke(bag, lidar_topic):
     smoke: list[tuple[int, bool]] = []
     for msg in read_bag(bag):
         if msg.topic == lidar_topic:
-            scan = scan_arrays(deserialize_message(msg.data, LaserScan))
-            scans[scan.stamp_ns] = (scan.ranges, scan.angles, scan.frame_id)
+            laser = deserialize_message(msg.data, LaserScan)
+            scan = scan_arrays(laser)  # refuses a malformed scan
+            scans[scan.stamp_ns] = (scan.ranges, AngleGrid(laser.angle_min, laser.angle_increment, len(scan.ranges)),
+                                    scan.frame_id)
         elif msg.topic == conventions.TOPIC_TF_STATIC:
             for t in deserialize_message(msg.data, TFMessage).transforms:
                 mounts[(t.header.frame_id, t.child_frame_id)] = transform_to_pose(t)

@@ -20,6 +20,7 @@ def register(sub) -> None:
     p.add_argument("--perturb", action="store_true", help="also evaluate with shifted sonar physics")
     p.add_argument("--samples", type=int, default=500, help="samples in all (default 500)")
     p.add_argument("--seed", type=int, default=12345, help="seed of the worlds, poses and noise")
+    # net.predict.PRECISIONS, spelled out: importing it here would load torch for every command
     p.add_argument("--precision", choices=("auto", "float32", "bfloat16"), default="auto",
                    help="inference precision (default auto: bfloat16 where the CPU has it natively)")
     p.add_argument("--json", required=True, metavar="OUT")

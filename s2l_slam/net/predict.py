@@ -50,7 +50,7 @@ class Predictor:
     def __init__(self, model: S2LNet, convert: ConvertConfig = ConvertConfig(),
                  precision: str = "auto"):
         self.precision = resolved_precision(precision)
-        self.dtype = inference_dtype(self.precision)
+        self.dtype = getattr(torch, self.precision)
         # channels-last: the folded input already is, and oneDNN's convolutions prefer it
         self.model = fuse_for_inference(model).cpu().to(self.dtype).to(
             memory_format=torch.channels_last)

@@ -37,12 +37,6 @@ class AngleGrid:
         index = np.rint((wrapped - self.angle_min) / self.angle_increment).astype(np.int64)
         return np.where((index >= 0) & (index < self.count), index, -1)
 
-    @classmethod
-    def of(cls, angles: np.ndarray) -> AngleGrid:
-        """The grid of regularly spaced beam angles (a LaserScan's)."""
-        angles = np.asarray(angles, dtype=np.float64)
-        return cls(float(angles[0]), float(angles[1] - angles[0]) if len(angles) > 1 else 1.0, len(angles))
-
 
 def reproject(
     ranges: np.ndarray,
