@@ -35,7 +35,8 @@ slam_node:
     do_loop_closing: true
     loop_search_maximum_distance: 3.0
     loop_minimum_travel_distance: 6.0
-    loop_max_candidates: 1
+    loop_max_candidates: 2
+    loop_submap_minimum_fill: 0.5
     loop_closure_spacing: 2
     loop_search_linear_window: 1.5
     loop_search_angular_window: 0.5

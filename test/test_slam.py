@@ -256,3 +256,40 @@ def test_a_sparse_scan_is_matched_with_a_wider_covariance_than_a_dense_one():
     assert len(scans[7].points) < cfg.match_independent_points / 3
     # 181 points count as 100, 26 as 26: about sqrt(100 / 26) ~ 2 times the standard deviation
     assert (sigma[7] / sigma[1] > 1.6).all()
+
+
+def sparse(ranges: np.ndarray, every: int = 6) -> np.ndarray:
+    """Every `every`-th beam kept, the others no valid reading: a scan like a predicted one."""
+    out = np.full_like(ranges, np.nan)
+    out[::every] = ranges[::every]
+    return out
+
+
+def test_sparse_keyframes_count_in_proportion_in_the_local_map_and_close_no_loops():
+    # A lap of the ring and the start of a second one with full scans, then 31-beam scans: the
+    # local map reaches back past the sparse keyframes to a full map's worth of points, and the
+    # sparse keyframes, too thin to tell a revisit from aliasing, close no loop.
+    cfg = SlamConfig()
+    rng = np.random.default_rng(8)
+    lap = drive([(1, 1), (19, 1), (19, 11), (1, 11), (1, 1)], step=0.25)
+    truth = np.vstack([lap, lap[:50]])
+    blind = len(lap) + 30
+    odom = odometry(truth, rng)
+    slam = Slam(cfg)
+    closures = []
+    for k, pose in enumerate(truth):
+        ranges = ray_cast(RING, pose) + rng.normal(0, 0.01, len(azimuths()))
+        r = slam.add_scan(0.1 * k, sparse(ranges) if k >= blind else ranges, angle_min=AZIMUTH_MIN,
+                          angle_increment=AZIMUTH_INCREMENT, odom_pose=odom[k], range_max=LIDAR_RANGE)
+        closures += [k >= blind for _ in r.loop_closures]
+        if k == blind - 1:
+            n_full = len(slam.keyframes)
+            assert slam._local_members() == list(range(n_full - cfg.scan_buffer_size, n_full))
+    assert closures.count(False) > 0  # the full scans close on the first lap
+    assert closures.count(True) == 0
+    members = slam._local_members()
+    points = np.array([len(slam.keyframes[k].points) for k in members])
+    assert points[-1] < cfg.match_independent_points < points[0]  # sparse ones, then full ones
+    assert len(members) > cfg.scan_buffer_size
+    evidence = np.minimum(1.0, points / cfg.match_independent_points)
+    assert evidence.sum() >= cfg.scan_buffer_size > evidence[1:].sum()

@@ -45,7 +45,8 @@ class SlamConfig:
 
     # --- scan matching (front end) ---------------------------------------------------------------
     scan_buffer_size: int = 10
-    """Number of recent keyframes whose points form the local map the scan is matched to."""
+    """Size of the local map the scan is matched to, in keyframes: the newest keyframes, a sparse
+    one (fewer than match_independent_points points) counting in proportion to its points."""
     scan_buffer_maximum_scan_distance: float = 10.0
     """Keyframes farther than this from the newest one leave the local map."""
     search_resolution: float = 0.1
@@ -73,7 +74,9 @@ class SlamConfig:
     """Per-point noise (m) that scales the match covariance."""
     match_independent_points: float = 100.0
     """Correlated scan points count as this many independent measurements in the covariance
-    (a scan with fewer points counts each once)."""
+    (a scan with fewer points counts each once). A keyframe with fewer points is sparse: it
+    counts as part of a keyframe in the local map and in loop-closure submaps, and does not
+    search for loop closures itself."""
     search_prior_weight: float = 0.2
     """Score penalty at the edge of the search window, so ties go to the predicted pose."""
     search_minimum_gain: float = 0.1
@@ -98,8 +101,14 @@ class SlamConfig:
     """Keyframes within this distance of the current estimate are loop-closure candidates."""
     loop_minimum_travel_distance: float = 6.0
     """A candidate must lie at least this far back along the trajectory."""
-    loop_max_candidates: int = 1
-    """At most this many candidates are tried per keyframe, so revisits stay cheap."""
+    loop_max_candidates: int = 2
+    """At most this many candidates are tried per keyframe, nearest first, until one is verified:
+    revisits stay cheap, and a nearest submap that cannot be verified (seen from the other
+    side, along a corridor) does not hide the next one."""
+    loop_submap_minimum_fill: float = 0.5
+    """A candidate submap must hold at least this fraction of a full submap's points (its
+    keyframes' points up to match_independent_points each): one made of sparse keyframes is too
+    thin to rule out aliasing."""
     loop_closure_spacing: int = 2
     """Keyframes from one accepted loop closure to the next search: revisits stay cheap, and
     the graph is tied to the old map often enough."""

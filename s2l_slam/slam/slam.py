@@ -248,7 +248,8 @@ class Slam:
         self._surfaces.append(self._surface(scan))
         self._keyframe_odom.append(odom)
         self._keyframe_travel.append(travel)
-        search = cfg.do_loop_closing and (
+        # A sparse keyframe does not search: too few points to tell a revisit from aliasing.
+        search = cfg.do_loop_closing and self._evidence(j) >= 1.0 and (
             self._closure_keyframe is None or j - self._closure_keyframe >= cfg.loop_closure_spacing
         )
         closures = self._close_loops(j, scan, pose) if search else ()
@@ -268,14 +269,29 @@ class Slam:
 
     def _local_matcher(self, linear_window: float) -> ScanMatcher:
         if linear_window not in self._local:
-            cfg = self.config
-            newest = len(self.keyframes) - 1
-            members = [
-                k for k in range(max(0, newest - cfg.scan_buffer_size + 1), newest + 1)
-                if np.hypot(*(self.graph.poses[k, :2] - self.graph.poses[newest, :2])) <= cfg.scan_buffer_maximum_scan_distance
-            ]
+            members = self._local_members()
             self._local[linear_window] = self._matcher(members, [self.graph.poses[k] for k in members], linear_window)
         return self._local[linear_window]
+
+    def _local_members(self) -> list[int]:
+        """The newest keyframes, back until they hold scan_buffer_size full keyframes' worth of
+        points or leave scan_buffer_maximum_scan_distance: after a stretch of sparse keyframes
+        (predicted scans, a degraded LiDAR) the local map still holds the dense ones before it,
+        so the first full scan after the stretch can be placed against them."""
+        cfg = self.config
+        newest = len(self.keyframes) - 1
+        members, evidence = [], 0.0
+        for k in range(newest, -1, -1):
+            far = np.hypot(*(self.graph.poses[k, :2] - self.graph.poses[newest, :2])) > cfg.scan_buffer_maximum_scan_distance
+            if evidence >= cfg.scan_buffer_size or far:
+                break
+            members.append(k)
+            evidence += self._evidence(k)
+        return members[::-1]
+
+    def _evidence(self, k: int) -> float:
+        """Keyframe k's points as a fraction of a full scan's (match_independent_points)."""
+        return min(1.0, len(self.keyframes[k].points) / self.config.match_independent_points)
 
     def _surface(self, scan: Scan) -> np.ndarray:
         return densify(scan.points, self.config.surface_max_point_gap, self.config.search_resolution / 2)
@@ -303,7 +319,8 @@ class Slam:
         return cached
 
     def _loop_candidates(self, j: int, pose: np.ndarray) -> list[int]:
-        """Chunks near `pose`, entirely at least loop_minimum_travel_distance back, nearest first."""
+        """Chunks near `pose`, entirely at least loop_minimum_travel_distance back and holding
+        loop_submap_minimum_fill of a full submap's points, nearest first."""
         cfg = self.config
         size = cfg.scan_buffer_size
         travel = np.array(self._keyframe_travel)
@@ -316,48 +333,27 @@ class Slam:
         chunks = near // size
         order = np.argsort(dist[near], kind="stable")
         _, first = np.unique(chunks[order], return_index=True)
-        return [int(c) for c in chunks[order][np.sort(first)]][: cfg.loop_max_candidates]
+        filled = [
+            int(c) for c in chunks[order][np.sort(first)]
+            if sum(self._evidence(k) for k in range(c * size, (c + 1) * size)) >= cfg.loop_submap_minimum_fill * size
+        ]
+        return filled[: cfg.loop_max_candidates]
 
     def _close_loops(self, j: int, scan: Scan, pose: np.ndarray) -> tuple[LoopClosure, ...]:
         cfg = self.config
-        verified = []
-        travel = self._keyframe_travel[j]
-        max_correction = cfg.loop_max_correction + cfg.loop_max_correction_per_meter * (travel - self._closure_travel)
-        for chunk in self._loop_candidates(j, pose):
-            anchor = chunk * cfg.scan_buffer_size
-            submap = self._submap(chunk)
-            prediction = between(self.graph.poses[anchor], pose)
-            m = submap.matcher.match(scan.points, prediction, cfg.loop_search_linear_window, cfg.loop_search_angular_window,
-                                     min_gain=cfg.search_minimum_gain, minimum_response=cfg.loop_match_minimum_response,
-                                     search_points=scan.surface_points)
-            if m.response < cfg.loop_match_minimum_response or m.inlier_fraction < cfg.loop_match_minimum_inliers:
-                continue
-            if np.sqrt(np.linalg.eigvalsh(m.covariance[:2, :2]).max()) > cfg.loop_match_maximum_sigma:
-                continue  # a direction the scan does not pin (a corridor): aliasing would go unseen
-            world = compose(self.graph.poses[anchor], m.pose)
-            if np.hypot(*(world[:2] - pose[:2])) > max_correction:
-                log.debug("loop closure %d -> %d rejected: correction beyond the drift bound", anchor, j)
-                continue
-            verified.append((anchor, m, world))
-        # Consistency: closures of one keyframe must agree on the correction they imply (the
-        # best match and those agreeing with it are kept). A correction larger than the
-        # consistency bounds must also be confirmed by a pending closure of a recent keyframe
-        # implying the same correction: aliasing rarely repeats consistently.
+        # A correction larger than the consistency bounds must be confirmed by a pending closure
+        # of a recent keyframe implying the same correction: aliasing rarely repeats consistently.
         self._pending = [p for p in self._pending if j - p.keyframe <= cfg.loop_confirmation_keyframes]
-        if not verified:
+        closure = self._verified_closure(j, scan, pose)
+        if closure is None:
             return ()
-        verified.sort(key=lambda v: -v[1].response)
-        best = _correction(verified[0][2], pose)
-        agreeing = [
-            _PendingClosure(j, anchor, m, world[2], _correction(world, pose))
-            for anchor, m, world in verified
-            if self._consistent(best, _correction(world, pose))
-        ]
-        if not self._consistent(best, np.zeros(3)):
-            confirming = [p for p in self._pending if self._consistent(best, p.correction)]
+        agreeing = [closure]
+        if not self._consistent(closure.correction, np.zeros(3)):
+            confirming = [p for p in self._pending if self._consistent(closure.correction, p.correction)]
             if not confirming:
-                log.debug("loop closure of keyframe %d pending: correction %.2f m needs confirmation", j, np.hypot(*best[:2]))
-                self._pending += agreeing
+                log.debug("loop closure of keyframe %d pending: correction %.2f m needs confirmation",
+                          j, np.hypot(*closure.correction[:2]))
+                self._pending.append(closure)
                 return ()
             agreeing = confirming + agreeing
         self._pending = []
@@ -367,9 +363,32 @@ class Slam:
             self.graph.add_between(LOOP, p.anchor, p.keyframe, m.pose, _body_covariance(m.covariance, p.heading),
                                    cfg.loop_robust_kernel_scale)
             closures.append(LoopClosure(p.keyframe, p.anchor, m.pose, m.response, float(np.hypot(*p.correction[:2]))))
-        self._closure_travel = travel
+        self._closure_travel = self._keyframe_travel[j]
         self._closure_keyframe = j
         return tuple(closures)
+
+    def _verified_closure(self, j: int, scan: Scan, pose: np.ndarray) -> _PendingClosure | None:
+        """The first candidate submap, nearest first, that the keyframe's scan matches well."""
+        cfg = self.config
+        max_correction = cfg.loop_max_correction + cfg.loop_max_correction_per_meter * (
+            self._keyframe_travel[j] - self._closure_travel)
+        for chunk in self._loop_candidates(j, pose):
+            anchor = chunk * cfg.scan_buffer_size
+            prediction = between(self.graph.poses[anchor], pose)
+            m = self._submap(chunk).matcher.match(
+                scan.points, prediction, cfg.loop_search_linear_window, cfg.loop_search_angular_window,
+                min_gain=cfg.search_minimum_gain, minimum_response=cfg.loop_match_minimum_response,
+                search_points=scan.surface_points)
+            if m.response < cfg.loop_match_minimum_response or m.inlier_fraction < cfg.loop_match_minimum_inliers:
+                continue
+            if np.sqrt(np.linalg.eigvalsh(m.covariance[:2, :2]).max()) > cfg.loop_match_maximum_sigma:
+                continue  # a direction the scan does not pin (a corridor): aliasing would go unseen
+            world = compose(self.graph.poses[anchor], m.pose)
+            if np.hypot(*(world[:2] - pose[:2])) > max_correction:
+                log.debug("loop closure %d -> %d rejected: correction beyond the drift bound", anchor, j)
+                continue
+            return _PendingClosure(j, anchor, m, world[2], _correction(world, pose))
+        return None
 
     def _consistent(self, a: np.ndarray, b: np.ndarray) -> bool:
         d = compose(a, inverse(b))
