@@ -48,6 +48,7 @@ slam_node:
     loop_consistency_translation: 0.3
     loop_consistency_rotation: 0.06
     loop_confirmation_keyframes: 5
+    loop_confirmation_travel: 0.5
     loop_robust_kernel_scale: 1.0
     loop_closure_optimizer_iterations: 5
     # --- slam_node itself (s2l_slam/nodes/slam_node.py SlamNodeConfig): topics, frames, saving ---

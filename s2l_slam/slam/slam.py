@@ -342,14 +342,20 @@ class Slam:
     def _close_loops(self, j: int, scan: Scan, pose: np.ndarray) -> tuple[LoopClosure, ...]:
         cfg = self.config
         # A correction larger than the consistency bounds must be confirmed by a pending closure
-        # of a recent keyframe implying the same correction: aliasing rarely repeats consistently.
+        # of a recent keyframe, loop_confirmation_travel back, implying the same correction:
+        # aliasing rarely repeats consistently from another viewpoint (the next keyframe, seeing
+        # nearly the same scan, would repeat it).
         self._pending = [p for p in self._pending if j - p.keyframe <= cfg.loop_confirmation_keyframes]
         closure = self._verified_closure(j, scan, pose)
         if closure is None:
             return ()
         agreeing = [closure]
         if not self._consistent(closure.correction, np.zeros(3)):
-            confirming = [p for p in self._pending if self._consistent(closure.correction, p.correction)]
+            confirming = [
+                p for p in self._pending
+                if self._consistent(closure.correction, p.correction)
+                and self._keyframe_travel[j] - self._keyframe_travel[p.keyframe] >= cfg.loop_confirmation_travel
+            ]
             if not confirming:
                 log.debug("loop closure of keyframe %d pending: correction %.2f m needs confirmation",
                           j, np.hypot(*closure.correction[:2]))
