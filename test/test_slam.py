@@ -293,3 +293,30 @@ def test_sparse_keyframes_count_in_proportion_in_the_local_map_and_close_no_loop
     assert len(members) > cfg.scan_buffer_size
     evidence = np.minimum(1.0, points / cfg.match_independent_points)
     assert evidence.sum() >= cfg.scan_buffer_size > evidence[1:].sum()
+
+
+def test_a_large_loop_correction_needs_confirmation_from_farther_on():
+    # The same 1 m correction, as aliasing would repeat it: from the very next keyframe it is not
+    # confirmed (that keyframe sees nearly the same scan), from one 0.5 m further on it is.
+    from s2l_slam.slam.matcher import MatchResult
+    from s2l_slam.slam.slam import _PendingClosure
+
+    rng = np.random.default_rng(9)
+    truth = drive([(0, 0), (6, 0)], step=0.1)
+    slam = Slam()
+    run(slam, CORRIDOR, truth, truth, rng)
+    slam._pending = []
+    correction = np.array([1.0, 0.0, 0.0])
+    offered = {}
+    slam._verified_closure = lambda j, scan, pose: offered.get(j)
+    newest = len(slam.keyframes) - 1
+    first = newest - 4
+    for j in (first, first + 1, newest):
+        match = MatchResult(np.zeros(3), 0.9, 0.9, np.eye(3) * 1e-4)
+        offered[j] = _PendingClosure(j, 0, match, 0.0, correction)
+    travel = np.array(slam._keyframe_travel)
+    assert travel[first + 1] - travel[first] < slam.config.loop_confirmation_travel <= travel[newest] - travel[first]
+    assert slam._close_loops(first, None, None) == ()  # pending
+    assert slam._close_loops(first + 1, None, None) == ()  # its neighbour does not confirm it
+    closures = slam._close_loops(newest, None, None)
+    assert [c.keyframe for c in closures] == [first, first + 1, newest]
