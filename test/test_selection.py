@@ -121,13 +121,22 @@ def test_hysteresis_never_flaps_on_a_noisy_quality():
     assert all(r - d >= 1000 * MS for d, r in zip(degrades, recoveries))
 
 
-def test_smoke_detector_holds_the_lidar_degraded():
+def test_the_smoke_detector_trips_the_lidar_and_its_own_quality_brings_it_back():
+    # The detector senses the smoke at the robot, late and lingering: tripping, it makes the LiDAR
+    # degraded at once; clean scans bring it back after the dwell though the detector is still
+    # tripped; it trips the LiDAR again only after it has cleared; bad scans keep it degraded.
     h = Hysteresis(0.5, 0.9, 0.5)
     assert h.update(0, 1.0, smoke_detected=True).reason == "smoke detected"
-    for t in range(1, 20):
+    for t in range(1, 6):
         assert h.update(t * 100 * MS, 1.0, smoke_detected=True) is None
-    assert h.update(2000 * MS, 1.0) is None
-    assert h.update(2500 * MS, 1.0).degraded is False
+    assert h.update(600 * MS, 1.0, smoke_detected=True).reason == "lidar quality >= 0.90 for 0.5 s"
+    assert h.update(700 * MS, 1.0, smoke_detected=True) is None  # still tripped: no new evidence
+    assert h.update(800 * MS, 1.0) is None  # a tick without a detector reading is no news either
+    assert h.update(900 * MS, 1.0, smoke_detected=True) is None
+    assert h.update(1000 * MS, 1.0, smoke_detected=False) is None
+    assert h.update(1100 * MS, 1.0, smoke_detected=True).degraded is True  # tripped again
+    for t in range(12, 30):
+        assert h.update(t * 100 * MS, 0.3, smoke_detected=True) is None
 
 
 # --- reprojection ------------------------------------------------------------------------------

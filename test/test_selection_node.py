@@ -98,7 +98,7 @@ def test_selector_node_in_the_harness():
     source = {round(stamp_to_seconds(m.stamp) * 10) - 1: m.source for m in states}
     assert [source[k] for k in range(0, 15)] == ["lidar"] * 15
     assert [source[k] for k in SMOKE] == ["predicted"] * len(SMOKE)
-    # back on the LiDAR after a clean dwell of 1 s (and the detector clear)
+    # back on the LiDAR after a clean dwell of 1 s
     assert source[34] == "predicted" and source[35] == "lidar"
     # a predicted scan is the sonar's (8 cm to the right, 2.08 m from the wall on its left) as
     # the LiDAR would see it: 2 m to its left

@@ -67,9 +67,9 @@ def test_switches_to_the_prediction_before_entering_smoke(smoke_runs):
 
 def test_the_quality_measures_do_the_job_without_the_detector(smoke_runs):
     with_detector, without = smoke_runs[True], smoke_runs[False]
-    assert with_detector.switch_times()[0] == without.switch_times()[0]  # the LiDAR's own quality
-    # without the detector's delay, the LiDAR is back sooner
-    assert without.switch_times()[1] < with_detector.switch_times()[1]
+    # into the prediction and back on the LiDAR by the LiDAR's own quality: the detector trips
+    # late and clears late (2 s after the robot has left the smoke), and does not hold it back
+    assert with_detector.switch_times() == without.switch_times()
     assert without.degraded_published(0.25) == with_detector.degraded_published(0.25)
 
 

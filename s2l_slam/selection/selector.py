@@ -54,7 +54,8 @@ class SelectorConfig:
     mode: str = "switch"
     """"switch", "fusion", "lidar" (always the LiDAR) or "odom" (nothing while degraded)."""
     use_smoke_detector: bool = True
-    """A tripped smoke detector makes the LiDAR degraded (the quality measures work without it)."""
+    """The smoke detector tripping makes the LiDAR degraded (the quality measures work without
+    it; its scans' quality, not the detector clearing, brings it back: policy.py)."""
     source_timeout_s: float = 0.5
     """s (of message stamps / sim time): a source silent this long is abandoned."""
     degrade_below: float = 0.5
@@ -311,7 +312,7 @@ class Selector:
             out = self._filtered(lidar) if self.config.drop_weak_echoes else lidar
         out = self._publishable(out)
         if out is not None and out.stamp_ns == t and source == SOURCE_LIDAR and self.config.mode != "fusion":
-            if quality.quality < self.config.degrade_below or detected:
+            if quality.quality < self.config.degrade_below:  # only the lidar mode lets one through
                 self.degraded_published += 1
         return Decision(self._state(t, quality, smoke, lidar_alive=True), out)
 
