@@ -139,6 +139,21 @@ def test_the_smoke_detector_trips_the_lidar_and_its_own_quality_brings_it_back()
         assert h.update(t * 100 * MS, 0.3, smoke_detected=True) is None
 
 
+def test_a_detector_that_speaks_seldom_trips_the_lidar_once():
+    # Tripped all along but publishing once a second (a reading counts as fresh for
+    # source_timeout_s): between its messages there is no reading, which is not "clear", so it
+    # trips the LiDAR once and the LiDAR's clean scans bring it back for good.
+    s = Selector(SelectorConfig(min_dwell_s=0.3))
+    out = []
+    for k in range(1, 40):
+        if k % 10 == 1:
+            s.smoke(100 * k * MS, True)
+        out += s.lidar(lidar_scan(100 * k, CLEAN)) + s.predicted(predicted_scan(100 * k, CLEAN))
+    sources = [src for _, src in published(out)]
+    assert sources[0] == "predicted" and set(sources[4:]) == {"lidar"}
+    assert out[-1].state.switches == 1  # onto the LiDAR, once
+
+
 # --- reprojection ------------------------------------------------------------------------------
 def test_reprojection_onto_the_lidar_grid_is_exact():
     grid = DEFAULT_GRID

@@ -60,7 +60,7 @@ def test_switches_to_the_prediction_before_entering_smoke(smoke_runs):
     # scans glancing into the smoke from outside keep most of their beams and do go out
     inside = [s for s, i in zip(run.sources, run.inside_smoke) if i]
     assert set(inside) == {"predicted"}
-    assert run.final.degraded_lidar_scans_published == 0
+    assert run.final.degraded_lidar_scans_published == 0  # by construction in switch mode; the truth:
     assert run.degraded_published(0.5) == 0 and np.count_nonzero(run.lidar_corrupted >= 0.5) > 150
     assert run.degraded_published(0.25) < 0.2 * np.count_nonzero(run.lidar_corrupted >= 0.25)
 

@@ -320,3 +320,43 @@ def test_a_large_loop_correction_needs_confirmation_from_farther_on():
     assert slam._close_loops(first + 1, None, None) == ()  # its neighbour does not confirm it
     closures = slam._close_loops(newest, None, None)
     assert [c.keyframe for c in closures] == [first, first + 1, newest]
+
+
+def test_loop_candidates_skip_thin_submaps_and_the_next_one_is_tried():
+    # A lap of the ring whose first stretch is seen by 31-beam scans, then the start again with
+    # full ones: the sparse submaps near the start are no candidates. Of two candidates, the
+    # nearest failing to match, the second is taken; with one candidate allowed, none is.
+    from types import SimpleNamespace
+
+    from s2l_slam.slam.matcher import MatchResult
+    from s2l_slam.slam.pose import between
+
+    rng = np.random.default_rng(10)
+    lap = drive([(1, 1), (19, 1), (19, 11), (1, 11), (1, 1)], step=0.25)
+    truth = np.vstack([lap, lap[:40]])
+    slam = Slam(dataclasses.replace(SlamConfig(), do_loop_closing=False))
+    for k, pose in enumerate(truth):
+        ranges = ray_cast(RING, pose) + rng.normal(0, 0.01, len(azimuths()))
+        slam.add_scan(0.1 * k, sparse(ranges) if k < 40 else ranges, angle_min=AZIMUTH_MIN,
+                      angle_increment=AZIMUTH_INCREMENT, odom_pose=truth[k], range_max=LIDAR_RANGE)
+    j = len(slam.keyframes) - 1
+    pose = slam.graph.poses[j]
+    size = slam.config.scan_buffer_size
+    sparse_chunks = {c for c in range(j // size) if len(slam.keyframes[c * size].points) < 100}
+    candidates = slam._loop_candidates(j, pose)
+    slam.config = dataclasses.replace(slam.config, loop_submap_minimum_fill=0.0, loop_max_candidates=100)
+    everything = slam._loop_candidates(j, pose)
+    assert sparse_chunks & set(everything) and not sparse_chunks & set(candidates)
+    assert len(candidates) == 2
+
+    def submap(chunk):
+        good = chunk == candidates[1]
+        relative = between(slam.graph.poses[chunk * size], pose)
+        match = MatchResult(relative, 0.9 if good else 0.1, 0.9, np.eye(3) * 1e-4)
+        return SimpleNamespace(matcher=SimpleNamespace(match=lambda *args, **kwargs: match))
+
+    slam._submap = submap
+    for n_candidates, anchor in ((2, candidates[1] * size), (1, None)):
+        slam.config = dataclasses.replace(SlamConfig(), loop_max_candidates=n_candidates)
+        closure = slam._verified_closure(j, slam.keyframes[j], pose)
+        assert (closure and closure.anchor) == anchor

@@ -24,4 +24,4 @@ bool predicted_alive             # predictor published within the timeout
 string reason                    # why the last switch happened
 uint32 switches                  # number of source switches so far
 float32 last_switch_delay        # s from the first degraded evidence to the switch
-uint32 degraded_lidar_scans_published  # degraded LiDAR scans that reached /scan
+uint32 degraded_lidar_scans_published  # LiDAR scans below degrade_below that reached /scan (only the lidar mode lets any through)

@@ -153,7 +153,8 @@ def check_scan(scan: Scan, what: str) -> None:
 @dataclass
 class _PendingLidar:
     scan: Scan
-    smoke_detected: bool
+    smoke_detected: bool | None
+    """The detector's fresh reading at the scan's stamp; None: none (never heard, or stale)."""
 
 
 class Selector:
@@ -247,10 +248,11 @@ class Selector:
     def _silence(self, last_ns: int | None, now_ns: int) -> str:
         return "never heard" if last_ns is None else f"{(now_ns - last_ns) * 1e-9:.2f} s"
 
-    def _smoke_at(self, stamp_ns: int) -> bool:
-        """The detector's reading, if it is fresh."""
+    def _smoke_at(self, stamp_ns: int) -> bool | None:
+        """The detector's reading if it is fresh, else None: a detector that publishes seldom
+        (or only on change) must not read as clear between its messages, and then trip anew."""
         flag, received_ns = self._smoke
-        return flag and not self._dead(received_ns, stamp_ns)
+        return None if received_ns is None or self._dead(received_ns, stamp_ns) else flag
 
     def _resolve(self, ready) -> list[Decision]:
         decisions = []
@@ -289,7 +291,7 @@ class Selector:
         quality = measure(
             lidar.ranges, predicted[0] if predicted else None, self.config.quality, lidar.intensities, lidar.range_max
         )
-        detected = smoke and self.config.use_smoke_detector
+        detected = smoke if self.config.use_smoke_detector else None
         transition = self.hysteresis.update(t, quality.quality, detected, _explain(quality))
         source = self._source_for(self.hysteresis.degraded, prediction is not None)
         if transition is not None:
@@ -314,7 +316,7 @@ class Selector:
         if out is not None and out.stamp_ns == t and source == SOURCE_LIDAR and self.config.mode != "fusion":
             if quality.quality < self.config.degrade_below:  # only the lidar mode lets one through
                 self.degraded_published += 1
-        return Decision(self._state(t, quality, smoke, lidar_alive=True), out)
+        return Decision(self._state(t, quality, bool(smoke), lidar_alive=True), out)
 
     def _source_for(self, degraded: bool, have_prediction: bool) -> str:
         mode = self.config.mode

@@ -137,7 +137,8 @@ class SlamConfig:
     """A loop closure waits this many keyframes for its confirmation."""
     loop_confirmation_travel: float = 0.5
     """... which must come from a keyframe at least this far further along the trajectory (m): the
-    next keyframe sees nearly the same scan and would repeat the same aliasing."""
+    next keyframe sees nearly the same scan and would repeat the same aliasing. Keep it below
+    loop_confirmation_keyframes x minimum_travel_distance, or no confirmation can arrive in time."""
     loop_robust_kernel_scale: float = 1.0
     """Huber kernel scale (in standard deviations) of the loop-closure factors."""
     loop_closure_optimizer_iterations: int = 5

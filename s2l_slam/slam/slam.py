@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+from itertools import islice
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -333,23 +334,24 @@ class Slam:
         chunks = near // size
         order = np.argsort(dist[near], kind="stable")
         _, first = np.unique(chunks[order], return_index=True)
-        filled = [
+        filled = (
             int(c) for c in chunks[order][np.sort(first)]
             if sum(self._evidence(k) for k in range(c * size, (c + 1) * size)) >= cfg.loop_submap_minimum_fill * size
-        ]
-        return filled[: cfg.loop_max_candidates]
+        )
+        return list(islice(filled, cfg.loop_max_candidates))
 
     def _close_loops(self, j: int, scan: Scan, pose: np.ndarray) -> tuple[LoopClosure, ...]:
         cfg = self.config
         # A correction larger than the consistency bounds must be confirmed by a pending closure
         # of a recent keyframe, loop_confirmation_travel back, implying the same correction:
         # aliasing rarely repeats consistently from another viewpoint (the next keyframe, seeing
-        # nearly the same scan, would repeat it).
+        # nearly the same scan, would repeat it). Pending closures nearer than that are dropped
+        # with the rest: they add no evidence the confirming one does not carry.
         self._pending = [p for p in self._pending if j - p.keyframe <= cfg.loop_confirmation_keyframes]
         closure = self._verified_closure(j, scan, pose)
         if closure is None:
             return ()
-        agreeing = [closure]
+        accepted = [closure]
         if not self._consistent(closure.correction, np.zeros(3)):
             confirming = [
                 p for p in self._pending
@@ -361,10 +363,10 @@ class Slam:
                           j, np.hypot(*closure.correction[:2]))
                 self._pending.append(closure)
                 return ()
-            agreeing = confirming + agreeing
+            accepted = confirming + accepted
         self._pending = []
         closures = []
-        for p in agreeing:
+        for p in accepted:
             m = p.match
             self.graph.add_between(LOOP, p.anchor, p.keyframe, m.pose, _body_covariance(m.covariance, p.heading),
                                    cfg.loop_robust_kernel_scale)
