@@ -33,12 +33,13 @@ from s2l_slam.nodes.messages import (
     pose_to_odometry,
     pose_to_transform,
     scan_arrays,
+    scan_from_message,
     seconds_to_stamp,
     stamp_to_seconds,
     transform_to_pose,
 )
 from s2l_slam.nodes.predictor_node import PredictorNode, expected_axes
-from s2l_slam.nodes.selector_node import SelectorNode, scan_from_message
+from s2l_slam.nodes.selector_node import SelectorNode
 from s2l_slam.nodes.sim_node import SimNode
 from s2l_slam.nodes.slam_node import SlamNode
 from s2l_slam.sim.world import default_world_path, load_world

@@ -13,8 +13,8 @@ from s2l_interfaces.msg import SelectorState
 from s2l_slam import conventions
 from s2l_slam.harness import Harness
 from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, S2LNode
-from s2l_slam.nodes.messages import make_scan, ns_to_stamp, pose_to_transform, seconds_to_stamp, stamp_to_seconds
-from s2l_slam.nodes.selector_node import SelectorNode, scan_from_message
+from s2l_slam.nodes.messages import make_scan, ns_to_stamp, pose_to_transform, scan_from_message, seconds_to_stamp, stamp_to_seconds
+from s2l_slam.nodes.selector_node import SelectorNode
 from s2l_slam.sim.geometry import compose, ray_cast
 
 ROOM = np.array([[0, 0, 12, 0], [12, 0, 12, 4], [12, 4, 0, 4], [0, 4, 0, 0]], float)

@@ -23,7 +23,7 @@ from tf2_msgs.msg import TFMessage
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
 from s2l_slam.bag.io import mcap_files, read_bag
-from s2l_slam.nodes.messages import energyscape_arrays, scan_arrays, stamp_to_ns, transform_to_pose
+from s2l_slam.nodes.messages import energyscape_arrays, scan_from_message, stamp_to_ns, transform_to_pose
 from s2l_slam.selection.reprojection import AngleGrid, reproject
 from s2l_slam.sim.dataset import FORMAT, MANIFEST, shard_name
 
@@ -116,10 +116,8 @@ def _scans_mounts_and_smoke(bag, lidar_topic):
     smoke: list[tuple[int, bool]] = []
     for msg in read_bag(bag):
         if msg.topic == lidar_topic:
-            laser = deserialize_message(msg.data, LaserScan)
-            scan = scan_arrays(laser)  # refuses a malformed scan
-            scans[scan.stamp_ns] = (scan.ranges, AngleGrid(laser.angle_min, laser.angle_increment, len(scan.ranges)),
-                                    scan.frame_id)
+            scan = scan_from_message(deserialize_message(msg.data, LaserScan))  # refuses a malformed scan
+            scans[scan.stamp_ns] = (scan.ranges, scan.grid, scan.frame_id)
         elif msg.topic == conventions.TOPIC_TF_STATIC:
             for t in deserialize_message(msg.data, TFMessage).transforms:
                 mounts[(t.header.frame_id, t.child_frame_id)] = transform_to_pose(t)

@@ -17,6 +17,8 @@ from sensor_msgs.msg import LaserScan
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
 from s2l_slam.conventions import EnergyscapeAxes
+from s2l_slam.selection.reprojection import AngleGrid
+from s2l_slam.selection.selector import Scan
 
 
 # --- time ----------------------------------------------------------------------------------------
@@ -154,6 +156,13 @@ def scan_arrays(msg: LaserScan) -> ScanArrays:
         intensities=np.asarray(msg.intensities, dtype=np.float64) if len(msg.intensities) else None,
     )
 
+
+
+def scan_from_message(msg: LaserScan) -> Scan:
+    """The selector's view of a LaserScan; ValueError if its fields do not fit together."""
+    arrays = scan_arrays(msg)
+    grid = AngleGrid(float(msg.angle_min), float(msg.angle_increment), len(arrays.ranges))
+    return Scan(arrays.stamp_ns, arrays.frame_id, arrays.ranges, grid, arrays.range_min, arrays.range_max, arrays.intensities)
 
 def _beams_between(angle_min: float, angle_max: float, angle_increment: float) -> str:
     count = (angle_max - angle_min) / angle_increment

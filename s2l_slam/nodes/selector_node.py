@@ -22,18 +22,10 @@ from tf2_msgs.msg import TFMessage
 from s2l_interfaces.msg import SelectorState
 from s2l_slam import conventions
 from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, LatencyMeter, S2LNode, run_node
-from s2l_slam.nodes.messages import make_scan, ns_to_stamp, scan_arrays, transform_to_pose
-from s2l_slam.selection.reprojection import AngleGrid
-from s2l_slam.selection.selector import Decision, Scan, Selector, SelectorConfig
+from s2l_slam.nodes.messages import make_scan, ns_to_stamp, scan_from_message, transform_to_pose
+from s2l_slam.selection.selector import Decision, Selector, SelectorConfig
 
 DIAGNOSTICS_EVERY = 50  # decisions between two /diagnostics reports
-
-
-def scan_from_message(msg: LaserScan) -> Scan:
-    """The selector's view of a LaserScan; ValueError if its fields do not fit together."""
-    arrays = scan_arrays(msg)
-    grid = AngleGrid(float(msg.angle_min), float(msg.angle_increment), len(arrays.ranges))
-    return Scan(arrays.stamp_ns, arrays.frame_id, arrays.ranges, grid, arrays.range_min, arrays.range_max, arrays.intensities)
 
 
 class SelectorNode(S2LNode):
