@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import json
 import logging
-from itertools import islice
 from dataclasses import dataclass, field
+from itertools import islice
 from pathlib import Path
 
 import numpy as np
