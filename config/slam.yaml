@@ -8,6 +8,7 @@ slam_node:
     miss_probability: 0.4
     map_update_interval: 5.0
     minimum_valid_points: 20
+    sparse_map_window: 1.0
     minimum_travel_distance: 0.2
     minimum_travel_heading: 0.2
     keyframe_time_interval: 10.0

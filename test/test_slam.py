@@ -295,6 +295,49 @@ def test_sparse_keyframes_count_in_proportion_in_the_local_map_and_close_no_loop
     assert evidence.sum() >= cfg.scan_buffer_size > evidence[1:].sum()
 
 
+def test_runs_of_sparse_scans_are_mapped_but_never_move_the_estimate(tmp_path):
+    # Full scans, then scans sure of only 8 beams (sideways, onto the corridor walls): each is
+    # too sparse to match, but a second's worth of them is drawn in the map at their odometry
+    # poses. A lone sparse scan among full ones, here seeing a phantom 0.5 m away, is not drawn.
+    truth = drive([(0, 0), (24, 0)], step=0.1)
+    odom = odometry(truth, np.random.default_rng(10), trans_sigma=0.002, rot_sigma=0.0005)  # drawn by it
+    blind, lone = 60, 30
+    side = np.r_[0:4, 177:181]
+    runs = {}
+    for window in (0.0, 1.0):
+        slam = Slam(dataclasses.replace(SlamConfig(), sparse_map_window=window))
+        rng = np.random.default_rng(11)
+        for k, pose in enumerate(truth):
+            ranges = ray_cast(CORRIDOR, pose) + rng.normal(0, 0.01, len(azimuths()))
+            if k >= blind or k == lone:
+                few = np.full_like(ranges, np.nan)
+                few[side] = 0.5 if k == lone else ranges[side]
+                ranges = few
+            result = slam.add_scan(0.1 * k, ranges, angle_min=AZIMUTH_MIN, angle_increment=AZIMUTH_INCREMENT,
+                                   odom_pose=odom[k], range_max=LIDAR_RANGE)
+            assert (result.status == "too_few_points") == (k >= blind or k == lone)
+        runs[window] = slam
+    np.testing.assert_array_equal(runs[0.0].path()[1], runs[1.0].path()[1])  # the estimate is the same
+    np.testing.assert_array_equal(runs[0.0].poses, runs[1.0].poses)
+
+    def occupied(slam):
+        g = slam.occupancy_grid()
+        rows, cols = np.nonzero(g.probabilities() >= 0.65)
+        return g.origin + (np.column_stack([cols, rows]) + 0.5) * g.resolution
+
+    without, with_sparse = occupied(runs[0.0]), occupied(runs[1.0])
+    beyond = truth[blind, 0] + LIDAR_RANGE + 1.0  # farther than any full scan reached
+    assert not (without[:, 0] > beyond).any()
+    far = with_sparse[with_sparse[:, 0] > beyond]
+    assert len(far) > 20  # the sparse run drew the corridor walls ...
+    assert np.abs(np.abs(far[:, 1]) - np.array([[1.0], [1.5]])).min(axis=0).max() < 0.15  # ... where they are
+    assert not (np.hypot(with_sparse[:, 0] - truth[lone, 0], np.abs(with_sparse[:, 1]) - 0.5) < 0.2).any()
+
+    runs[1.0].save_state(tmp_path / "state.npz")  # the mapped sparse scans are part of the state
+    np.testing.assert_array_equal(Slam.load_state(tmp_path / "state.npz").occupancy_grid().log_odds,
+                                  runs[1.0].occupancy_grid().log_odds)
+
+
 def test_a_large_loop_correction_needs_confirmation_from_farther_on():
     # The same 1 m correction, as aliasing would repeat it: from the very next keyframe it is not
     # confirmed (that keyframe sees nearly the same scan), from one 0.5 m further on it is.

@@ -34,6 +34,10 @@ class SlamConfig:
     # --- scan sanity ---------------------------------------------------------------------------
     minimum_valid_points: int = 20
     """A scan with fewer valid readings is not matched; its pose comes from odometry."""
+    sparse_map_window: float = 1.0
+    """Such sparse scans are still drawn in the map (at their odometry poses; never matched,
+    never graph nodes) once those of the last this many seconds hold minimum_valid_points
+    between them; 0 = sparse scans are not mapped. Needs odometry."""
 
     # --- keyframes -----------------------------------------------------------------------------
     minimum_travel_distance: float = 0.2

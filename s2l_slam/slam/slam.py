@@ -28,7 +28,7 @@ from s2l_slam.slam.scan import Scan, beam_angles, densify, make_scan
 
 log = logging.getLogger(__name__)
 
-STATE_FORMAT = 1
+STATE_FORMAT = 2
 NO_KEYFRAME = -1  # a path entry before the first keyframe holds an absolute pose
 SUBMAP_CACHE_SIZE = 32  # loop-closure submaps kept (a few MB each); others are rebuilt on demand
 
@@ -99,6 +99,9 @@ class Slam:
         self._pending: list[_PendingClosure] = []
         self._local: dict[float, ScanMatcher] = {}  # local-map matcher per search window
         self._submaps: dict[int, _Submap] = {}
+        self._map_scans: list[Scan] = []  # what the grid draws: keyframes and mapped sparse scans,
+        self._map_path_index: list[int] = []  # each at the pose of this path entry
+        self._sparse: list[tuple[int, Scan]] = []  # recent sparse scans not mapped yet (path entry, scan)
         cfg = self.config
         self._grid = GridBuilder(cfg.resolution, cfg.hit_probability, cfg.miss_probability, cfg.max_laser_range)
 
@@ -139,6 +142,8 @@ class Slam:
             log.info("scan at %.6f skipped: %d valid points (< %d); pose from odometry",
                      stamp, len(scan.points), cfg.minimum_valid_points)
             self._append_path(stamp, prediction, previous)
+            if odom is not None:
+                self._map_sparse(scan)
             return ScanResult(stamp, "too_few_points", prediction)
 
         if not self.keyframes:
@@ -197,8 +202,10 @@ class Slam:
         return np.array(self._path_stamp), compose(base, rel)
 
     def occupancy_grid(self) -> OccupancyGrid:
-        """The grid of all keyframes at their optimised poses (redrawn when they have moved)."""
-        return self._grid.update(self.keyframes, self.graph.poses)
+        """The grid of all keyframes and mapped sparse scans at their optimised poses (redrawn
+        when they have moved)."""
+        _, path = self.path()
+        return self._grid.update(self._map_scans, path[self._map_path_index])
 
     @property
     def map_rebuilds(self) -> int:
@@ -257,10 +264,25 @@ class Slam:
         info = self.graph.update(cfg.loop_closure_optimizer_iterations if closures else 0)
         self._local = {}
         self._append_path(scan.stamp, self.graph.poses[j], previous)
+        self._map_scans.append(scan)
+        self._map_path_index.append(len(self._path_stamp) - 1)
         return ScanResult(
             scan.stamp, "keyframe", self.graph.poses[j].copy(), keyframe_index=j,
             match_response=None if match is None else match.response, loop_closures=closures, optimization=info,
         )
+
+    def _map_sparse(self, scan: Scan) -> None:
+        """Draw sparse scans in the map, at their odometry poses, once those of the last
+        sparse_map_window seconds hold minimum_valid_points between them: a run of predicted
+        scans each sure of only a few beams still maps the room it crosses (they stay out of
+        matching and of the graph), while a lone stray return is not drawn."""
+        cfg = self.config
+        self._sparse = [(i, s) for i, s in self._sparse if scan.stamp - s.stamp < cfg.sparse_map_window]
+        self._sparse.append((len(self._path_stamp) - 1, scan))
+        if sum(len(s.points) for _, s in self._sparse) >= cfg.minimum_valid_points:
+            self._map_path_index += [i for i, _ in self._sparse]
+            self._map_scans += [s for _, s in self._sparse]
+            self._sparse = []
 
     def _odometry_covariance(self, step: np.ndarray) -> np.ndarray:
         cfg = self.config
@@ -406,19 +428,17 @@ class Slam:
     def save_state(self, path: str | Path) -> None:
         """Everything needed to resume: config, keyframe scans, graph record, path, tracking
         state, submap cache poses and the grid (npz, no pickles)."""
-        kf = self.keyframes
         grid = self._grid.grid
         nan3 = np.full(3, np.nan)
+        keyframe_ids = {id(k): j for j, k in enumerate(self.keyframes)}
+        map_keyframe = np.array([keyframe_ids.get(id(s), -1) for s in self._map_scans], dtype=np.int64)
         arrays = {
             "format": np.array(STATE_FORMAT),
             "config_json": np.array(json.dumps(as_dict(self.config))),
-            "kf_stamp": np.array([k.stamp for k in kf], dtype=np.float64),
-            "kf_origin": np.array([k.origin for k in kf], dtype=np.float64).reshape(-1, 2),
-            "kf_n_points": np.array([len(k.points) for k in kf], dtype=np.int64),
-            "kf_n_free": np.array([len(k.free_ends) for k in kf], dtype=np.int64),
-            "kf_points": _stack([k.points for k in kf]),
-            "kf_normals": _stack([k.normals for k in kf]),
-            "kf_free_ends": _stack([k.free_ends for k in kf]),
+            **_scan_arrays("kf", self.keyframes),
+            **_scan_arrays("sparse", [s for s, k in zip(self._map_scans, map_keyframe) if k < 0]),
+            "map_keyframe": map_keyframe,  # per drawn scan: its keyframe, or -1 for the next sparse one
+            "map_path_index": np.array(self._map_path_index, dtype=np.int64),
             "kf_odom": np.array([nan3 if o is None else o for o in self._keyframe_odom]).reshape(-1, 3),
             "kf_travel": np.array(self._keyframe_travel, dtype=np.float64),
             "path_stamp": np.array(self._path_stamp, dtype=np.float64),
@@ -452,14 +472,11 @@ class Slam:
         if int(a["format"]) != STATE_FORMAT:
             raise ValueError(f"{path}: SLAM state format {int(a['format'])}, expected {STATE_FORMAT}")
         slam = cls(from_dict(SlamConfig, json.loads(str(a["config_json"])), source=str(path)))
-        cut_p = np.cumsum(a["kf_n_points"])[:-1]
-        cut_f = np.cumsum(a["kf_n_free"])[:-1]
-        for stamp, origin, pts, nrm, free in zip(
-            a["kf_stamp"], a["kf_origin"], np.split(a["kf_points"], cut_p), np.split(a["kf_normals"], cut_p),
-            np.split(a["kf_free_ends"], cut_f),
-        ):
-            slam.keyframes.append(Scan(float(stamp), pts, nrm, free, origin))
-            slam._surfaces.append(slam._surface(slam.keyframes[-1]))
+        slam.keyframes = _scans_from_arrays(a, "kf")
+        slam._surfaces = [slam._surface(k) for k in slam.keyframes]
+        sparse = iter(_scans_from_arrays(a, "sparse"))
+        slam._map_scans = [slam.keyframes[k] if k >= 0 else next(sparse) for k in a["map_keyframe"]]
+        slam._map_path_index = a["map_path_index"].tolist()
         slam._keyframe_odom = [None if np.isnan(o).any() else o for o in a["kf_odom"]]
         slam._keyframe_travel = a["kf_travel"].tolist()
         slam._path_stamp = a["path_stamp"].tolist()
@@ -510,6 +527,29 @@ def _body_covariance(covariance: np.ndarray, theta: float) -> np.ndarray:
     c, s = np.cos(theta), np.sin(theta)
     rot = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
     return rot @ covariance @ rot.T
+
+
+def _scan_arrays(prefix: str, scans: list[Scan]) -> dict[str, np.ndarray]:
+    return {
+        f"{prefix}_stamp": np.array([s.stamp for s in scans], dtype=np.float64),
+        f"{prefix}_origin": np.array([s.origin for s in scans], dtype=np.float64).reshape(-1, 2),
+        f"{prefix}_n_points": np.array([len(s.points) for s in scans], dtype=np.int64),
+        f"{prefix}_n_free": np.array([len(s.free_ends) for s in scans], dtype=np.int64),
+        f"{prefix}_points": _stack([s.points for s in scans]),
+        f"{prefix}_normals": _stack([s.normals for s in scans]),
+        f"{prefix}_free_ends": _stack([s.free_ends for s in scans]),
+    }
+
+
+def _scans_from_arrays(a: dict[str, np.ndarray], prefix: str) -> list[Scan]:
+    cut_p = np.cumsum(a[f"{prefix}_n_points"])[:-1]
+    cut_f = np.cumsum(a[f"{prefix}_n_free"])[:-1]
+    return [
+        Scan(float(stamp), pts, nrm, free, origin)
+        for stamp, origin, pts, nrm, free in zip(
+            a[f"{prefix}_stamp"], a[f"{prefix}_origin"], np.split(a[f"{prefix}_points"], cut_p),
+            np.split(a[f"{prefix}_normals"], cut_p), np.split(a[f"{prefix}_free_ends"], cut_f))
+    ]
 
 
 def _stack(arrays: list[np.ndarray]) -> np.ndarray:
