@@ -333,9 +333,18 @@ def test_runs_of_sparse_scans_are_mapped_but_never_move_the_estimate(tmp_path):
     assert np.abs(np.abs(far[:, 1]) - np.array([[1.0], [1.5]])).min(axis=0).max() < 0.15  # ... where they are
     assert not (np.hypot(with_sparse[:, 0] - truth[lone, 0], np.abs(with_sparse[:, 1]) - 0.5) < 0.2).any()
 
-    runs[1.0].save_state(tmp_path / "state.npz")  # the mapped sparse scans are part of the state
-    np.testing.assert_array_equal(Slam.load_state(tmp_path / "state.npz").occupancy_grid().log_odds,
-                                  runs[1.0].occupancy_grid().log_odds)
+    slam = runs[1.0]  # the mapped sparse scans, and those not mapped yet, are part of the state
+    few = np.full(len(azimuths()), np.nan)
+    few[side] = 2.0
+    for stamp in (40.0, 40.1):  # well after the others: 16 returns waiting
+        slam.add_scan(stamp, few, azimuths(), odom_pose=odom[-1], range_max=LIDAR_RANGE)
+    slam.save_state(tmp_path / "state.npz")
+    resumed = Slam.load_state(tmp_path / "state.npz")
+    before = slam.occupancy_grid().log_odds.copy()
+    for s in (slam, resumed):
+        s.add_scan(40.2, few, azimuths(), odom_pose=odom[-1], range_max=LIDAR_RANGE)
+    assert not np.array_equal(slam.occupancy_grid().log_odds, before)  # the third one completes a run
+    np.testing.assert_array_equal(resumed.occupancy_grid().log_odds, slam.occupancy_grid().log_odds)
 
 
 def test_a_large_loop_correction_needs_confirmation_from_farther_on():

@@ -426,8 +426,8 @@ class Slam:
 
     # --- persistence ---------------------------------------------------------------------------
     def save_state(self, path: str | Path) -> None:
-        """Everything needed to resume: config, keyframe scans, graph record, path, tracking
-        state, submap cache poses and the grid (npz, no pickles)."""
+        """Everything needed to resume: config, keyframe and mapped sparse scans, graph record,
+        path, tracking state, submap cache poses and the grid (npz, no pickles)."""
         grid = self._grid.grid
         nan3 = np.full(3, np.nan)
         keyframe_ids = {id(k): j for j, k in enumerate(self.keyframes)}
@@ -439,6 +439,8 @@ class Slam:
             **_scan_arrays("sparse", [s for s, k in zip(self._map_scans, map_keyframe) if k < 0]),
             "map_keyframe": map_keyframe,  # per drawn scan: its keyframe, or -1 for the next sparse one
             "map_path_index": np.array(self._map_path_index, dtype=np.int64),
+            **_scan_arrays("unmapped", [s for _, s in self._sparse]),
+            "unmapped_path_index": np.array([i for i, _ in self._sparse], dtype=np.int64),
             "kf_odom": np.array([nan3 if o is None else o for o in self._keyframe_odom]).reshape(-1, 3),
             "kf_travel": np.array(self._keyframe_travel, dtype=np.float64),
             "path_stamp": np.array(self._path_stamp, dtype=np.float64),
@@ -477,6 +479,7 @@ class Slam:
         sparse = iter(_scans_from_arrays(a, "sparse"))
         slam._map_scans = [slam.keyframes[k] if k >= 0 else next(sparse) for k in a["map_keyframe"]]
         slam._map_path_index = a["map_path_index"].tolist()
+        slam._sparse = list(zip(a["unmapped_path_index"].tolist(), _scans_from_arrays(a, "unmapped")))
         slam._keyframe_odom = [None if np.isnan(o).any() else o for o in a["kf_odom"]]
         slam._keyframe_travel = a["kf_travel"].tolist()
         slam._path_stamp = a["path_stamp"].tolist()
