@@ -9,6 +9,7 @@ import pytest
 
 from s2l_slam.conventions import AZIMUTH_INCREMENT, AZIMUTH_MIN, azimuths
 from s2l_slam.slam.config import SlamConfig
+from s2l_slam.slam.grid import log_odds
 from s2l_slam.slam.pose import compose, wrap_angle
 from s2l_slam.slam.slam import Slam
 
@@ -73,6 +74,14 @@ def run(slam, walls, truth, odom, rng, noise=0.01, start=0, stop=None):
         results.append(slam.add_scan(0.1 * k, ranges, angle_min=AZIMUTH_MIN, angle_increment=AZIMUTH_INCREMENT,
                                      odom_pose=None if odom is None else odom[k], range_max=LIDAR_RANGE))
     return results
+
+
+def wall_distance(points, segments) -> np.ndarray:
+    """Distance from each point to the nearest wall segment."""
+    seg = np.asarray(segments, dtype=np.float64)
+    a, e = seg[:, 0], seg[:, 1] - seg[:, 0]
+    t = np.clip(((points[:, None] - a[None]) * e[None]).sum(-1) / (e**2).sum(-1)[None], 0.0, 1.0)
+    return np.linalg.norm(points[:, None] - (a[None] + t[..., None] * e[None]), axis=-1).min(axis=1)
 
 
 def position_errors(slam, truth) -> np.ndarray:
@@ -217,6 +226,25 @@ def test_save_and_resume_continue_exactly_like_an_uninterrupted_run(tmp_path):
     np.testing.assert_allclose(resumed.occupancy_grid().log_odds, whole.occupancy_grid().log_odds, atol=1e-4)
 
 
+def test_a_state_saved_in_format_1_resumes(tmp_path):
+    # Format 1 (before runs of sparse scans were mapped) had keyframes only in the map.
+    truth = drive([(0, 0), (8, 0)], step=0.1)
+    odom = odometry(truth, np.random.default_rng(12))
+    slam = Slam()
+    run(slam, CORRIDOR, truth, odom, np.random.default_rng(13), stop=40)
+    slam.occupancy_grid()
+    slam.save_state(tmp_path / "state.npz")
+    with np.load(tmp_path / "state.npz") as data:
+        old = {k: data[k] for k in data.files
+               if not k.startswith(("sparse_", "unmapped_", "map_")) and k != "kf_n_origins"}
+    np.savez(tmp_path / "format1.npz", **{**old, "format": np.array(1)})
+    resumed = [Slam.load_state(tmp_path / name) for name in ("state.npz", "format1.npz")]
+    for s in resumed:
+        run(s, CORRIDOR, truth, odom, np.random.default_rng(14), start=40)
+    np.testing.assert_array_equal(resumed[0].path()[1], resumed[1].path()[1])
+    np.testing.assert_array_equal(resumed[0].occupancy_grid().log_odds, resumed[1].occupancy_grid().log_odds)
+
+
 def test_noisy_short_range_scans_with_many_no_returns():
     """Like scans predicted from sonar: 5 m range, 5 cm noise, half the beams +inf."""
     rng = np.random.default_rng(9)
@@ -297,8 +325,8 @@ def test_sparse_keyframes_count_in_proportion_in_the_local_map_and_close_no_loop
 
 def test_runs_of_sparse_scans_are_mapped_but_never_move_the_estimate(tmp_path):
     # Full scans, then scans sure of only 8 beams (sideways, onto the corridor walls): each is
-    # too sparse to match, but a second's worth of them is drawn in the map at their odometry
-    # poses. A lone sparse scan among full ones, here seeing a phantom 0.5 m away, is not drawn.
+    # too sparse to match, but runs of them are drawn in the map at their odometry poses. A lone
+    # sparse scan among full ones, here seeing a phantom 2.5 m away behind the walls, is not.
     truth = drive([(0, 0), (24, 0)], step=0.1)
     odom = odometry(truth, np.random.default_rng(10), trans_sigma=0.002, rot_sigma=0.0005)  # drawn by it
     blind, lone = 60, 30
@@ -311,7 +339,7 @@ def test_runs_of_sparse_scans_are_mapped_but_never_move_the_estimate(tmp_path):
             ranges = ray_cast(CORRIDOR, pose) + rng.normal(0, 0.01, len(azimuths()))
             if k >= blind or k == lone:
                 few = np.full_like(ranges, np.nan)
-                few[side] = 0.5 if k == lone else ranges[side]
+                few[side] = 2.5 if k == lone else ranges[side]
                 ranges = few
             result = slam.add_scan(0.1 * k, ranges, angle_min=AZIMUTH_MIN, angle_increment=AZIMUTH_INCREMENT,
                                    odom_pose=odom[k], range_max=LIDAR_RANGE)
@@ -329,9 +357,9 @@ def test_runs_of_sparse_scans_are_mapped_but_never_move_the_estimate(tmp_path):
     beyond = truth[blind, 0] + LIDAR_RANGE + 1.0  # farther than any full scan reached
     assert not (without[:, 0] > beyond).any()
     far = with_sparse[with_sparse[:, 0] > beyond]
-    assert len(far) > 20  # the sparse run drew the corridor walls ...
-    assert np.abs(np.abs(far[:, 1]) - np.array([[1.0], [1.5]])).min(axis=0).max() < 0.15  # ... where they are
-    assert not (np.hypot(with_sparse[:, 0] - truth[lone, 0], np.abs(with_sparse[:, 1]) - 0.5) < 0.2).any()
+    assert len(far) > 20  # the sparse runs drew the corridor walls ...
+    assert wall_distance(far, CORRIDOR).max() < 0.1  # ... where they are
+    assert not (np.hypot(with_sparse[:, 0] - truth[lone, 0], np.abs(with_sparse[:, 1]) - 2.5) < 0.3).any()
 
     slam = runs[1.0]  # the mapped sparse scans, and those not mapped yet, are part of the state
     few = np.full(len(azimuths()), np.nan)
@@ -345,6 +373,18 @@ def test_runs_of_sparse_scans_are_mapped_but_never_move_the_estimate(tmp_path):
         s.add_scan(40.2, few, azimuths(), odom_pose=odom[-1], range_max=LIDAR_RANGE)
     assert not np.array_equal(slam.occupancy_grid().log_odds, before)  # the third one completes a run
     np.testing.assert_array_equal(resumed.occupancy_grid().log_odds, slam.occupancy_grid().log_odds)
+
+
+def test_sparse_scans_standing_still_are_drawn_once_like_a_keyframe():
+    # 10 s at rest, 8 returns a scan: runs complete every third scan, but only the first one is
+    # a new view (as for keyframes: no travel, under keyframe_time_interval); each cell of it
+    # counts once, so no return is burned into the map by repetition.
+    slam = Slam()
+    few = np.full(len(azimuths()), np.nan)
+    few[np.r_[0:4, 177:181]] = 2.0
+    for k in range(99):
+        slam.add_scan(0.1 * k, few, azimuths(), odom_pose=(0.0, 0.0, 0.0), range_max=LIDAR_RANGE)
+    assert slam.occupancy_grid().log_odds.max() == pytest.approx(log_odds(SlamConfig().hit_probability))
 
 
 def test_a_large_loop_correction_needs_confirmation_from_farther_on():

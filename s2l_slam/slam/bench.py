@@ -27,9 +27,9 @@ def run(quick: bool = False) -> dict[str, list[float]]:
 
 
 def map_rebuild_ms(slam, repeats: int) -> list[float]:
-    """Milliseconds to draw the grid of all of `slam`'s keyframes from scratch (what a loop
-    closure that moved them costs), `repeats` times; kept out of the per-scan time, since the
-    core draws the map only when asked for it."""
+    """Milliseconds to draw the grid of all of `slam`'s map scans (keyframes and runs of
+    sparse scans) from scratch (what a loop closure that moved them costs), `repeats` times;
+    kept out of the per-scan time, since the core draws the map only when asked for it."""
     from s2l_slam.slam.grid import GridBuilder
 
     cfg = slam.config
@@ -37,6 +37,6 @@ def map_rebuild_ms(slam, repeats: int) -> list[float]:
     for _ in range(repeats):
         builder = GridBuilder(cfg.resolution, cfg.hit_probability, cfg.miss_probability, cfg.max_laser_range)
         t0 = time.perf_counter()
-        builder.update(slam.keyframes, slam.poses)
+        builder.update(*slam.map_scans())
         out.append((time.perf_counter() - t0) * 1e3)
     return out

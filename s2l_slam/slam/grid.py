@@ -1,9 +1,9 @@
-"""Log-odds occupancy grid drawn from keyframes at their optimised poses.
+"""Log-odds occupancy grid drawn from scans (keyframes, runs of sparse scans) at their optimised poses.
 
 A beam's end point raises its cell's log-odds and the cells it passes lower theirs, each cell
 counted at most once per scan; no-return beams only clear. The grid stores the plain sums and
 clamps when read, so it does not depend on the order in which scans were drawn: adding new
-keyframes to it gives the same grid as drawing everything again.
+scans to it gives the same grid as drawing everything again.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ class OccupancyGrid:
 
 
 class GridBuilder:
-    """Keeps the grid of a growing set of keyframes; redraws it when their poses moved."""
+    """Keeps the grid of a growing set of scans; redraws it when their poses moved."""
 
     def __init__(self, resolution: float, hit_probability: float, miss_probability: float, max_range: float):
         self.resolution = resolution
@@ -59,7 +59,8 @@ class GridBuilder:
         self.rebuilds = 0
 
     def update(self, scans: list, poses: np.ndarray) -> OccupancyGrid:
-        """The grid of `scans` (Scan objects) at `poses`, reusing what is already drawn."""
+        """The grid of `scans` (Scan objects) at `poses`, reusing what is already drawn: `scans`
+        only ever grows at its end, the scans drawn before staying as they were."""
         n_drawn = len(self.drawn_poses)
         drawn = poses[:n_drawn]
         shift = np.abs(drawn[:, :2] - self.drawn_poses[:, :2]).max(initial=0.0)
@@ -76,7 +77,7 @@ class GridBuilder:
         origins, ends, is_hit, scan_id = [], [], [], []
         for k, (scan, pose) in enumerate(zip(scans, poses)):
             n_hit, n_free = len(scan.points), len(scan.free_ends)
-            origins.append(np.repeat(transform_points(pose, scan.origin[None]), n_hit + n_free, axis=0))
+            origins.append(np.broadcast_to(transform_points(pose, np.atleast_2d(scan.origin)), (n_hit + n_free, 2)))
             ends.append(transform_points(pose, np.vstack([scan.points, scan.free_ends])))
             is_hit.append(np.r_[np.ones(n_hit, bool), np.zeros(n_free, bool)])
             scan_id.append(np.full(n_hit + n_free, k))

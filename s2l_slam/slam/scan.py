@@ -14,8 +14,9 @@ class Scan:
 
     points: (N, 2) valid returns within max_laser_range; normals: (N, 2) unit surface normals
     of those points (from their neighbours in the same scan); free_ends: (M, 2) where beams that
-    saw nothing up to the clearing range stop; origin: the sensor position. Points keep the
-    beam order, so neighbours in the array are neighbours on the sampled surface.
+    saw nothing up to the clearing range stop; origin: the sensor position (2,), or for a run of
+    sparse scans merged for the map, where each ray started (N + M, 2: points, then free ends).
+    Points keep the beam order, so neighbours in the array are neighbours on the sampled surface.
     """
 
     stamp: float

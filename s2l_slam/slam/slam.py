@@ -28,7 +28,7 @@ from s2l_slam.slam.scan import Scan, beam_angles, densify, make_scan
 
 log = logging.getLogger(__name__)
 
-STATE_FORMAT = 2
+STATE_FORMAT = 2  # 2: with runs of sparse scans in the map; format 1 (keyframes only) still loads
 NO_KEYFRAME = -1  # a path entry before the first keyframe holds an absolute pose
 SUBMAP_CACHE_SIZE = 32  # loop-closure submaps kept (a few MB each); others are rebuilt on demand
 
@@ -62,7 +62,7 @@ class ScanResult:
 
     @property
     def accepted(self) -> bool:
-        """Whether the scan became a keyframe (a graph node drawn in the map)."""
+        """Whether the scan became a keyframe (a graph node, matched against and drawn in the map)."""
         return self.status == "keyframe"
 
 
@@ -99,7 +99,7 @@ class Slam:
         self._pending: list[_PendingClosure] = []
         self._local: dict[float, ScanMatcher] = {}  # local-map matcher per search window
         self._submaps: dict[int, _Submap] = {}
-        self._map_scans: list[Scan] = []  # what the grid draws: keyframes and mapped sparse scans,
+        self._map_scans: list[Scan] = []  # what the grid draws: keyframes and runs of sparse scans,
         self._map_path_index: list[int] = []  # each at the pose of this path entry
         self._sparse: list[tuple[int, Scan]] = []  # recent sparse scans not mapped yet (path entry, scan)
         cfg = self.config
@@ -173,11 +173,7 @@ class Slam:
         steps = [between(self.graph.poses[last], pose)]
         if odom is not None and self._keyframe_odom[last] is not None:
             steps.append(between(self._keyframe_odom[last], odom))
-        if (
-            max(np.hypot(s[0], s[1]) for s in steps) >= cfg.minimum_travel_distance
-            or max(abs(s[2]) for s in steps) >= cfg.minimum_travel_heading
-            or stamp - self.keyframes[last].stamp >= cfg.keyframe_time_interval
-        ):
+        if self._new_view(steps, stamp - self.keyframes[last].stamp):
             return self._add_keyframe(scan, pose, odom, previous, match if trusted else None)
         self._append_path(stamp, pose, previous)
         return ScanResult(stamp, "tracked", pose, match_response=match.response)
@@ -201,11 +197,15 @@ class Slam:
         base[anchored] = self.graph.poses[ref[anchored]]
         return np.array(self._path_stamp), compose(base, rel)
 
-    def occupancy_grid(self) -> OccupancyGrid:
-        """The grid of all keyframes and mapped sparse scans at their optimised poses (redrawn
-        when they have moved)."""
+    def map_scans(self) -> tuple[list[Scan], np.ndarray]:
+        """What the grid is drawn from: the keyframes and the runs of sparse scans, with their
+        optimised poses."""
         _, path = self.path()
-        return self._grid.update(self._map_scans, path[self._map_path_index])
+        return self._map_scans, path[self._map_path_index]
+
+    def occupancy_grid(self) -> OccupancyGrid:
+        """The grid of map_scans() (redrawn when they have moved)."""
+        return self._grid.update(*self.map_scans())
 
     @property
     def map_rebuilds(self) -> int:
@@ -214,10 +214,21 @@ class Slam:
 
     # --- internals -----------------------------------------------------------------------------
     def _last_pose(self) -> np.ndarray | None:
-        if not self._path_ref:
-            return None
-        ref, rel = self._path_ref[-1], self._path_rel[-1]
+        return self._path_pose(-1) if self._path_ref else None
+
+    def _path_pose(self, i: int) -> np.ndarray:
+        ref, rel = self._path_ref[i], self._path_rel[i]
         return rel if ref == NO_KEYFRAME else compose(self.graph.poses[ref], rel)
+
+    def _new_view(self, steps: list[np.ndarray], elapsed: float) -> bool:
+        """Whether a scan `steps` (motions, by whatever estimates) and `elapsed` seconds from the
+        last one drawn sees enough that is new to be drawn (as a keyframe or a sparse run)."""
+        cfg = self.config
+        return (
+            max(np.hypot(s[0], s[1]) for s in steps) >= cfg.minimum_travel_distance
+            or max(abs(s[2]) for s in steps) >= cfg.minimum_travel_heading
+            or elapsed >= cfg.keyframe_time_interval
+        )
 
     def _predict(self, odom: np.ndarray | None) -> np.ndarray:
         last = self._last_pose()
@@ -272,17 +283,36 @@ class Slam:
         )
 
     def _map_sparse(self, scan: Scan) -> None:
-        """Draw sparse scans in the map, at their odometry poses, once those of the last
-        sparse_map_window seconds hold minimum_valid_points between them: a run of predicted
-        scans each sure of only a few beams still maps the room it crosses (they stay out of
-        matching and of the graph), while a lone stray return is not drawn."""
+        """Collect sparse scans into runs for the map: once the sparse scans of the last
+        sparse_map_window seconds hold minimum_valid_points returns between them, they are merged
+        (each ray from where it was cast, by the path poses) into one scan drawn at the newest
+        one's pose, if it moved as far from the last drawn scan as a keyframe must. So a stretch
+        of predicted scans, each sure of only a few beams, still maps the room it crosses, and
+        weighs in the grid like the keyframes it stands in for; a lone stray return is not
+        drawn. Runs stay out of matching and the graph."""
         cfg = self.config
+        newest = len(self._path_stamp) - 1
         self._sparse = [(i, s) for i, s in self._sparse if scan.stamp - s.stamp < cfg.sparse_map_window]
-        self._sparse.append((len(self._path_stamp) - 1, scan))
-        if sum(len(s.points) for _, s in self._sparse) >= cfg.minimum_valid_points:
-            self._map_path_index += [i for i, _ in self._sparse]
-            self._map_scans += [s for _, s in self._sparse]
-            self._sparse = []
+        self._sparse.append((newest, scan))
+        if sum(len(s.points) for _, s in self._sparse) < cfg.minimum_valid_points:
+            return
+        run, self._sparse = self._sparse, []
+        pose = self._path_pose(newest)
+        if self._map_path_index:
+            drawn = self._map_path_index[-1]
+            if not self._new_view([between(self._path_pose(drawn), pose)], scan.stamp - self._path_stamp[drawn]):
+                return
+        moves = [between(pose, self._path_pose(i)) for i, _ in run]
+        origins = [transform_points(m, s.origin[None]) for m, (_, s) in zip(moves, run)]
+        self._map_scans.append(Scan(
+            scan.stamp,
+            np.vstack([transform_points(m, s.points) for m, (_, s) in zip(moves, run)]),
+            np.vstack([transform_points((0.0, 0.0, m[2]), s.normals) for m, (_, s) in zip(moves, run)]),
+            np.vstack([transform_points(m, s.free_ends) for m, (_, s) in zip(moves, run)]),
+            np.vstack([np.repeat(o, len(s.points), axis=0) for o, (_, s) in zip(origins, run)]
+                      + [np.repeat(o, len(s.free_ends), axis=0) for o, (_, s) in zip(origins, run)]),
+        ))
+        self._map_path_index.append(newest)
 
     def _odometry_covariance(self, step: np.ndarray) -> np.ndarray:
         cfg = self.config
@@ -471,8 +501,15 @@ class Slam:
     def load_state(cls, path: str | Path) -> "Slam":
         with np.load(path, allow_pickle=False) as data:
             a = {k: data[k] for k in data.files}
-        if int(a["format"]) != STATE_FORMAT:
+        if int(a["format"]) not in (1, STATE_FORMAT):
             raise ValueError(f"{path}: SLAM state format {int(a['format'])}, expected {STATE_FORMAT}")
+        if int(a["format"]) == 1:  # keyframes were all the map, each drawn at its own path entry
+            n_kf = len(a["kf_stamp"])
+            empty = _scan_arrays("", [])
+            for group in ("sparse", "unmapped"):
+                a.update({group + k: v for k, v in empty.items()})
+            a.update(map_keyframe=np.arange(n_kf), unmapped_path_index=np.zeros(0, dtype=np.int64),
+                     map_path_index=np.searchsorted(a["path_stamp"], a["kf_stamp"]))
         slam = cls(from_dict(SlamConfig, json.loads(str(a["config_json"])), source=str(path)))
         slam.keyframes = _scans_from_arrays(a, "kf")
         slam._surfaces = [slam._surface(k) for k in slam.keyframes]
@@ -535,7 +572,8 @@ def _body_covariance(covariance: np.ndarray, theta: float) -> np.ndarray:
 def _scan_arrays(prefix: str, scans: list[Scan]) -> dict[str, np.ndarray]:
     return {
         f"{prefix}_stamp": np.array([s.stamp for s in scans], dtype=np.float64),
-        f"{prefix}_origin": np.array([s.origin for s in scans], dtype=np.float64).reshape(-1, 2),
+        f"{prefix}_n_origins": np.array([len(np.atleast_2d(s.origin)) for s in scans], dtype=np.int64),
+        f"{prefix}_origin": _stack([np.atleast_2d(s.origin) for s in scans]),
         f"{prefix}_n_points": np.array([len(s.points) for s in scans], dtype=np.int64),
         f"{prefix}_n_free": np.array([len(s.free_ends) for s in scans], dtype=np.int64),
         f"{prefix}_points": _stack([s.points for s in scans]),
@@ -545,12 +583,15 @@ def _scan_arrays(prefix: str, scans: list[Scan]) -> dict[str, np.ndarray]:
 
 
 def _scans_from_arrays(a: dict[str, np.ndarray], prefix: str) -> list[Scan]:
+    stamps = a[f"{prefix}_stamp"]
     cut_p = np.cumsum(a[f"{prefix}_n_points"])[:-1]
     cut_f = np.cumsum(a[f"{prefix}_n_free"])[:-1]
+    n_origins = a.get(f"{prefix}_n_origins", np.ones(len(stamps), dtype=np.int64))  # format 1: one each
+    origins = [o[0] if len(o) == 1 else o for o in np.split(a[f"{prefix}_origin"], np.cumsum(n_origins)[:-1])]
     return [
         Scan(float(stamp), pts, nrm, free, origin)
         for stamp, origin, pts, nrm, free in zip(
-            a[f"{prefix}_stamp"], a[f"{prefix}_origin"], np.split(a[f"{prefix}_points"], cut_p),
+            stamps, origins, np.split(a[f"{prefix}_points"], cut_p),
             np.split(a[f"{prefix}_normals"], cut_p), np.split(a[f"{prefix}_free_ends"], cut_f))
     ]
 
