@@ -157,16 +157,16 @@ def scan_arrays(msg: LaserScan) -> ScanArrays:
     )
 
 
+def _beams_between(angle_min: float, angle_max: float, angle_increment: float) -> str:
+    count = (angle_max - angle_min) / angle_increment
+    return str(1 + round(count)) if math.isfinite(count) else f"angle_max {angle_max}"
+
 
 def scan_from_message(msg: LaserScan) -> Scan:
     """The selector's view of a LaserScan; ValueError if its fields do not fit together."""
     arrays = scan_arrays(msg)
     grid = AngleGrid(float(msg.angle_min), float(msg.angle_increment), len(arrays.ranges))
     return Scan(arrays.stamp_ns, arrays.frame_id, arrays.ranges, grid, arrays.range_min, arrays.range_max, arrays.intensities)
-
-def _beams_between(angle_min: float, angle_max: float, angle_increment: float) -> str:
-    count = (angle_max - angle_min) / angle_increment
-    return str(1 + round(count)) if math.isfinite(count) else f"angle_max {angle_max}"
 
 
 # --- Energyscape ---------------------------------------------------------------------------------

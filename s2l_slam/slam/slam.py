@@ -509,7 +509,8 @@ class Slam:
             for group in ("sparse", "unmapped"):
                 a.update({group + k: v for k, v in empty.items()})
             a.update(map_keyframe=np.arange(n_kf), unmapped_path_index=np.zeros(0, dtype=np.int64),
-                     map_path_index=np.searchsorted(a["path_stamp"], a["kf_stamp"]))
+                     map_path_index=np.searchsorted(a["path_stamp"], a["kf_stamp"]),
+                     kf_n_origins=np.ones(n_kf, dtype=np.int64))
         slam = cls(from_dict(SlamConfig, json.loads(str(a["config_json"])), source=str(path)))
         slam.keyframes = _scans_from_arrays(a, "kf")
         slam._surfaces = [slam._surface(k) for k in slam.keyframes]
@@ -583,15 +584,14 @@ def _scan_arrays(prefix: str, scans: list[Scan]) -> dict[str, np.ndarray]:
 
 
 def _scans_from_arrays(a: dict[str, np.ndarray], prefix: str) -> list[Scan]:
-    stamps = a[f"{prefix}_stamp"]
     cut_p = np.cumsum(a[f"{prefix}_n_points"])[:-1]
     cut_f = np.cumsum(a[f"{prefix}_n_free"])[:-1]
-    n_origins = a.get(f"{prefix}_n_origins", np.ones(len(stamps), dtype=np.int64))  # format 1: one each
-    origins = [o[0] if len(o) == 1 else o for o in np.split(a[f"{prefix}_origin"], np.cumsum(n_origins)[:-1])]
+    cut_o = np.cumsum(a[f"{prefix}_n_origins"])[:-1]
+    origins = [o[0] if len(o) == 1 else o for o in np.split(a[f"{prefix}_origin"], cut_o)]
     return [
         Scan(float(stamp), pts, nrm, free, origin)
         for stamp, origin, pts, nrm, free in zip(
-            stamps, origins, np.split(a[f"{prefix}_points"], cut_p),
+            a[f"{prefix}_stamp"], origins, np.split(a[f"{prefix}_points"], cut_p),
             np.split(a[f"{prefix}_normals"], cut_p), np.split(a[f"{prefix}_free_ends"], cut_f))
     ]
 
