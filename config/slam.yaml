@@ -44,6 +44,7 @@ slam_node:
     loop_match_minimum_response: 0.55
     loop_match_minimum_inliers: 0.7
     loop_match_maximum_sigma: 0.03
+    loop_match_minimum_constraint: 0.08
     loop_max_correction: 0.3
     loop_max_correction_per_meter: 0.05
     loop_consistency_translation: 0.3

@@ -452,3 +452,54 @@ def test_loop_candidates_skip_thin_submaps_and_the_next_one_is_tried():
         slam.config = dataclasses.replace(SlamConfig(), loop_max_candidates=n_candidates)
         closure = slam._verified_closure(j, slam.keyframes[j], pose)
         assert (closure and closure.anchor) == anchor
+
+
+def test_a_match_reports_how_little_its_points_pin_their_weakest_direction():
+    # A corridor's side walls pin nothing along it; an end wall does, in the share of the points
+    # it holds (the normals are axis-aligned, so the share is exact).
+    from s2l_slam.slam.matcher import ScanMatcher
+
+    xs = np.arange(-5.0, 5.0, 0.05)
+    sides = np.vstack([np.c_[xs, np.full_like(xs, 1.0)], np.c_[xs, np.full_like(xs, -1.0)]])
+    ys = np.arange(-1.0, 1.0, 0.05)
+    end = np.c_[np.full_like(ys, 5.0), ys]
+    normals = np.vstack([np.tile([0.0, 1.0], (len(sides), 1)), np.tile([-1.0, 0.0], (len(end), 1))])
+    for points, share in ((sides, 0.0), (np.vstack([sides, end]), len(end) / (len(sides) + len(end)))):
+        matcher = ScanMatcher(points, normals[: len(points)], SlamConfig(), 0.5)
+        m = matcher.match(points, (0.0, 0.0, 0.0), 0.5, 0.1)
+        assert m.weakest_constraint == pytest.approx(share, abs=1e-6)
+        assert abs(m.weakest_direction[0]) == pytest.approx(1.0)  # along the corridor
+
+
+def test_a_loop_closure_may_not_move_a_keyframe_far_along_a_direction_few_of_its_points_pin():
+    # The submap's first keyframe faces north, so the match's weakest direction, the submap's x,
+    # is north in the map. A 1 m correction along it is aliasing's signature when under
+    # loop_match_minimum_constraint of the points pin it; across it, within the consistency
+    # bound, or well pinned, the closure stands.
+    from types import SimpleNamespace
+
+    from s2l_slam.slam.matcher import MatchResult
+    from s2l_slam.slam.pose import between
+
+    rng = np.random.default_rng(11)
+    truth = drive([(1, 1), (1, 11), (19, 11)], step=0.25)
+    slam = Slam(dataclasses.replace(SlamConfig(), do_loop_closing=False))
+    run(slam, RING, truth, truth, rng)
+    slam.config = SlamConfig()
+    j = len(slam.keyframes) - 1
+    pose, anchor = slam.graph.poses[j], slam.graph.poses[0]
+    assert abs(wrap_angle(anchor[2] - np.pi / 2)) < 0.05
+    slam._loop_candidates = lambda j, pose: [0]
+
+    def verified(correction, constraint) -> bool:
+        matched = between(anchor, pose + np.array([*correction, 0.0]))
+        m = MatchResult(matched, 0.9, 0.9, np.eye(3) * 1e-4, weakest_constraint=constraint,
+                        weakest_direction=np.array([1.0, 0.0]))
+        slam._submap = lambda chunk: SimpleNamespace(matcher=SimpleNamespace(match=lambda *args, **kwargs: m))
+        return slam._verified_closure(j, slam.keyframes[j], pose) is not None
+
+    weak = slam.config.loop_match_minimum_constraint / 2
+    assert not verified((0.0, 1.0), weak)
+    assert verified((1.0, 0.0), weak)
+    assert verified((0.0, 0.25), weak)
+    assert verified((0.0, 1.0), 2 * slam.config.loop_match_minimum_constraint)

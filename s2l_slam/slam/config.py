@@ -127,6 +127,11 @@ class SlamConfig:
     loop_match_maximum_sigma: float = 0.03
     """A loop closure whose match leaves a direction this uncertain (m, standard deviation) is
     not trusted."""
+    loop_match_minimum_constraint: float = 0.08
+    """A loop closure whose matched points pin some direction only this little (the smallest
+    share of their map normals along any direction: 0 down a featureless corridor, 0.5 evenly)
+    may not move the keyframe along it by more than loop_consistency_translation: a few points
+    that happen to fit are all that place it there, which is where aliasing hides."""
     loop_max_correction: float = 0.3
     """A loop closure may move a keyframe this far from where the local matching put it..."""
     loop_max_correction_per_meter: float = 0.05

@@ -10,7 +10,7 @@ the pyramid rather than the exact depth-first bound, which vectorises well).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -40,6 +40,14 @@ class MatchResult:
     """Fraction of scan points within the correspondence distance of the map after refinement."""
     covariance: np.ndarray
     """3x3 covariance of the pose (x, y, theta) from the refinement's information matrix."""
+    weakest_constraint: float = 0.5
+    """How much of the matched points' constraint on translation lies in the direction they
+    constrain least: the smallest eigenvalue of the sum of n n^T over their map normals n, per
+    point (0 along a featureless corridor, 0.5 when evenly constrained). A few points carrying
+    the weakest direction are where aliasing hides; the covariance, counting every point, does
+    not show it."""
+    weakest_direction: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0]))
+    """Unit vector of that direction, in the map frame of the matcher."""
 
 
 @lru_cache(maxsize=8)
@@ -166,9 +174,10 @@ def refine(
     max_correspondence: float,
     point_sigma: float,
     independent_points: float,
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """Gauss-Newton point-to-line alignment with Huber weights; returns pose, covariance and
-    inlier fraction."""
+    response: float,
+) -> MatchResult:
+    """Gauss-Newton point-to-line alignment with Huber weights from `initial`, the correlative
+    search's pose of score `response`."""
     pose = np.array(initial, dtype=np.float64)
     for _ in range(iterations):
         q = transform_points(pose, points)
@@ -201,7 +210,10 @@ def refine(
     # covariance realistic; a sparse scan must not look as certain as a dense one.
     counted = min(1.0, independent_points / max(len(jac), 1))
     information = jac.T @ jac * counted / point_sigma**2 + INFORMATION_PRIOR
-    return pose, np.linalg.inv(information), float(ok.mean()) if len(ok) else 0.0
+    strength, directions = np.linalg.eigh(n.T @ n)
+    return MatchResult(pose=pose, response=response, inlier_fraction=float(ok.mean()) if len(ok) else 0.0,
+                       covariance=np.linalg.inv(information), weakest_constraint=float(strength[0] / max(len(n), 1)),
+                       weakest_direction=directions[:, 0])
 
 
 class ScanMatcher:
@@ -241,9 +253,10 @@ class ScanMatcher:
             linear_window, angular_window, cfg.search_beam_width, prior_weight, min_gain,
         )
         if response < minimum_response:
-            return MatchResult(pose=coarse, response=response, inlier_fraction=0.0, covariance=np.linalg.inv(INFORMATION_PRIOR))
-        pose, covariance, inliers = refine(
+            return MatchResult(pose=coarse, response=response, inlier_fraction=0.0, covariance=np.linalg.inv(INFORMATION_PRIOR),
+                               weakest_constraint=0.0)
+        return refine(
             points, self.map_points, self.map_normals, self.tree, coarse,
             cfg.refine_iterations, cfg.refine_max_correspondence, cfg.match_point_sigma, cfg.match_independent_points,
+            response,
         )
-        return MatchResult(pose=pose, response=response, inlier_fraction=inliers, covariance=covariance)

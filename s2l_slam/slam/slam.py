@@ -447,6 +447,11 @@ class Slam:
             if np.hypot(*(world[:2] - pose[:2])) > max_correction:
                 log.debug("loop closure %d -> %d rejected: correction beyond the drift bound", anchor, j)
                 continue
+            weakest = transform_points(np.array([0.0, 0.0, self.graph.poses[anchor][2]]), m.weakest_direction[None])[0]
+            if (m.weakest_constraint < cfg.loop_match_minimum_constraint
+                    and abs((world[:2] - pose[:2]) @ weakest) > cfg.loop_consistency_translation):
+                log.debug("loop closure %d -> %d rejected: large correction along a direction few points pin", anchor, j)
+                continue
             return _PendingClosure(j, anchor, m, world[2], _correction(world, pose))
         return None
 
