@@ -29,6 +29,8 @@ slam_node:
     search_prior_weight: 0.2
     search_minimum_gain: 0.1
     minimum_match_response: 0.25
+    match_minimum_constraint: 0.08
+    match_maximum_weak_correction: 0.3
     odometry_translation_sigma: 0.05
     odometry_translation_sigma_per_meter: 0.2
     odometry_rotation_sigma: 0.02
@@ -44,7 +46,6 @@ slam_node:
     loop_match_minimum_response: 0.55
     loop_match_minimum_inliers: 0.7
     loop_match_maximum_sigma: 0.03
-    loop_match_minimum_constraint: 0.08
     loop_max_correction: 0.3
     loop_max_correction_per_meter: 0.05
     loop_consistency_translation: 0.3

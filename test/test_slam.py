@@ -474,8 +474,8 @@ def test_a_match_reports_how_little_its_points_pin_their_weakest_direction():
 def test_a_loop_closure_may_not_move_a_keyframe_far_along_a_direction_few_of_its_points_pin():
     # The submap's first keyframe faces north, so the match's weakest direction, the submap's x,
     # is north in the map. A 1 m correction along it is aliasing's signature when under
-    # loop_match_minimum_constraint of the points pin it; across it, within the consistency
-    # bound, or well pinned, the closure stands.
+    # match_minimum_constraint of the points pin it; across it, within
+    # match_maximum_weak_correction, or well pinned, the closure stands.
     from types import SimpleNamespace
 
     from s2l_slam.slam.matcher import MatchResult
@@ -498,8 +498,39 @@ def test_a_loop_closure_may_not_move_a_keyframe_far_along_a_direction_few_of_its
         slam._submap = lambda chunk: SimpleNamespace(matcher=SimpleNamespace(match=lambda *args, **kwargs: m))
         return slam._verified_closure(j, slam.keyframes[j], pose) is not None
 
-    weak = slam.config.loop_match_minimum_constraint / 2
+    weak = slam.config.match_minimum_constraint / 2
     assert not verified((0.0, 1.0), weak)
     assert verified((1.0, 0.0), weak)
     assert verified((0.0, 0.25), weak)
-    assert verified((0.0, 1.0), 2 * slam.config.loop_match_minimum_constraint)
+    assert verified((0.0, 1.0), 2 * slam.config.match_minimum_constraint)
+
+
+def test_scan_matching_may_not_move_the_pose_far_from_odometry_along_a_direction_few_points_pin():
+    # The same rule in the front end: a scan whose match would move it 0.6 m along x, a
+    # direction under match_minimum_constraint of its points pin, keeps odometry's pose; moved
+    # across it, or well pinned, it follows the match. Without odometry there is no evidence
+    # to hold it to.
+    from types import SimpleNamespace
+
+    from s2l_slam.slam.matcher import MatchResult
+    from s2l_slam.slam.pose import between
+
+    rng = np.random.default_rng(12)
+    truth = drive([(0, 0), (3, 0)], step=0.1)
+    cfg = SlamConfig()
+    weak = cfg.match_minimum_constraint / 2
+
+    def pose_after(shift, constraint, odometry=True):
+        slam = Slam()
+        run(slam, CORRIDOR, truth, truth if odometry else None, rng, stop=len(truth) - 1)
+        previous = slam.path()[1][-1]
+        expected = compose(previous, between(truth[-2], truth[-1])) if odometry else previous
+        m = MatchResult(expected + np.array([*shift, 0.0]), 0.9, 0.9, np.eye(3) * 1e-6, weakest_constraint=constraint,
+                        weakest_direction=np.array([1.0, 0.0]))
+        slam._local_matcher = lambda window: SimpleNamespace(match=lambda *args, **kwargs: m)
+        return run(slam, CORRIDOR, truth, truth if odometry else None, rng, start=len(truth) - 1)[0].pose - expected
+
+    assert np.abs(pose_after((0.6, 0.0), weak)).max() < 1e-3
+    assert pose_after((0.0, 0.6), weak)[1] == pytest.approx(0.6, abs=0.01)
+    assert pose_after((0.6, 0.0), 2 * cfg.match_minimum_constraint)[0] == pytest.approx(0.6, abs=0.01)
+    assert pose_after((0.6, 0.0), weak, odometry=False)[0] > 0.3

@@ -87,6 +87,14 @@ class SlamConfig:
     """The search leaves the predicted pose only for one scoring at least this much higher."""
     minimum_match_response: float = 0.25
     """Below this correlative score a match is distrusted and odometry is used instead."""
+    match_minimum_constraint: float = 0.08
+    """A match whose points pin some direction only this little (the smallest share of their map
+    normals along any direction: 0 down a featureless corridor, 0.5 evenly) ..."""
+    match_maximum_weak_correction: float = 0.3
+    """... may move the pose along it at most this far from where it was expected (odometry's
+    prediction in scan matching, the current estimate in loop closure); one that moves it
+    farther is distrusted: a few points that happen to fit are all that put it there, which is
+    where aliasing hides. Without odometry, scan matching is not held to it."""
 
     # --- odometry noise (factor covariance) -----------------------------------------------------
     odometry_translation_sigma: float = 0.05
@@ -127,11 +135,6 @@ class SlamConfig:
     loop_match_maximum_sigma: float = 0.03
     """A loop closure whose match leaves a direction this uncertain (m, standard deviation) is
     not trusted."""
-    loop_match_minimum_constraint: float = 0.08
-    """A loop closure whose matched points pin some direction only this little (the smallest
-    share of their map normals along any direction: 0 down a featureless corridor, 0.5 evenly)
-    may not move the keyframe along it by more than loop_consistency_translation: a few points
-    that happen to fit are all that place it there, which is where aliasing hides."""
     loop_max_correction: float = 0.3
     """A loop closure may move a keyframe this far from where the local matching put it..."""
     loop_max_correction_per_meter: float = 0.05

@@ -162,6 +162,9 @@ class Slam:
         trusted = match.response >= cfg.minimum_match_response
         if not trusted:
             log.info("scan at %.6f: weak match (response %.2f); using the prediction", stamp, match.response)
+        elif odom is not None and _moves_along_weak_direction(match, 0.0, match.pose[:2] - prediction[:2], cfg):
+            trusted = False
+            log.info("scan at %.6f: the match moves it far along a direction few points pin; using the prediction", stamp)
         pose = match.pose if trusted else prediction
         last = len(self.keyframes) - 1
         if trusted and odom is not None and self._keyframe_odom[last] is not None:
@@ -447,9 +450,7 @@ class Slam:
             if np.hypot(*(world[:2] - pose[:2])) > max_correction:
                 log.debug("loop closure %d -> %d rejected: correction beyond the drift bound", anchor, j)
                 continue
-            weakest = transform_points(np.array([0.0, 0.0, self.graph.poses[anchor][2]]), m.weakest_direction[None])[0]
-            if (m.weakest_constraint < cfg.loop_match_minimum_constraint
-                    and abs((world[:2] - pose[:2]) @ weakest) > cfg.loop_consistency_translation):
+            if _moves_along_weak_direction(m, self.graph.poses[anchor][2], world[:2] - pose[:2], cfg):
                 log.debug("loop closure %d -> %d rejected: large correction along a direction few points pin", anchor, j)
                 continue
             return _PendingClosure(j, anchor, m, world[2], _correction(world, pose))
@@ -561,6 +562,16 @@ def _fuse(a: np.ndarray, cov_a: np.ndarray, b: np.ndarray, cov_b: np.ndarray) ->
 def _world_covariance(covariance: np.ndarray, theta: float) -> np.ndarray:
     """A covariance in the frame of a pose with heading theta, expressed in the map frame."""
     return _body_covariance(covariance, -theta)
+
+
+def _moves_along_weak_direction(match: MatchResult, frame_heading: float, moved: np.ndarray, cfg: SlamConfig) -> bool:
+    """Whether `match` moves a pose by `moved` (map frame) farther than
+    match_maximum_weak_correction along a direction under match_minimum_constraint of its points
+    pin; frame_heading: the heading of the matcher's frame in the map frame."""
+    if match.weakest_constraint >= cfg.match_minimum_constraint:
+        return False
+    weakest = transform_points(np.array([0.0, 0.0, frame_heading]), match.weakest_direction[None])[0]
+    return abs(moved @ weakest) > cfg.match_maximum_weak_correction
 
 
 def _correction(matched: np.ndarray, estimated: np.ndarray) -> np.ndarray:
