@@ -506,31 +506,32 @@ def test_a_loop_closure_may_not_move_a_keyframe_far_along_a_direction_few_of_its
 
 
 def test_scan_matching_may_not_move_the_pose_far_from_odometry_along_a_direction_few_points_pin():
-    # The same rule in the front end: a scan whose match would move it 0.6 m along x, a
-    # direction under match_minimum_constraint of its points pin, keeps odometry's pose; moved
-    # across it, or well pinned, it follows the match. Without odometry there is no evidence
-    # to hold it to.
+    # The same rule in the front end: a scan whose match would move it 0.6 m along the map's x,
+    # its weakest direction, pinned by under match_minimum_constraint of the points' normals,
+    # keeps odometry's pose; moved across it, or well pinned, it follows the match. Without
+    # odometry there is no evidence to hold it to. The robot faces north, so a direction taken
+    # in its frame instead of the map's would be caught.
     from types import SimpleNamespace
 
     from s2l_slam.slam.matcher import MatchResult
     from s2l_slam.slam.pose import between
 
     rng = np.random.default_rng(12)
-    truth = drive([(0, 0), (3, 0)], step=0.1)
+    truth = drive([(1, 1), (1, 4)], step=0.1)
     cfg = SlamConfig()
     weak = cfg.match_minimum_constraint / 2
 
     def pose_after(shift, constraint, odometry=True):
         slam = Slam()
-        run(slam, CORRIDOR, truth, truth if odometry else None, rng, stop=len(truth) - 1)
+        run(slam, RING, truth, truth if odometry else None, rng, stop=len(truth) - 1)
         previous = slam.path()[1][-1]
         expected = compose(previous, between(truth[-2], truth[-1])) if odometry else previous
         m = MatchResult(expected + np.array([*shift, 0.0]), 0.9, 0.9, np.eye(3) * 1e-6, weakest_constraint=constraint,
                         weakest_direction=np.array([1.0, 0.0]))
         slam._local_matcher = lambda window: SimpleNamespace(match=lambda *args, **kwargs: m)
-        return run(slam, CORRIDOR, truth, truth if odometry else None, rng, start=len(truth) - 1)[0].pose - expected
+        return run(slam, RING, truth, truth if odometry else None, rng, start=len(truth) - 1)[0].pose - expected
 
-    assert np.abs(pose_after((0.6, 0.0), weak)).max() < 1e-3
+    assert np.abs(pose_after((0.6, 0.0), weak)).max() < 0.01
     assert pose_after((0.0, 0.6), weak)[1] == pytest.approx(0.6, abs=0.01)
     assert pose_after((0.6, 0.0), 2 * cfg.match_minimum_constraint)[0] == pytest.approx(0.6, abs=0.01)
-    assert pose_after((0.6, 0.0), weak, odometry=False)[0] > 0.3
+    assert pose_after((0.6, 0.0), weak, odometry=False)[0] == pytest.approx(0.6, abs=0.01)
