@@ -88,8 +88,9 @@ class SlamConfig:
     minimum_match_response: float = 0.25
     """Below this correlative score a match is distrusted and odometry is used instead."""
     match_minimum_constraint: float = 0.08
-    """A match whose points pin some direction only this little (the smallest share of their map
-    normals along any direction: 0 down a featureless corridor, 0.5 evenly) ..."""
+    """A match whose matched points pin their weakest direction only this little (the share of
+    their map normals along it, MatchResult.weakest_constraint: 0 down a featureless corridor,
+    0.5 evenly) ..."""
     match_maximum_weak_correction: float = 0.3
     """... may move the pose along it at most this far from where it was expected (odometry's
     prediction in scan matching, the current estimate in loop closure); one that moves it

@@ -43,9 +43,9 @@ class MatchResult:
     weakest_constraint: float = 0.5
     """How much of the matched points' constraint on translation lies in the direction they
     constrain least: the smallest eigenvalue of the sum of n n^T over their map normals n, per
-    point (0 along a featureless corridor, 0.5 when evenly constrained). A few points carrying
-    the weakest direction are where aliasing hides; the covariance, counting every point, does
-    not show it."""
+    matched point (0 along a featureless corridor, 0.5 when evenly constrained; an isolated map
+    point has no normal and pins nothing). A few points carrying the weakest direction are where
+    aliasing hides; the covariance, counting every point, does not show it."""
     weakest_direction: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0]))
     """Unit vector of that direction, in the map frame of the matcher."""
 

@@ -164,7 +164,7 @@ class Slam:
             log.info("scan at %.6f: weak match (response %.2f); using the prediction", stamp, match.response)
         elif odom is not None and _moves_along_weak_direction(match, 0.0, match.pose[:2] - prediction[:2], cfg):
             trusted = False
-            log.info("scan at %.6f: the match moves it far along a direction few points pin; using the prediction", stamp)
+            log.info("scan at %.6f: the match moves it far along a direction few of its points pin; using the prediction", stamp)
         pose = match.pose if trusted else prediction
         last = len(self.keyframes) - 1
         if trusted and odom is not None and self._keyframe_odom[last] is not None:
@@ -566,8 +566,9 @@ def _world_covariance(covariance: np.ndarray, theta: float) -> np.ndarray:
 
 def _moves_along_weak_direction(match: MatchResult, frame_heading: float, moved: np.ndarray, cfg: SlamConfig) -> bool:
     """Whether `match` moves a pose by `moved` (map frame) farther than
-    match_maximum_weak_correction along a direction under match_minimum_constraint of its points
-    pin; frame_heading: the heading of the matcher's frame in the map frame."""
+    match_maximum_weak_correction along its weakest direction, where that holds under
+    match_minimum_constraint of the matched points' normals; frame_heading: the heading of the
+    matcher's frame in the map frame."""
     if match.weakest_constraint >= cfg.match_minimum_constraint:
         return False
     weakest = transform_points(np.array([0.0, 0.0, frame_heading]), match.weakest_direction[None])[0]
