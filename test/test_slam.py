@@ -505,12 +505,10 @@ def test_a_loop_closure_may_not_move_a_keyframe_far_along_a_direction_few_of_its
     assert verified((0.0, 1.0), 2 * slam.config.match_minimum_constraint)
 
 
-def test_scan_matching_may_not_move_the_pose_far_from_odometry_along_a_direction_few_points_pin():
-    # The same rule in the front end: a scan whose match would move it 0.6 m along the map's x,
-    # its weakest direction, pinned by under match_minimum_constraint of the points' normals,
-    # keeps odometry's pose; moved across it, or well pinned, it follows the match. Without
-    # odometry there is no evidence to hold it to. The robot faces north, so a direction taken
-    # in its frame instead of the map's would be caught.
+def _front_end_pose_after(shift, constraint, odometry=True):
+    """Where the last scan of a drive north through RING ends up, relative to where it was
+    expected, when scan matching finds it `shift` (map frame) off that, with its weakest
+    direction along the map's x pinned by `constraint` of the points' normals."""
     from types import SimpleNamespace
 
     from s2l_slam.slam.matcher import MatchResult
@@ -518,20 +516,38 @@ def test_scan_matching_may_not_move_the_pose_far_from_odometry_along_a_direction
 
     rng = np.random.default_rng(12)
     truth = drive([(1, 1), (1, 4)], step=0.1)
+    slam = Slam()
+    run(slam, RING, truth, truth if odometry else None, rng, stop=len(truth) - 1)
+    previous = slam.path()[1][-1]
+    expected = compose(previous, between(truth[-2], truth[-1])) if odometry else previous
+    m = MatchResult(expected + np.array([*shift, 0.0]), 0.9, 0.9, np.eye(3) * 1e-6, weakest_constraint=constraint,
+                    weakest_direction=np.array([1.0, 0.0]))
+    slam._local_matcher = lambda window: SimpleNamespace(match=lambda *args, **kwargs: m)
+    return run(slam, RING, truth, truth if odometry else None, rng, start=len(truth) - 1)[0].pose - expected
+
+
+def test_scan_matching_may_not_move_the_pose_far_from_odometry_along_a_direction_few_points_pin():
+    # The same rule in the front end: a scan whose match would move it 0.6 m along the map's x,
+    # its weakest direction, pinned by under match_minimum_constraint of the points' normals,
+    # keeps odometry's pose; moved across it, or well pinned, it follows the match. Without
+    # odometry there is no evidence to hold it to. The robot faces north, so a direction taken
+    # in its frame instead of the map's would be caught.
     cfg = SlamConfig()
-    weak = cfg.match_minimum_constraint / 2
+    weak = (cfg.match_unobserved_constraint + cfg.match_minimum_constraint) / 2
+    assert np.abs(_front_end_pose_after((0.6, 0.0), weak)).max() < 0.02
+    assert _front_end_pose_after((0.0, 0.6), weak)[1] == pytest.approx(0.6, abs=0.01)
+    assert _front_end_pose_after((0.6, 0.0), 2 * cfg.match_minimum_constraint)[0] == pytest.approx(0.6, abs=0.01)
+    assert _front_end_pose_after((0.6, 0.0), weak, odometry=False)[0] == pytest.approx(0.6, abs=0.01)
 
-    def pose_after(shift, constraint, odometry=True):
-        slam = Slam()
-        run(slam, RING, truth, truth if odometry else None, rng, stop=len(truth) - 1)
-        previous = slam.path()[1][-1]
-        expected = compose(previous, between(truth[-2], truth[-1])) if odometry else previous
-        m = MatchResult(expected + np.array([*shift, 0.0]), 0.9, 0.9, np.eye(3) * 1e-6, weakest_constraint=constraint,
-                        weakest_direction=np.array([1.0, 0.0]))
-        slam._local_matcher = lambda window: SimpleNamespace(match=lambda *args, **kwargs: m)
-        return run(slam, RING, truth, truth if odometry else None, rng, start=len(truth) - 1)[0].pose - expected
 
-    assert np.abs(pose_after((0.6, 0.0), weak)).max() < 0.01
-    assert pose_after((0.0, 0.6), weak)[1] == pytest.approx(0.6, abs=0.01)
-    assert pose_after((0.6, 0.0), 2 * cfg.match_minimum_constraint)[0] == pytest.approx(0.6, abs=0.01)
-    assert pose_after((0.6, 0.0), weak, odometry=False)[0] == pytest.approx(0.6, abs=0.01)
+def test_scan_matching_leaves_an_unobserved_direction_to_odometry():
+    # Pinned by under match_unobserved_constraint, the weakest direction (the map's x; the robot
+    # faces north) is not observed: however small the match's move along it, the pose keeps
+    # odometry's prediction there and takes the match's correction across it. Pinned a little
+    # more, a small move along it stands; without odometry, too.
+    cfg = SlamConfig()
+    unobserved = cfg.match_unobserved_constraint / 2
+    np.testing.assert_allclose(_front_end_pose_after((0.05, 0.05), unobserved)[:2], [0.0, 0.05], atol=1e-3)
+    pinned = (cfg.match_unobserved_constraint + cfg.match_minimum_constraint) / 2
+    np.testing.assert_allclose(_front_end_pose_after((0.05, 0.05), pinned)[:2], [0.05, 0.05], atol=1e-3)
+    np.testing.assert_allclose(_front_end_pose_after((0.05, 0.05), unobserved, odometry=False)[:2], [0.05, 0.05], atol=1e-3)

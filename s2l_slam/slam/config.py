@@ -96,6 +96,11 @@ class SlamConfig:
     prediction in scan matching, the current estimate in loop closure); one that moves it
     farther is distrusted: a few points that happen to fit are all that put it there, which is
     where aliasing hides. Without odometry, scan matching is not held to it."""
+    match_unobserved_constraint: float = 0.03
+    """A weakest direction pinned by under this share is not observed at all (about what the
+    normals' noise alone gives along a flat wall: a normal tilted by 10 deg has 0.03 of it along
+    the wall): scan matching leaves the pose along it where odometry predicts, and corrects the
+    rest. Without odometry the match stands."""
 
     # --- odometry noise (factor covariance) -----------------------------------------------------
     odometry_translation_sigma: float = 0.05

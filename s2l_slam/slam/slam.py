@@ -171,6 +171,8 @@ class Slam:
             # Odometry since the last keyframe holds what the scan leaves open (along a corridor).
             step = between(self._keyframe_odom[last], odom)
             pose = _fuse(prediction, _world_covariance(self._odometry_covariance(step), prediction[2]), match.pose, match.covariance)
+            if match.weakest_constraint < cfg.match_unobserved_constraint:
+                pose = _keep_along(match.weakest_direction, pose, prediction)
         # Travel by the match or by odometry: a scan seeing too little to fix its pose along
         # a corridor must not keep the keyframes (and so the local map) from moving on.
         steps = [between(self.graph.poses[last], pose)]
@@ -573,6 +575,15 @@ def _moves_along_weak_direction(match: MatchResult, frame_heading: float, moved:
         return False
     weakest = transform_points(np.array([0.0, 0.0, frame_heading]), match.weakest_direction[None])[0]
     return abs(moved @ weakest) > cfg.match_maximum_weak_correction
+
+
+def _keep_along(direction: np.ndarray, pose: np.ndarray, prediction: np.ndarray) -> np.ndarray:
+    """`pose` with its position along the unit `direction` (map frame) taken from `prediction`:
+    what a few points suggest along a direction the scene does not pin is noise, and its
+    small, same-signed nudges add up down a corridor (solution remapping, Zhang et al. 2016)."""
+    kept = pose.copy()
+    kept[:2] -= ((pose[:2] - prediction[:2]) @ direction) * direction
+    return kept
 
 
 def _correction(matched: np.ndarray, estimated: np.ndarray) -> np.ndarray:
