@@ -505,10 +505,12 @@ def test_a_loop_closure_may_not_move_a_keyframe_far_along_a_direction_few_of_its
     assert verified((0.0, 1.0), 2 * slam.config.match_minimum_constraint)
 
 
-def _front_end_pose_after(shift, constraint, odometry=True):
+def _front_end_pose_after(shift, constraint, odometry=True, direction=(1.0, 0.0), previous_odometry=True):
     """Where the last scan of a drive north through RING ends up, relative to where it was
     expected, when scan matching finds it `shift` (map frame) off that, with its weakest
-    direction along the map's x pinned by `constraint` of the points' normals."""
+    direction `direction` (map frame) pinned by `constraint` of the points' normals.
+    previous_odometry=False: the scan before it comes without odometry, so the last one is
+    predicted at constant velocity."""
     from types import SimpleNamespace
 
     from s2l_slam.slam.matcher import MatchResult
@@ -517,11 +519,12 @@ def _front_end_pose_after(shift, constraint, odometry=True):
     rng = np.random.default_rng(12)
     truth = drive([(1, 1), (1, 4)], step=0.1)
     slam = Slam()
-    run(slam, RING, truth, truth if odometry else None, rng, stop=len(truth) - 1)
+    run(slam, RING, truth, truth if odometry else None, rng, stop=len(truth) - 2)
+    run(slam, RING, truth, truth if odometry and previous_odometry else None, rng, start=len(truth) - 2, stop=len(truth) - 1)
     previous = slam.path()[1][-1]
     expected = compose(previous, between(truth[-2], truth[-1])) if odometry else previous
     m = MatchResult(expected + np.array([*shift, 0.0]), 0.9, 0.9, np.eye(3) * 1e-6, weakest_constraint=constraint,
-                    weakest_direction=np.array([1.0, 0.0]))
+                    weakest_direction=np.array(direction))
     slam._local_matcher = lambda window: SimpleNamespace(match=lambda *args, **kwargs: m)
     return run(slam, RING, truth, truth if odometry else None, rng, start=len(truth) - 1)[0].pose - expected
 
@@ -534,6 +537,7 @@ def test_scan_matching_may_not_move_the_pose_far_from_odometry_along_a_direction
     # in its frame instead of the map's would be caught.
     cfg = SlamConfig()
     weak = (cfg.match_unobserved_constraint + cfg.match_minimum_constraint) / 2
+    # (The scan is a keyframe: the graph update may move it by a centimetre or so.)
     assert np.abs(_front_end_pose_after((0.6, 0.0), weak)).max() < 0.02
     assert _front_end_pose_after((0.0, 0.6), weak)[1] == pytest.approx(0.6, abs=0.01)
     assert _front_end_pose_after((0.6, 0.0), 2 * cfg.match_minimum_constraint)[0] == pytest.approx(0.6, abs=0.01)
@@ -551,3 +555,10 @@ def test_scan_matching_leaves_an_unobserved_direction_to_odometry():
     pinned = (cfg.match_unobserved_constraint + cfg.match_minimum_constraint) / 2
     np.testing.assert_allclose(_front_end_pose_after((0.05, 0.05), pinned)[:2], [0.05, 0.05], atol=1e-3)
     np.testing.assert_allclose(_front_end_pose_after((0.05, 0.05), unobserved, odometry=False)[:2], [0.05, 0.05], atol=1e-3)
+    # Predicted at constant velocity (the scan before had no odometry), the prediction is no
+    # evidence to keep.
+    np.testing.assert_allclose(_front_end_pose_after((0.05, 0.05), unobserved, previous_odometry=False)[:2], [0.05, 0.05], atol=1e-3)
+    # Only the component along the direction goes, here one 30 deg off the map's x.
+    d = np.array([np.cos(np.pi / 6), np.sin(np.pi / 6)])
+    shift = np.array([0.05, 0.02])
+    np.testing.assert_allclose(_front_end_pose_after(shift, unobserved, direction=d)[:2], shift - (shift @ d) * d, atol=1e-3)

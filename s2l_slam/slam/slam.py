@@ -135,6 +135,7 @@ class Slam:
         scan = make_scan(stamp, ranges, angles, range_max, cfg.max_laser_range, range_min, sensor_pose, cfg.surface_max_point_gap)
         odom = None if odom_pose is None else np.asarray(odom_pose, dtype=np.float64)
         prediction = self._predict(odom)
+        predicted_by_odometry = odom is not None and self._last_odom is not None
         previous = self._last_pose()
         self._last_odom = odom
 
@@ -171,7 +172,7 @@ class Slam:
             # Odometry since the last keyframe holds what the scan leaves open (along a corridor).
             step = between(self._keyframe_odom[last], odom)
             pose = _fuse(prediction, _world_covariance(self._odometry_covariance(step), prediction[2]), match.pose, match.covariance)
-            if match.weakest_constraint < cfg.match_unobserved_constraint:
+            if predicted_by_odometry and match.weakest_constraint < cfg.match_unobserved_constraint:
                 pose = _keep_along(match.weakest_direction, pose, prediction)
         # Travel by the match or by odometry: a scan seeing too little to fix its pose along
         # a corridor must not keep the keyframes (and so the local map) from moving on.
