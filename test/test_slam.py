@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -10,8 +11,10 @@ import pytest
 from s2l_slam.conventions import AZIMUTH_INCREMENT, AZIMUTH_MIN, azimuths
 from s2l_slam.slam.config import SlamConfig
 from s2l_slam.slam.grid import log_odds
-from s2l_slam.slam.pose import compose, wrap_angle
-from s2l_slam.slam.slam import Slam
+from s2l_slam.slam.matcher import MatchResult, ScanMatcher
+from s2l_slam.slam.pose import between, compose, wrap_angle
+from s2l_slam.slam.scan import make_scan
+from s2l_slam.slam.slam import Slam, _PendingClosure
 
 LIDAR_RANGE = 10.0  # the simulated LiDAR of the project
 
@@ -263,8 +266,6 @@ def test_noisy_short_range_scans_with_many_no_returns():
 def test_a_sparse_scan_is_matched_with_a_wider_covariance_than_a_dense_one():
     # The same room seen by every beam and by every seventh one: each point counts once up to
     # match_independent_points, so the sparse scan must not come out as certain as the dense one.
-    from s2l_slam.slam.matcher import ScanMatcher
-    from s2l_slam.slam.scan import make_scan
 
     cfg = SlamConfig()
     room = box(-3, -2, 4, 3)
@@ -390,8 +391,6 @@ def test_sparse_scans_standing_still_are_drawn_once_like_a_keyframe():
 def test_a_large_loop_correction_needs_confirmation_from_farther_on():
     # The same 1 m correction, as aliasing would repeat it: from the very next keyframe it is not
     # confirmed (that keyframe sees nearly the same scan), from one 0.5 m further on it is.
-    from s2l_slam.slam.matcher import MatchResult
-    from s2l_slam.slam.slam import _PendingClosure
 
     rng = np.random.default_rng(9)
     truth = drive([(0, 0), (6, 0)], step=0.1)
@@ -418,10 +417,6 @@ def test_loop_candidates_skip_thin_submaps_and_the_next_one_is_tried():
     # A lap of the ring whose first stretch is seen by 31-beam scans, then the start again with
     # full ones: the sparse submaps near the start are no candidates. Of two candidates, the
     # nearest failing to match, the second is taken; with one candidate allowed, none is.
-    from types import SimpleNamespace
-
-    from s2l_slam.slam.matcher import MatchResult
-    from s2l_slam.slam.pose import between
 
     rng = np.random.default_rng(10)
     lap = drive([(1, 1), (19, 1), (19, 11), (1, 11), (1, 1)], step=0.25)
@@ -457,7 +452,6 @@ def test_loop_candidates_skip_thin_submaps_and_the_next_one_is_tried():
 def test_a_match_reports_how_little_its_points_pin_their_weakest_direction():
     # A corridor's side walls pin nothing along it; an end wall does, in the share of the points
     # it holds (the normals are axis-aligned, so the share is exact).
-    from s2l_slam.slam.matcher import ScanMatcher
 
     xs = np.arange(-5.0, 5.0, 0.05)
     sides = np.vstack([np.c_[xs, np.full_like(xs, 1.0)], np.c_[xs, np.full_like(xs, -1.0)]])
@@ -476,10 +470,6 @@ def test_a_loop_closure_may_not_move_a_keyframe_far_along_a_direction_few_of_its
     # is north in the map. A 1 m correction along it is aliasing's signature when under
     # match_minimum_constraint of the points pin it; across it, within
     # match_maximum_weak_correction, or well pinned, the closure stands.
-    from types import SimpleNamespace
-
-    from s2l_slam.slam.matcher import MatchResult
-    from s2l_slam.slam.pose import between
 
     rng = np.random.default_rng(11)
     truth = drive([(1, 1), (1, 11), (19, 11)], step=0.25)
@@ -511,10 +501,6 @@ def _front_end_pose_after(shift, constraint, odometry=True, direction=(1.0, 0.0)
     direction `direction` (map frame) pinned by `constraint` of the points' normals.
     previous_odometry=False: the scan before it comes without odometry, so the last one is
     predicted at constant velocity."""
-    from types import SimpleNamespace
-
-    from s2l_slam.slam.matcher import MatchResult
-    from s2l_slam.slam.pose import between
 
     rng = np.random.default_rng(12)
     truth = drive([(1, 1), (1, 4)], step=0.1)
