@@ -283,6 +283,12 @@ def test_fusion_takes_each_beam_from_the_source_it_trusts():
     (d,) = s.lidar(weak)
     assert np.isnan(d.scan.ranges[:5]).all() and np.allclose(d.scan.ranges[5:10], 3.1)
     np.testing.assert_array_equal(d.scan.ranges[10:], 3.0)
+    # where the echoes' strength is known, it alone judges a clean beam: a strong echo in front
+    # of the predicted wall is an obstacle the network missed, not smoke
+    strong_in_front = Scan(170 * MS, conventions.FRAME_LIDAR, pseudo_wall, DEFAULT_GRID, 0.05, 10.0, np.full(N, 600.0))
+    s.predicted(predicted_scan(170, truth + 0.1))
+    (d,) = s.lidar(strong_in_front)
+    np.testing.assert_array_equal(d.scan.ranges, pseudo_wall)
     ring = RING.copy()
     ring[100], ring[101] = 3.05, 2.9  # in the smoke, one beam still sees the wall, one nearly
     prediction = truth + 0.1

@@ -21,7 +21,7 @@ Every output is in the LiDAR's frame on the LiDAR's angle grid: predictions are 
 the sonar's mounting.
 
 The state's source names what leads the output: "lidar" (in fusion mode: the LiDAR, with the
-beams the prediction contradicts filled from it), "predicted", "fused" (fusion mode while the
+beams it is not trusted on filled from the prediction), "predicted", "fused" (fusion mode while the
 LiDAR is degraded: the prediction, with the LiDAR's beams that agree with it) or "none". Every
 change of source is a switch; its delay runs from the first evidence for it (the first scan of
 the run of doubtful scans that led to it, or the last message of a source that fell silent).
@@ -344,22 +344,25 @@ class Selector:
         grid = self._grid or DEFAULT_GRID
         return Scan(prediction.stamp_ns, self._lidar_frame, ranges, grid, self._lidar_range_min, reach, confidences)
 
+    def _judges_echoes(self, lidar: Scan) -> bool:
+        """Whether the LiDAR's echo strengths can tell smoke from a surface."""
+        return lidar.intensities is not None and self.config.quality.weak_echo_level > 0.0
+
     def _weak(self, lidar: Scan) -> np.ndarray:
-        level = self.config.quality.weak_echo_level
-        if lidar.intensities is None or level <= 0.0:
+        if not self._judges_echoes(lidar):
             return np.zeros(len(lidar.ranges), bool)
-        return weak_echoes(lidar.ranges, lidar.intensities, lidar.range_max, level)
+        return weak_echoes(lidar.ranges, lidar.intensities, lidar.range_max, self.config.quality.weak_echo_level)
 
     def _filtered(self, lidar: Scan) -> Scan:
         return dataclasses.replace(lidar, ranges=np.where(self._weak(lidar), np.nan, lidar.ranges))
 
     def _fused_output(self, lidar: Scan, predicted, degraded: bool) -> Scan:
         """Per beam, the LiDAR where it is trusted, else the prediction. A weak echo is never
-        trusted. A trusted (clean) LiDAR loses only those and the beams the prediction
-        contradicts. A degraded one keeps only the beams within fusion_tolerance of the
-        prediction, and the scan is the prediction's: up to its reach, with its sure no-returns
-        saying "free up to there" (which clears what smoke put in the map before the switch)
-        and its unsure beams NaN."""
+        trusted. A trusted (clean) LiDAR loses only those where its echoes' strength is known,
+        else the beams the prediction contradicts. A degraded one keeps only the beams within
+        fusion_tolerance of the prediction, and the scan is the prediction's: up to its reach,
+        with its sure no-returns saying "free up to there" (which clears what smoke put in the
+        map before the switch) and its unsure beams NaN."""
         ranges, confidences, reach = predicted
         quality = self.config.quality
         weak = self._weak(lidar)
@@ -368,7 +371,13 @@ class Selector:
             fused = np.where(use_lidar, lidar.ranges, ranges)
             range_max = reach
         else:
-            use_lidar = ~contradicted(lidar.ranges, ranges, quality.agreement_tolerance) & ~weak
+            # Where the echoes' strength is known, it alone judges a clean LiDAR's beam: every
+            # sure return of the network that contradicted one on the worlds measured was wrong
+            # (docs/EXPERIMENT.md). Without it, contradiction is a beam's only sign of smoke.
+            if self._judges_echoes(lidar):
+                use_lidar = ~weak
+            else:
+                use_lidar = ~contradicted(lidar.ranges, ranges, quality.agreement_tolerance)
             # a weak echo where the prediction sees nothing: neither says anything (NaN)
             fused = np.where(use_lidar, lidar.ranges, np.where(np.isfinite(ranges), ranges, np.nan))
             range_max = lidar.range_max
