@@ -36,6 +36,9 @@ slam_node:
     odometry_translation_sigma_per_meter: 0.2
     odometry_rotation_sigma: 0.02
     odometry_rotation_sigma_per_radian: 0.2
+    calibrate_odometry: true
+    odometry_calibration_memory: 50.0
+    odometry_calibration_min_travel: 5.0
     do_loop_closing: true
     loop_search_maximum_distance: 3.0
     loop_minimum_travel_distance: 6.0

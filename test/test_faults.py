@@ -43,7 +43,7 @@ from s2l_slam.nodes.selector_node import SelectorNode
 from s2l_slam.nodes.sim_node import SimNode
 from s2l_slam.nodes.slam_node import SlamNode
 from s2l_slam.sim.world import default_world_path, load_world
-from s2l_slam.slam.pose import compose
+from s2l_slam.slam.pose import between, compose
 
 OFFICE = load_world(default_world_path())
 TIMEOUT = 0.5  # SelectorConfig.source_timeout_s
@@ -219,13 +219,17 @@ def test_sonar_stops_in_smoke_the_slam_pose_rides_on_odometry(sonar_stops):
         (_t(t.header.stamp), transform_to_pose(t))
         for m in run["tf"] for t in m.transforms if t.header.frame_id == conventions.FRAME_MAP
     ]
-    held = [c for c in corrections if c[0] >= last_scan + TIMEOUT - EPS]
-    assert [c[0] for c in held] == pytest.approx(ride_stamps.tolist())
-    assert all(np.array_equal(c[1], held[0][1]) for c in held)  # held, not invented
+    fresh = [c for c in corrections if c[0] >= last_scan + TIMEOUT - EPS]
+    assert [c[0] for c in fresh] == pytest.approx(ride_stamps.tolist())
     odom = {round(_t(m.header.stamp) * 10): odometry_to_pose(m) for m in run["odom"]}
-    for p, (_, map_to_odom) in zip(ride, held):
-        expected = compose(map_to_odom, odom[round(_t(p.header.stamp) * 10)])
-        assert (p.pose.pose.position.x, p.pose.pose.position.y) == pytest.approx(tuple(expected[:2]), abs=1e-9)
+    ridden = []
+    for p, (_, map_to_odom) in zip(ride, fresh):
+        ridden.append((compose(map_to_odom, odom[round(_t(p.header.stamp) * 10)]), odom[round(_t(p.header.stamp) * 10)]))
+        assert (p.pose.pose.position.x, p.pose.pose.position.y) == pytest.approx(tuple(ridden[-1][0][:2]), abs=1e-9)
+    # the pose moves by the odometry's steps as the SLAM corrects them (its calibration of the
+    # odometry; test_slam.py), and by nothing else: not invented
+    for (a, odom_a), (b, odom_b) in zip(ridden, ridden[1:]):
+        np.testing.assert_allclose(between(a, b), slam.slam.odometry_step(between(odom_a, odom_b)), atol=1e-9)
     # dead reckoning over 2.5 s (1.7 m) adds little to the error the SLAM had at its last scan
     truth = _truth_at(run, ride_stamps)[:, :2]
     error = np.hypot(*(np.array([(p.pose.pose.position.x, p.pose.pose.position.y) for p in ride]) - truth).T)

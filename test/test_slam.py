@@ -334,7 +334,10 @@ def test_runs_of_sparse_scans_are_mapped_but_never_move_the_estimate(tmp_path):
     side = np.r_[0:4, 177:181]
     runs = {}
     for window in (0.0, 1.0):
-        slam = Slam(dataclasses.replace(SlamConfig(), sparse_map_window=window))
+        # This odometry has no systematic error, and 6 m of its random walk (all there is before
+        # the sparse scans) would be taken for one (odometry.py; SLAM.md, Odometry): the walls 18 m
+        # on would move by that. What is tested here is the sparse scans, on the odometry as given.
+        slam = Slam(SlamConfig(sparse_map_window=window, calibrate_odometry=False))
         rng = np.random.default_rng(11)
         for k, pose in enumerate(truth):
             ranges = ray_cast(CORRIDOR, pose) + rng.normal(0, 0.01, len(azimuths()))

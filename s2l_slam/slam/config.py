@@ -113,6 +113,16 @@ class SlamConfig:
     odometry_rotation_sigma_per_radian: float = 0.2
     """Odometry rotation noise growth per radian turned."""
 
+    calibrate_odometry: bool = True
+    """Estimate the odometry's systematic errors (distance scale, heading drift per metre) from
+    the motion between well-matched keyframes and correct every odometry increment by them
+    (s2l_slam/slam/odometry.py): what the SLAM rides on through smoke then drifts far less."""
+    odometry_calibration_memory: float = 50.0
+    """m of matched travel the calibration averages over (older evidence fades exponentially)."""
+    odometry_calibration_min_travel: float = 5.0
+    """m of matched travel before the calibration is applied (until then the odometry is used
+    as given)."""
+
     # --- loop closure (back end) ------------------------------------------------------------------
     do_loop_closing: bool = True
     """Search for and add loop closures."""

@@ -23,6 +23,7 @@ from s2l_slam.slam.config import SlamConfig
 from s2l_slam.slam.graph import LOOP, MATCH, ODOMETRY, OptimizationInfo, PoseGraph
 from s2l_slam.slam.grid import GridBuilder, OccupancyGrid
 from s2l_slam.slam.matcher import MatchResult, ScanMatcher
+from s2l_slam.slam.odometry import CalibratedOdometry
 from s2l_slam.slam.pose import between, compose, inverse, transform_points, wrap_angle
 from s2l_slam.slam.scan import Scan, beam_angles, densify, make_scan
 
@@ -92,7 +93,8 @@ class Slam:
         self._path_stamp: list[float] = []
         self._path_ref: list[int] = []
         self._path_rel: list[np.ndarray] = []
-        self._last_odom: np.ndarray | None = None
+        self._odometry = self._new_calibration()
+        self._last_odom: np.ndarray | None = None  # calibrated, as all odometry below add_scan
         self._last_motion = np.zeros(3)
         self._closure_travel = 0.0  # trajectory length at the last accepted loop closure ...
         self._closure_keyframe: int | None = None  # ... and its keyframe
@@ -133,7 +135,7 @@ class Slam:
         angles = beam_angles(len(ranges), angles, angle_min, angle_increment)
         cfg = self.config
         scan = make_scan(stamp, ranges, angles, range_max, cfg.max_laser_range, range_min, sensor_pose, cfg.surface_max_point_gap)
-        odom = None if odom_pose is None else np.asarray(odom_pose, dtype=np.float64)
+        odom = self._odometry.correct(odom_pose)
         prediction = self._predict(odom)
         predicted_by_odometry = odom is not None and self._last_odom is not None
         previous = self._last_pose()
@@ -269,6 +271,10 @@ class Slam:
                 # prediction, as uncertain as the search window.
                 sig = np.array([cfg.search_linear_window, cfg.search_linear_window, cfg.search_angular_window])
                 self.graph.add_between(ODOMETRY, i, j, between(self.graph.poses[i], pose), np.diag(sig**2))
+        if odom is not None:
+            pins_it = match is not None and len(scan.points) >= cfg.match_independent_points and (
+                match.weakest_constraint >= cfg.match_minimum_constraint)
+            self._odometry.keyframe(match.pose if pins_it else None)
         self.keyframes.append(scan)
         self._surfaces.append(self._surface(scan))
         self._keyframe_odom.append(odom)
@@ -278,6 +284,8 @@ class Slam:
             self._closure_keyframe is None or j - self._closure_keyframe >= cfg.loop_closure_spacing
         )
         closures = self._close_loops(j, scan, pose) if search else ()
+        if closures:
+            self._odometry.map_moved()
         info = self.graph.update(cfg.loop_closure_optimizer_iterations if closures else 0)
         self._local = {}
         self._append_path(scan.stamp, self.graph.poses[j], previous)
@@ -319,6 +327,21 @@ class Slam:
                       + [np.repeat(o, len(s.free_ends), axis=0) for o, (_, s) in zip(origins, run)]),
         ))
         self._map_path_index.append(newest)
+
+    def _new_calibration(self) -> CalibratedOdometry:
+        cfg = self.config
+        min_travel = cfg.odometry_calibration_min_travel if cfg.calibrate_odometry else np.inf
+        return CalibratedOdometry(cfg.odometry_calibration_memory, min_travel)
+
+    def odometry_step(self, step) -> np.ndarray:
+        """An odometry increment (between two of the odometry's poses) as the SLAM would use it:
+        without the systematic errors estimated so far."""
+        return self._odometry.corrected(np.asarray(step, dtype=np.float64))
+
+    @property
+    def odometry_calibration(self) -> tuple[float, float]:
+        """(distance scale, heading bias in rad per metre) the odometry is corrected by now."""
+        return self._odometry.scale, self._odometry.heading_bias
 
     def _odometry_covariance(self, step: np.ndarray) -> np.ndarray:
         cfg = self.config
@@ -486,6 +509,7 @@ class Slam:
             "path_ref": np.array(self._path_ref, dtype=np.int64),
             "path_rel": np.array(self._path_rel, dtype=np.float64).reshape(-1, 3),
             "last_odom": nan3 if self._last_odom is None else self._last_odom,
+            "odometry_calibration": self._odometry.to_array(),
             "last_motion": self._last_motion,
             "closure_travel": np.array(self._closure_travel),
             "closure_keyframe": np.array(-1 if self._closure_keyframe is None else self._closure_keyframe),
@@ -533,6 +557,9 @@ class Slam:
         slam._path_ref = a["path_ref"].tolist()
         slam._path_rel = list(a["path_rel"])
         slam._last_odom = None if np.isnan(a["last_odom"]).any() else a["last_odom"]
+        if "odometry_calibration" in a:  # else saved before the calibration: it starts afresh
+            cfg = slam._new_calibration()
+            slam._odometry = CalibratedOdometry.from_array(cfg.memory, cfg.min_travel, a["odometry_calibration"])
         slam._last_motion = a["last_motion"]
         slam._closure_travel = float(a["closure_travel"])
         slam._closure_keyframe = None if int(a["closure_keyframe"]) < 0 else int(a["closure_keyframe"])

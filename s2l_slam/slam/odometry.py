@@ -1,0 +1,113 @@
+"""Wheel odometry's systematic errors, estimated online from scan matching.
+
+A wheeled robot's odometry is off in two systematic ways (Borenstein and Feng 1996): a wrong
+wheel radius scales every distance, and unequal wheel radii turn the heading by a fixed angle
+per metre driven. Both grow without bound while the SLAM rides on odometry alone (through smoke,
+down a featureless corridor), and both are in plain sight wherever scan matching works: between
+two well-matched keyframes the match's motion is what the odometry's should have been.
+
+`CalibratedOdometry` fits the two by least squares over the last `memory` metres of matched
+travel (older evidence fades exponentially, so a changing load or floor is followed), corrects
+each odometry increment as it arrives, and integrates the corrected increments: the SLAM uses
+that pose wherever it would use the odometry's. Until `min_travel` metres of evidence are in,
+the odometry passes through unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from s2l_slam.slam.pose import between, compose, wrap_angle
+
+
+class CalibratedOdometry:
+    def __init__(self, memory: float, min_travel: float) -> None:
+        self.memory = memory
+        self.min_travel = min_travel
+        self._raw: np.ndarray | None = None  # the odometry's last pose, as given
+        self._pose: np.ndarray | None = None  # the same, integrated from corrected increments
+        self._raw_at_keyframe: np.ndarray | None = None
+        self._matched_pose: np.ndarray | None = None  # the last keyframe's, by a good match
+        self._path_since_keyframe = 0.0  # m, as the odometry measured it
+        # faded sums: matched travel (m), odometry distance^2, odometry x matched distance,
+        # heading error (odometry's turn - the match's, rad), odometry path (m)
+        self._sums = np.zeros(5)
+
+    @property
+    def scale(self) -> float:
+        """True distance per metre the odometry measures."""
+        travel, raw_sq, raw_true = self._sums[:3]
+        return raw_true / raw_sq if travel >= self.min_travel and raw_sq > 0.0 else 1.0
+
+    @property
+    def heading_bias(self) -> float:
+        """rad the odometry's heading gains per metre it measures, beyond the true turn."""
+        travel, error, path = self._sums[0], self._sums[3], self._sums[4]
+        return error / path if travel >= self.min_travel and path > 0.0 else 0.0
+
+    def correct(self, raw_pose) -> np.ndarray | None:
+        """The calibrated odometry pose for the odometry's pose `raw_pose` (None: none)."""
+        if raw_pose is None:
+            return None
+        raw = np.asarray(raw_pose, dtype=np.float64)
+        if self._raw is None:
+            self._pose = raw.copy()
+        else:
+            step = between(self._raw, raw)
+            self._path_since_keyframe += math.hypot(step[0], step[1])
+            self._pose = compose(self._pose, self.corrected(step))
+        self._raw = raw
+        return self._pose.copy()
+
+    def corrected(self, step: np.ndarray) -> np.ndarray:
+        """An odometry increment without the systematic errors: the heading bias taken out of
+        its turn (and half of it out of its direction of travel, which runs along the mean
+        heading), its distance scaled."""
+        turn_error = self.heading_bias * math.hypot(step[0], step[1])
+        c, s = math.cos(-0.5 * turn_error), math.sin(-0.5 * turn_error)
+        k = self.scale
+        return np.array([k * (c * step[0] - s * step[1]), k * (s * step[0] + c * step[1]),
+                         wrap_angle(step[2] - turn_error)])
+
+    def keyframe(self, matched_pose: np.ndarray | None) -> None:
+        """A keyframe at the odometry's last pose; `matched_pose`: its pose by a match that pins
+        it well (None: no such match). The motion between two such keyframes in a row is
+        evidence; taking it between the matches themselves lets their errors cancel along a
+        chain of them, all but the chain's ends."""
+        if self._raw is None:
+            return
+        if matched_pose is not None and self._matched_pose is not None:
+            measured = between(self._raw_at_keyframe, self._raw)
+            matched_motion = between(self._matched_pose, matched_pose)
+            raw_distance = math.hypot(measured[0], measured[1])
+            true_distance = math.hypot(matched_motion[0], matched_motion[1])
+            fade = math.exp(-true_distance / self.memory)
+            self._sums = self._sums * fade + np.array([
+                true_distance, raw_distance**2, raw_distance * true_distance,
+                wrap_angle(measured[2] - matched_motion[2]), self._path_since_keyframe,
+            ])
+        self._raw_at_keyframe = self._raw
+        self._matched_pose = None if matched_pose is None else np.asarray(matched_pose, dtype=np.float64).copy()
+        self._path_since_keyframe = 0.0
+
+    def map_moved(self) -> None:
+        """The map was corrected (a loop closure): the next match is in another frame than the
+        last one, so their difference is no evidence."""
+        self._matched_pose = None
+
+    def to_array(self) -> np.ndarray:
+        """The whole state as 20 numbers (NaN for poses not known), for saving."""
+        nan3 = np.full(3, np.nan)
+        poses = [nan3 if p is None else p for p in (self._raw, self._pose, self._raw_at_keyframe, self._matched_pose)]
+        return np.concatenate([*poses, [self._path_since_keyframe], self._sums])
+
+    @classmethod
+    def from_array(cls, memory: float, min_travel: float, state: np.ndarray) -> CalibratedOdometry:
+        odometry = cls(memory, min_travel)
+        odometry._raw, odometry._pose, odometry._raw_at_keyframe, odometry._matched_pose = (
+            None if np.isnan(p).any() else p.copy() for p in np.split(state[:12], 4))
+        odometry._path_since_keyframe = float(state[12])
+        odometry._sums = state[13:].copy()
+        return odometry

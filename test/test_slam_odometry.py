@@ -1,0 +1,100 @@
+"""Online calibration of the odometry's systematic errors (s2l_slam/slam/odometry.py)."""
+
+import numpy as np
+from test_slam import CORRIDOR, drive, position_errors, ray_cast
+
+from s2l_slam.conventions import AZIMUTH_INCREMENT, AZIMUTH_MIN, azimuths
+from s2l_slam.slam.config import SlamConfig
+from s2l_slam.slam.odometry import CalibratedOdometry
+from s2l_slam.slam.pose import between, compose, wrap_angle
+from s2l_slam.slam.slam import Slam
+
+KEYFRAME_EVERY = 3  # steps of 0.1 m
+
+
+def wheel_odometry(truth, rng, scale=1.0, bias=0.0, distance_sigma=0.0, heading_sigma=0.0):
+    """The truth's increments as a wheel odometry measures them: distances times `scale`, the
+    heading turning `bias` rad more per metre, random walks of the given sigmas per sqrt(m)."""
+    odom = [truth[0].copy()]
+    for a, b in zip(truth[:-1], truth[1:]):
+        step = between(a, b)
+        ds = float(np.hypot(*step[:2]))
+        noise = rng.normal(0.0, [distance_sigma, heading_sigma]) * np.sqrt(ds)
+        turn = wrap_angle(step[2] + bias * ds + noise[1])
+        odom.append(compose(odom[-1], np.r_[step[:2] * (scale + noise[0] / max(ds, 1e-9)), turn]))
+    return np.array(odom)
+
+
+def calibrate(truth, odom, rng, match_sigma=(0.005, 0.002)):
+    """Feed `odom` to a calibration, a keyframe every 0.3 m matched at the truth (with noise)."""
+    calibration = CalibratedOdometry(memory=50.0, min_travel=5.0)
+    for k, pose in enumerate(odom):
+        calibration.correct(pose)
+        if k % KEYFRAME_EVERY == 0:
+            noise = rng.normal(0.0, [match_sigma[0], match_sigma[0], match_sigma[1]])
+            calibration.keyframe(truth[k] + noise)
+    return calibration
+
+
+def test_the_calibration_finds_a_wrong_wheel_radius_and_a_heading_drift():
+    rng = np.random.default_rng(0)
+    truth = drive([(0, 0), (10, 0), (10, 8), (0, 8), (0, 0)], step=0.1)  # 36 m
+    odom = wheel_odometry(truth, rng, scale=0.95, bias=0.01, distance_sigma=0.005, heading_sigma=0.002)
+    calibration = calibrate(truth, odom, rng)
+    assert abs(calibration.scale - 1 / 0.95) < 0.005
+    assert abs(calibration.heading_bias - 0.01) < 0.001
+    # its corrected increments then dead-reckon the same loop far better
+    again = wheel_odometry(truth, rng, scale=0.95, bias=0.01, distance_sigma=0.005, heading_sigma=0.002)
+    corrected = [again[0]]
+    for a, b in zip(again[:-1], again[1:]):
+        corrected.append(compose(corrected[-1], calibration.corrected(between(a, b))))
+    corrected = np.array(corrected)
+    raw_error = np.hypot(*(again[-1, :2] - truth[-1, :2]))
+    assert raw_error > 1.0 and np.hypot(*(corrected[-1, :2] - truth[-1, :2])) < 0.2 * raw_error
+
+
+def test_the_odometry_is_used_as_given_until_enough_travel_is_matched():
+    # Over the first metres a random heading walk looks like a bias: nothing is corrected before
+    # min_travel metres of matched travel (here 5 m: the keyframe pairs of the first 4.5 m are
+    # surely fewer), everything after.
+    rng = np.random.default_rng(3)
+    truth = drive([(0, 0), (8, 0)], step=0.1)
+    odom = wheel_odometry(truth, rng, scale=0.95, bias=0.01, distance_sigma=0.005, heading_sigma=0.002)
+    calibration = CalibratedOdometry(memory=50.0, min_travel=5.0)
+    corrected = []
+    for k, pose in enumerate(odom):
+        corrected.append(calibration.correct(pose))
+        if 0.1 * k < 4.5:
+            np.testing.assert_allclose(corrected[-1], pose, atol=1e-12)
+        if k % KEYFRAME_EVERY == 0:
+            calibration.keyframe(truth[k])
+    # over the last 2 m the corrected motion is the true one, the odometry's is 10 cm short
+    last = slice(-21, None)
+    raw_error, corrected_error = (between(p[last][0], p[last][-1]) - between(truth[last][0], truth[last][-1])
+                                  for p in (odom, np.array(corrected)))
+    assert abs(raw_error[0]) > 0.08 and np.abs(corrected_error[:2]).max() < 0.02
+
+
+def test_a_blind_stretch_rides_on_the_calibrated_odometry():
+    # 20 m of corridor with the LiDAR, then 8 m blind (every reading invalid): the pose there
+    # comes from odometry 4 % short that turns 0.01 rad per metre too much.
+    truth = drive([(0, 0), (28, 0)], step=0.1)
+    odom = wheel_odometry(truth, np.random.default_rng(1), scale=0.96, bias=0.01, distance_sigma=0.002, heading_sigma=0.001)
+    blind = 200
+    errors = {}
+    for calibrate_odometry in (False, True):
+        slam = Slam(SlamConfig(calibrate_odometry=calibrate_odometry))
+        rng = np.random.default_rng(2)
+        for k, pose in enumerate(truth):
+            ranges = ray_cast(CORRIDOR, pose) + rng.normal(0, 0.01, len(azimuths()))
+            if k >= blind:
+                ranges[:] = np.nan
+            slam.add_scan(0.1 * k, ranges, angle_min=AZIMUTH_MIN, angle_increment=AZIMUTH_INCREMENT,
+                          odom_pose=odom[k], range_max=10.0)
+        errors[calibrate_odometry] = position_errors(slam, truth)
+        if calibrate_odometry:
+            scale, bias = slam.odometry_calibration
+            assert abs(scale - 1 / 0.96) < 0.01 and abs(bias - 0.01) < 0.003
+    assert errors[False][:blind].max() < 0.1 and errors[True][:blind].max() < 0.1
+    assert errors[False][-1] > 0.4  # 8 m of dead reckoning as measured ...
+    assert errors[True][-1] < 0.25 * errors[False][-1]  # ... and as calibrated
