@@ -220,6 +220,7 @@ def test_save_and_resume_continue_exactly_like_an_uninterrupted_run(tmp_path):
     half = len(truth) // 2
     run(first, RING, truth, odom, rng, stop=half)
     first.occupancy_grid()
+    assert first.odometry_calibration != (1.0, 0.0)  # the odometry's calibration is part of the state
     first.save_state(tmp_path / "state.npz")
     resumed = Slam.load_state(tmp_path / "state.npz")
     results = run(resumed, RING, truth, odom, rng, start=half)

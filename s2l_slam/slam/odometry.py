@@ -98,16 +98,14 @@ class CalibratedOdometry:
         self._matched_pose = None
 
     def to_array(self) -> np.ndarray:
-        """The whole state as 20 numbers (NaN for poses not known), for saving."""
+        """The whole state as 18 numbers (NaN for poses not known), for saving."""
         nan3 = np.full(3, np.nan)
         poses = [nan3 if p is None else p for p in (self._raw, self._pose, self._raw_at_keyframe, self._matched_pose)]
         return np.concatenate([*poses, [self._path_since_keyframe], self._sums])
 
-    @classmethod
-    def from_array(cls, memory: float, min_travel: float, state: np.ndarray) -> CalibratedOdometry:
-        odometry = cls(memory, min_travel)
-        odometry._raw, odometry._pose, odometry._raw_at_keyframe, odometry._matched_pose = (
+    def restore(self, state: np.ndarray) -> None:
+        """Take up the state `to_array` saved."""
+        self._raw, self._pose, self._raw_at_keyframe, self._matched_pose = (
             None if np.isnan(p).any() else p.copy() for p in np.split(state[:12], 4))
-        odometry._path_since_keyframe = float(state[12])
-        odometry._sums = state[13:].copy()
-        return odometry
+        self._path_since_keyframe = float(state[12])
+        self._sums = state[13:].copy()

@@ -558,8 +558,7 @@ class Slam:
         slam._path_rel = list(a["path_rel"])
         slam._last_odom = None if np.isnan(a["last_odom"]).any() else a["last_odom"]
         if "odometry_calibration" in a:  # else saved before the calibration: it starts afresh
-            cfg = slam._new_calibration()
-            slam._odometry = CalibratedOdometry.from_array(cfg.memory, cfg.min_travel, a["odometry_calibration"])
+            slam._odometry.restore(a["odometry_calibration"])
         slam._last_motion = a["last_motion"]
         slam._closure_travel = float(a["closure_travel"])
         slam._closure_keyframe = None if int(a["closure_keyframe"]) < 0 else int(a["closure_keyframe"])
