@@ -14,13 +14,14 @@ KEYFRAME_EVERY = 3  # steps of 0.1 m
 
 def wheel_odometry(truth, rng, scale=1.0, bias=0.0, distance_sigma=0.0, heading_sigma=0.0):
     """The truth's increments as a wheel odometry measures them: distances times `scale`, the
-    heading turning `bias` rad more per metre, random walks of the given sigmas per sqrt(m)."""
+    heading turning `bias` rad more per metre forwards (less backwards), random walks of the
+    given sigmas per sqrt(m)."""
     odom = [truth[0].copy()]
     for a, b in zip(truth[:-1], truth[1:]):
         step = between(a, b)
         ds = float(np.hypot(*step[:2]))
         noise = rng.normal(0.0, [distance_sigma, heading_sigma]) * np.sqrt(ds)
-        turn = wrap_angle(step[2] + bias * ds + noise[1])
+        turn = wrap_angle(step[2] + np.sign(step[0]) * bias * ds + noise[1])
         odom.append(compose(odom[-1], np.r_[step[:2] * (scale + noise[0] / max(ds, 1e-9)), turn]))
     return np.array(odom)
 
@@ -51,6 +52,23 @@ def test_the_calibration_finds_a_wrong_wheel_radius_and_a_heading_drift():
     corrected = np.array(corrected)
     raw_error = np.hypot(*(again[-1, :2] - truth[-1, :2]))
     assert raw_error > 1.0 and np.hypot(*(corrected[-1, :2] - truth[-1, :2])) < 0.2 * raw_error
+
+
+def test_reversing_turns_the_drift_around_and_turns_on_the_spot_do_not_count():
+    # 6 m forwards, a full turn on the spot (its error 0.05 rad: a wheelbase error, not a drift
+    # per metre), 6 m backwards: the fit finds the drift, and corrects it both ways.
+    rng = np.random.default_rng(4)
+    forward = drive([(0, 0), (6, 0)], step=0.1)
+    spin = forward[-1] + np.column_stack([np.zeros((30, 2)), np.linspace(0.2, 2 * np.pi, 30)])
+    backward = forward[::-1]
+    truth = np.vstack([forward, spin, backward])
+    odom = wheel_odometry(truth, rng, bias=0.01)
+    odom[len(forward):, 2] += np.r_[np.linspace(0.05 / 30, 0.05, 30), np.full(len(backward), 0.05)]
+    calibration = calibrate(truth, odom, rng, match_sigma=(0.0, 0.0))
+    assert abs(calibration.heading_bias - 0.01) < 1e-4
+    for part in (forward, backward):
+        step = between(*wheel_odometry(part[[0, -1]], rng, bias=0.01))
+        np.testing.assert_allclose(calibration.corrected(step)[2], between(part[0], part[-1])[2], atol=1e-3)
 
 
 def test_the_odometry_is_used_as_given_until_enough_travel_is_matched():

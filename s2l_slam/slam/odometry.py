@@ -7,7 +7,11 @@ down a featureless corridor), and both are in plain sight wherever scan matching
 two well-matched keyframes the match's motion is what the odometry's should have been.
 
 `CalibratedOdometry` fits the two by least squares over the last `memory` metres of matched
-travel (older evidence fades exponentially, so a changing load or floor is followed), corrects
+travel (older evidence fades exponentially, so a changing load or floor is followed): the true
+distance as scale x the odometry's, the heading error as drift x the odometry's signed path
+(reversing turns the heading the other way; a turn on the spot, with no path, says nothing
+about it). A pair whose distances disagree by more than a factor of `MAX_DISTANCE_RATIO` is no
+wheel radius' doing (slip, a bump, a jump of the odometry) and is left out. It corrects
 each odometry increment as it arrives, and integrates the corrected increments: the SLAM uses
 that pose wherever it would use the odometry's. Until `min_travel` metres of evidence are in,
 the odometry passes through unchanged.
@@ -21,6 +25,8 @@ import numpy as np
 
 from s2l_slam.slam.pose import between, compose, wrap_angle
 
+MAX_DISTANCE_RATIO = 2.0
+
 
 class CalibratedOdometry:
     def __init__(self, memory: float, min_travel: float) -> None:
@@ -30,9 +36,9 @@ class CalibratedOdometry:
         self._pose: np.ndarray | None = None  # the same, integrated from corrected increments
         self._raw_at_keyframe: np.ndarray | None = None
         self._matched_pose: np.ndarray | None = None  # the last keyframe's, by a good match
-        self._path_since_keyframe = 0.0  # m, as the odometry measured it
-        # faded sums: matched travel (m), odometry distance^2, odometry x matched distance,
-        # heading error (odometry's turn - the match's, rad), odometry path (m)
+        self._path_since_keyframe = 0.0  # m, as the odometry measured it, backwards negative
+        # faded sums over the pairs: matched travel (m), odometry distance^2, odometry x matched
+        # distance, heading error (odometry's turn - the match's, rad) x path, path^2
         self._sums = np.zeros(5)
 
     @property
@@ -44,8 +50,8 @@ class CalibratedOdometry:
     @property
     def heading_bias(self) -> float:
         """rad the odometry's heading gains per metre it measures, beyond the true turn."""
-        travel, error, path = self._sums[0], self._sums[3], self._sums[4]
-        return error / path if travel >= self.min_travel and path > 0.0 else 0.0
+        travel, error_path, path_sq = self._sums[0], self._sums[3], self._sums[4]
+        return error_path / path_sq if travel >= self.min_travel and path_sq > 0.0 else 0.0
 
     def correct(self, raw_pose) -> np.ndarray | None:
         """The calibrated odometry pose for the odometry's pose `raw_pose` (None: none)."""
@@ -56,7 +62,7 @@ class CalibratedOdometry:
             self._pose = raw.copy()
         else:
             step = between(self._raw, raw)
-            self._path_since_keyframe += math.hypot(step[0], step[1])
+            self._path_since_keyframe += _signed_distance(step)
             self._pose = compose(self._pose, self.corrected(step))
         self._raw = raw
         return self._pose.copy()
@@ -65,7 +71,7 @@ class CalibratedOdometry:
         """An odometry increment without the systematic errors: the heading bias taken out of
         its turn (and half of it out of its direction of travel, which runs along the mean
         heading), its distance scaled."""
-        turn_error = self.heading_bias * math.hypot(step[0], step[1])
+        turn_error = self.heading_bias * _signed_distance(step)
         c, s = math.cos(-0.5 * turn_error), math.sin(-0.5 * turn_error)
         k = self.scale
         return np.array([k * (c * step[0] - s * step[1]), k * (s * step[0] + c * step[1]),
@@ -74,8 +80,8 @@ class CalibratedOdometry:
     def keyframe(self, matched_pose: np.ndarray | None) -> None:
         """A keyframe at the odometry's last pose; `matched_pose`: its pose by a match that pins
         it well (None: no such match). The motion between two such keyframes in a row is
-        evidence; taking it between the matches themselves lets their errors cancel along a
-        chain of them, all but the chain's ends."""
+        evidence; taking it between the matches themselves, not the keyframes' fused poses,
+        lets much of their errors cancel along a chain of them."""
         if self._raw is None:
             return
         if matched_pose is not None and self._matched_pose is not None:
@@ -83,11 +89,13 @@ class CalibratedOdometry:
             matched_motion = between(self._matched_pose, matched_pose)
             raw_distance = math.hypot(measured[0], measured[1])
             true_distance = math.hypot(matched_motion[0], matched_motion[1])
-            fade = math.exp(-true_distance / self.memory)
-            self._sums = self._sums * fade + np.array([
-                true_distance, raw_distance**2, raw_distance * true_distance,
-                wrap_angle(measured[2] - matched_motion[2]), self._path_since_keyframe,
-            ])
+            if raw_distance <= MAX_DISTANCE_RATIO * true_distance and true_distance <= MAX_DISTANCE_RATIO * raw_distance:
+                path = self._path_since_keyframe
+                fade = math.exp(-true_distance / self.memory)
+                self._sums = self._sums * fade + np.array([
+                    true_distance, raw_distance**2, raw_distance * true_distance,
+                    wrap_angle(measured[2] - matched_motion[2]) * path, path**2,
+                ])
         self._raw_at_keyframe = self._raw
         self._matched_pose = None if matched_pose is None else np.asarray(matched_pose, dtype=np.float64).copy()
         self._path_since_keyframe = 0.0
@@ -109,3 +117,8 @@ class CalibratedOdometry:
             None if np.isnan(p).any() else p.copy() for p in np.split(state[:12], 4))
         self._path_since_keyframe = float(state[12])
         self._sums = state[13:].copy()
+
+
+def _signed_distance(step: np.ndarray) -> float:
+    """The length of an odometry increment, negative where it runs backwards."""
+    return math.copysign(math.hypot(step[0], step[1]), step[0])
