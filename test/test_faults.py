@@ -54,14 +54,15 @@ def _t(stamp) -> float:
     return stamp_to_seconds(stamp)
 
 
-def _run_graph(steps: int, predictor=PredictorNode, **faults) -> dict:
+def _run_graph(steps: int, predictor=PredictorNode, slam_params=None, **faults) -> dict:
     """The s2l_smoke graph (smoke, sonar, S2L-Net, switch selector, SLAM with a map every
-    second) for `steps` LiDAR ticks, with the sim_node's fault injection `faults`."""
+    second and `slam_params`) for `steps` LiDAR ticks, with the sim_node's fault injection
+    `faults`."""
     with Harness() as h:
         h.add(SimNode, seed=0, **faults)
         h.add(predictor)
         h.add(SelectorNode)
-        slam = h.add(SlamNode, map_update_interval=1.0)
+        slam = h.add(SlamNode, map_update_interval=1.0, **(slam_params or {}))
         topics = {
             "lidar": (conventions.TOPIC_LIDAR_SCAN, LaserScan),
             "energyscapes": (conventions.TOPIC_ENERGYSCAPE, Energyscape),
@@ -181,7 +182,9 @@ SONAR_STEPS = 150
 
 @pytest.fixture(scope="module")
 def sonar_stops():
-    return _run_graph(SONAR_STEPS, sonar_until=SONAR_STOP)
+    # the odometry's calibration from the first metre of matching on, so that the pose rides on
+    # calibrated odometry once the sonar stops (the default 5 m take most of the way to the smoke)
+    return _run_graph(SONAR_STEPS, slam_params={"odometry_calibration_min_travel": 1.0}, sonar_until=SONAR_STOP)
 
 
 def test_sonar_stops_in_smoke_the_selector_reports_it_and_publishes_no_degraded_lidar(sonar_stops):
@@ -222,14 +225,19 @@ def test_sonar_stops_in_smoke_the_slam_pose_rides_on_odometry(sonar_stops):
     fresh = [c for c in corrections if c[0] >= last_scan + TIMEOUT - EPS]
     assert [c[0] for c in fresh] == pytest.approx(ride_stamps.tolist())
     odom = {round(_t(m.header.stamp) * 10): odometry_to_pose(m) for m in run["odom"]}
-    ridden = []
-    for p, (_, map_to_odom) in zip(ride, fresh):
-        ridden.append((compose(map_to_odom, odom[round(_t(p.header.stamp) * 10)]), odom[round(_t(p.header.stamp) * 10)]))
-        assert (p.pose.pose.position.x, p.pose.pose.position.y) == pytest.approx(tuple(ridden[-1][0][:2]), abs=1e-9)
-    # the pose moves by the odometry's steps as the SLAM corrects them (its calibration of the
-    # odometry; test_slam.py), and by nothing else: not invented
-    for (a, odom_a), (b, odom_b) in zip(ridden, ridden[1:]):
-        np.testing.assert_allclose(between(a, b), slam.slam.odometry_step(between(odom_a, odom_b)), atol=1e-9)
+    ridden = [compose(map_to_odom, odom[round(_t(p.header.stamp) * 10)]) for p, (_, map_to_odom) in zip(ride, fresh)]
+    for p, pose in zip(ride, ridden):
+        assert (p.pose.pose.position.x, p.pose.pose.position.y) == pytest.approx(tuple(pose[:2]), abs=1e-9)
+    # the pose is the last scan's, moved by each odometry step since as the SLAM corrects it (its
+    # calibration of the odometry: test_slam_odometry.py), and by nothing else
+    assert slam.slam.odometry_calibration != (1.0, 0.0)
+    scan_tick = round(last_scan * 10)
+    pose = odometry_to_pose(next(p for p in run["poses"] if round(_t(p.header.stamp) * 10) == scan_tick))
+    expected = {round(t * 10): p for t, p in zip(ride_stamps, ridden)}
+    for tick in range(scan_tick + 1, max(expected) + 1):
+        pose = compose(pose, slam.slam.odometry_step(between(odom[tick - 1], odom[tick])))
+        if tick in expected:
+            np.testing.assert_allclose(expected[tick], pose, atol=1e-9)
     # dead reckoning over 2.5 s (1.7 m) adds little to the error the SLAM had at its last scan
     truth = _truth_at(run, ride_stamps)[:, :2]
     error = np.hypot(*(np.array([(p.pose.pose.position.x, p.pose.pose.position.y) for p in ride]) - truth).T)
@@ -298,7 +306,7 @@ class FaultyCorridor(Corridor):
 def _map_slam(driver):
     with Harness() as h:
         h.add(driver)
-        slam = h.add(SlamNode, map_update_interval=1.0)
+        slam = h.add(SlamNode, map_update_interval=1.0, **(slam_params or {}))
         paths = h.collect(conventions.TOPIC_PATH, Path)
         maps = h.collect(conventions.TOPIC_MAP, OccupancyGrid)
         h.run()

@@ -40,3 +40,5 @@ def test_partial_file_and_bad_parameters(tmp_path):
         load_slam_config(write("do_loop_closing: 3"))
     with pytest.raises(ValueError, match=str(path)):
         load_slam_config(write("resolution: fine"))
+    with pytest.raises(ValueError, match="below odometry_calibration_memory"):  # it would never start
+        load_slam_config(write("{odometry_calibration_memory: 5.0, odometry_calibration_min_travel: 5.0}"))

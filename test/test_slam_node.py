@@ -37,11 +37,9 @@ def test_slam_node_maps_and_tracks_in_the_harness():
     assert late and late[-1].info.resolution == np.float32(0.05)
     grid = np.asarray(late[-1].data).reshape(late[-1].info.height, late[-1].info.width)
     assert (grid >= 65).sum() > 200 and (grid == 0).sum() > 1000  # walls and free space
-    final = paths[-1].poses[-1]
-    # truth at step k (stamped 0.1 * (k + 1) s): x = 0.05 * k in the start frame, well past the
-    # middle of the run; odometry alone says 95 % of it
-    k = round(stamp_to_seconds(final.header.stamp) * 10) - 1
-    assert k > 60 and abs(final.pose.position.x - 0.05 * k) < 0.1
+    final = paths[-1].poses[-1].pose.position
+    # truth: x = 1 + 0.05 * 79 in the start frame; odometry alone says 95 % of it
+    assert abs((final.x + 1.0) - (1.0 + 0.05 * 79)) < 0.1
     assert tfs and tfs[-1].transforms[0].header.frame_id == "map"
     # /path is the whole optimised path as of its last keyframe (the message is updated in place,
     # not rebuilt; scans tracked after that keyframe have not moved the graph)

@@ -5,8 +5,9 @@ arrives); the LiDAR's mounting comes from /tf_static (base_link->scan frame) or 
 Publishes /map and /map_metadata (reliable, transient_local), /path, /pose, map->odom on /tf
 and /diagnostics. While no scan comes (a silent LiDAR, a selector with nothing to send), the pose
 rides on odometry, corrected as the SLAM corrects it (its estimate of the odometry's systematic
-errors): each odometry message republishes map->odom and the /pose it gives (/path and /map grow with scans only: /path on each keyframe and on each scan too sparse to
-match, whose pose comes from odometry). Parameters: config/slam.yaml (the SlamConfig fields,
+errors): each odometry message republishes map->odom and the /pose it gives (map->odom is held
+if the last scan had no odometry). /path and /map grow with scans only: /path on each keyframe
+and on each scan too sparse to match, whose pose comes from odometry. Parameters: config/slam.yaml (the SlamConfig fields,
 slam_toolbox-like names, plus SlamNodeConfig). Services (std_srvs/Trigger) ~/save_map,
 ~/save_trajectory and ~/save_state write into `output_directory`. Malformed inputs (a scan whose
 fields do not fit together, a non-finite odometry pose or mounting) are logged, counted and
@@ -61,7 +62,8 @@ class SlamNodeConfig:
     scan_timeout_s: float = 0.5
     """With no scan for this long (s, of odometry stamps), each odometry message republishes
     map->odom and /pose: the last scan's pose carried on by the odometry since, corrected as the
-    SLAM corrects it, so that the map->base_link chain stays current; 0: off."""
+    SLAM corrects it (held if that scan had no odometry), so that the map->base_link chain stays
+    current; 0: off."""
     output_directory: str = "out/slam"
     """Where the save services write map.pgm/.yaml, trajectory.tum and state.npz."""
     resume_state: str = ""
@@ -111,7 +113,7 @@ class SlamNode(S2LNode):
         self.sensor_pose = np.array([cfg.sensor_x, cfg.sensor_y, cfg.sensor_yaw])
         self.static_transforms: dict[tuple[str, str], np.ndarray] = {}
         self.map_to_odom = np.zeros(3)
-        self._ride: tuple[np.ndarray, np.ndarray] | None = None  # (pose, odometry's pose) since the last scan
+        self._dead_reckoning: tuple[np.ndarray, np.ndarray] | None = None  # (pose, odometry's pose) since the last scan
         self.latency = LatencyMeter()
         self.rejected = 0
         self.rejected_odometry = 0
@@ -158,13 +160,13 @@ class SlamNode(S2LNode):
         self.odometry.add(stamp, pose)
         if self._last_scan_stamp is None or stamp <= self._last_scan_stamp:
             return
-        if self._ride is not None:
-            ridden, odometry_pose = self._ride
-            self._ride = compose(ridden, self.slam.odometry_step(between(odometry_pose, pose))), pose
+        if self._dead_reckoning is not None:
+            ridden, odometry_pose = self._dead_reckoning
+            self._dead_reckoning = compose(ridden, self.slam.odometry_step(between(odometry_pose, pose))), pose
         timeout = self.config.scan_timeout_s
         if timeout > 0 and stamp - self._last_scan_stamp >= timeout - 1e-9:
-            if self._ride is not None:  # else (no odometry at the last scan) map->odom is held
-                self.map_to_odom = compose(self._ride[0], inverse(pose))
+            if self._dead_reckoning is not None:  # else (no odometry at the last scan) map->odom is held
+                self.map_to_odom = compose(self._dead_reckoning[0], inverse(pose))
             self.odometry_poses += 1
             self._publish_pose(compose(self.map_to_odom, pose), stamp_msg)
 
@@ -205,7 +207,7 @@ class SlamNode(S2LNode):
         self._last_scan_stamp = stamp
         if odom is not None:
             self.map_to_odom = compose(result.pose, inverse(odom))
-        self._ride = None if odom is None else (result.pose, odom)
+        self._dead_reckoning = None if odom is None else (result.pose, odom)
         self._publish_pose(result.pose, msg.header.stamp)
         rebuilt = self.slam.map_rebuilds != self._rebuilds_published
         if result.accepted or result.status == "too_few_points":

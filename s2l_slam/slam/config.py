@@ -173,6 +173,13 @@ class SlamConfig:
     loop_closure_optimizer_iterations: int = 5
     """Extra ISAM2 updates after a loop closure."""
 
+    def __post_init__(self) -> None:
+        # the faded travel only approaches `memory`: a min_travel at or above it is never reached
+        if not 0.0 <= self.odometry_calibration_min_travel < self.odometry_calibration_memory:
+            raise ValueError(
+                f"slam: odometry_calibration_min_travel ({self.odometry_calibration_min_travel}) must be >= 0 and "
+                f"below odometry_calibration_memory ({self.odometry_calibration_memory})")
+
 
 def load_slam_config(path: str | Path) -> SlamConfig:
     """SlamConfig from slam_node's ROS parameter file (missing fields keep their defaults; the
