@@ -100,9 +100,11 @@ class CalibratedOdometry:
         self._matched_pose = None if matched_pose is None else np.asarray(matched_pose, dtype=np.float64).copy()
         self._path_since_keyframe = 0.0
 
-    def map_moved(self) -> None:
-        """The map was corrected (a loop closure): the next match is in another frame than the
-        last one, so their difference is no evidence."""
+    def break_chain(self) -> None:
+        """The motion from the last match to the next one is no evidence: the map was corrected
+        in between (a loop closure: the next match is in another frame), or scans too sparse to
+        match came in between (the pair would span a stretch of odometry alone, its chord bent
+        by the very drift it is to measure, and outweigh hundreds of short pairs)."""
         self._matched_pose = None
 
     def to_array(self) -> np.ndarray:

@@ -145,6 +145,7 @@ class Slam:
             log.info("scan at %.6f skipped: %d valid points (< %d); pose from odometry",
                      stamp, len(scan.points), cfg.minimum_valid_points)
             self._append_path(stamp, prediction, previous)
+            self._odometry.break_chain()
             if odom is not None:
                 self._map_sparse(scan)
             return ScanResult(stamp, "too_few_points", prediction)
@@ -285,7 +286,7 @@ class Slam:
         )
         closures = self._close_loops(j, scan, pose) if search else ()
         if closures:
-            self._odometry.map_moved()
+            self._odometry.break_chain()
         info = self.graph.update(cfg.loop_closure_optimizer_iterations if closures else 0)
         self._local = {}
         self._append_path(scan.stamp, self.graph.poses[j], previous)
