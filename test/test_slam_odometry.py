@@ -116,3 +116,28 @@ def test_a_blind_stretch_rides_on_the_calibrated_odometry():
     assert errors[False][:blind].max() < 0.1 and errors[True][:blind].max() < 0.1
     assert errors[False][-1] > 0.4  # 8 m of dead reckoning as measured ...
     assert errors[True][-1] < 0.25 * errors[False][-1]  # ... and as calibrated
+
+
+def test_a_broken_chain_is_no_evidence():
+    # Keyframes every 0.3 m matched at the truth, and between two of them a stretch the SLAM
+    # could not match (sparse scans: Slam breaks the chain there, as at loop closures) in which
+    # a bump turns the odometry by 0.03 rad: taken as evidence it would count as drift.
+    truth = drive([(0, 0), (12, 0)], step=0.1)
+    rng = np.random.default_rng(5)
+    odom = wheel_odometry(truth, rng, scale=0.97, bias=0.008)
+    bump = 60
+    odom[bump:] = [compose(compose(odom[bump - 1], [0.0, 0.0, 0.03]), between(odom[bump - 1], p)) for p in odom[bump:]]
+    estimates = {}
+    for breaks in (False, True):
+        calibration = CalibratedOdometry(memory=50.0, min_travel=5.0)
+        for k, pose in enumerate(odom):
+            calibration.correct(pose)
+            if 40 <= k < 80:  # no match
+                if breaks:
+                    calibration.break_chain()
+                continue
+            if k % KEYFRAME_EVERY == 0:
+                calibration.keyframe(truth[k])
+        estimates[breaks] = calibration.scale, calibration.heading_bias
+    assert abs(estimates[True][0] - 1 / 0.97) < 1e-3 and abs(estimates[True][1] - 0.008 / 0.97) < 1e-4  # per metre measured
+    assert estimates[False][1] > 0.012  # the bump, spread over the 4 m the pair spans
