@@ -306,7 +306,7 @@ class FaultyCorridor(Corridor):
 def _map_slam(driver):
     with Harness() as h:
         h.add(driver)
-        slam = h.add(SlamNode, map_update_interval=1.0, **(slam_params or {}))
+        slam = h.add(SlamNode, map_update_interval=1.0)
         paths = h.collect(conventions.TOPIC_PATH, Path)
         maps = h.collect(conventions.TOPIC_MAP, OccupancyGrid)
         h.run()
