@@ -7,11 +7,11 @@ and /diagnostics. While no scan comes (a silent LiDAR, a selector with nothing t
 rides on odometry, corrected as the SLAM corrects it (its estimate of the odometry's systematic
 errors): each odometry message republishes map->odom and the /pose it gives (map->odom is held
 if the last scan had no odometry). /path and /map grow with scans only: /path on each keyframe
-and on each scan too sparse to match, whose pose comes from odometry. Parameters: config/slam.yaml (the SlamConfig fields,
-slam_toolbox-like names, plus SlamNodeConfig). Services (std_srvs/Trigger) ~/save_map,
-~/save_trajectory and ~/save_state write into `output_directory`. Malformed inputs (a scan whose
-fields do not fit together, a non-finite odometry pose or mounting) are logged, counted and
-dropped; NaN ranges are invalid beams (REP-117), and only those beams are left out.
+and on each scan too sparse to match, whose pose comes from odometry. Parameters:
+config/slam.yaml (the SlamConfig fields, slam_toolbox-like names, plus SlamNodeConfig).
+Services (std_srvs/Trigger) ~/save_map, ~/save_trajectory and ~/save_state write into
+`output_directory`. Malformed inputs (a scan whose fields do not fit together, a non-finite
+odometry pose or mounting) are logged, counted and dropped; NaN ranges are invalid beams (REP-117), and only those beams are left out.
 """
 
 from __future__ import annotations
@@ -113,7 +113,8 @@ class SlamNode(S2LNode):
         self.sensor_pose = np.array([cfg.sensor_x, cfg.sensor_y, cfg.sensor_yaw])
         self.static_transforms: dict[tuple[str, str], np.ndarray] = {}
         self.map_to_odom = np.zeros(3)
-        self._dead_reckoning: tuple[np.ndarray, np.ndarray] | None = None  # (pose, odometry's pose) since the last scan
+        # since the last scan: (the pose ridden to, the odometry's pose there)
+        self._dead_reckoning: tuple[np.ndarray, np.ndarray] | None = None
         self.latency = LatencyMeter()
         self.rejected = 0
         self.rejected_odometry = 0

@@ -89,7 +89,8 @@ class CalibratedOdometry:
             matched_motion = between(self._matched_pose, matched_pose)
             raw_distance = math.hypot(measured[0], measured[1])
             true_distance = math.hypot(matched_motion[0], matched_motion[1])
-            if raw_distance <= MAX_DISTANCE_RATIO * true_distance and true_distance <= MAX_DISTANCE_RATIO * raw_distance:
+            consistent = max(raw_distance, true_distance) <= MAX_DISTANCE_RATIO * min(raw_distance, true_distance)
+            if consistent:
                 path = self._path_since_keyframe
                 fade = math.exp(-true_distance / self.memory)
                 self._sums = self._sums * fade + np.array([
