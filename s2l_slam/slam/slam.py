@@ -93,7 +93,9 @@ class Slam:
         self._path_stamp: list[float] = []
         self._path_ref: list[int] = []
         self._path_rel: list[np.ndarray] = []
-        self._odometry = self._new_calibration()
+        cfg = self.config
+        min_travel = cfg.odometry_calibration_min_travel if cfg.calibrate_odometry else np.inf
+        self._odometry = CalibratedOdometry(cfg.odometry_calibration_memory, min_travel)
         self._last_odom: np.ndarray | None = None  # calibrated, as all odometry below add_scan
         self._last_motion = np.zeros(3)
         self._closure_travel = 0.0  # trajectory length at the last accepted loop closure ...
@@ -272,16 +274,16 @@ class Slam:
                 # prediction, as uncertain as the search window.
                 sig = np.array([cfg.search_linear_window, cfg.search_linear_window, cfg.search_angular_window])
                 self.graph.add_between(ODOMETRY, i, j, between(self.graph.poses[i], pose), np.diag(sig**2))
-        if odom is not None:
-            pins_it = match is not None and len(scan.points) >= cfg.match_independent_points and (
-                match.weakest_constraint >= cfg.match_minimum_constraint)
-            self._odometry.keyframe(match.pose if pins_it else None)
         self.keyframes.append(scan)
         self._surfaces.append(self._surface(scan))
         self._keyframe_odom.append(odom)
         self._keyframe_travel.append(travel)
+        full = self._evidence(j) >= 1.0
+        if odom is not None:  # only a full scan's good match is evidence of the odometry's errors
+            pins_it = full and match is not None and match.weakest_constraint >= cfg.match_minimum_constraint
+            self._odometry.keyframe(match.pose if pins_it else None)
         # A sparse keyframe does not search: too few points to tell a revisit from aliasing.
-        search = cfg.do_loop_closing and self._evidence(j) >= 1.0 and (
+        search = cfg.do_loop_closing and full and (
             self._closure_keyframe is None or j - self._closure_keyframe >= cfg.loop_closure_spacing
         )
         closures = self._close_loops(j, scan, pose) if search else ()
@@ -328,11 +330,6 @@ class Slam:
                       + [np.repeat(o, len(s.free_ends), axis=0) for o, (_, s) in zip(origins, run)]),
         ))
         self._map_path_index.append(newest)
-
-    def _new_calibration(self) -> CalibratedOdometry:
-        cfg = self.config
-        min_travel = cfg.odometry_calibration_min_travel if cfg.calibrate_odometry else np.inf
-        return CalibratedOdometry(cfg.odometry_calibration_memory, min_travel)
 
     def odometry_step(self, step) -> np.ndarray:
         """An odometry increment (between two of the odometry's poses) as the SLAM would use it:
