@@ -10,6 +10,7 @@ import pytest
 
 from s2l_slam.conventions import AZIMUTH_INCREMENT, AZIMUTH_MIN, azimuths
 from s2l_slam.slam.config import SlamConfig
+from s2l_slam.slam.graph import LOOP
 from s2l_slam.slam.grid import log_odds
 from s2l_slam.slam.matcher import MatchResult, ScanMatcher
 from s2l_slam.slam.pose import between, compose, wrap_angle
@@ -497,6 +498,50 @@ def test_a_loop_closure_may_not_move_a_keyframe_far_along_a_direction_few_of_its
     assert verified((1.0, 0.0), weak)
     assert verified((0.0, 0.25), weak)
     assert verified((0.0, 1.0), 2 * slam.config.match_minimum_constraint)
+
+
+def _in_map(covariance: np.ndarray, heading: float) -> np.ndarray:
+    """An (x, y, theta) covariance in the frame of a pose with `heading`, in the map frame."""
+    c, s = np.cos(heading), np.sin(heading)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return rot @ covariance @ rot.T
+
+
+def _loop_factor_in_map(covariance, constraint) -> np.ndarray:
+    """The covariance (map frame) of the factor a loop closure adds for the last keyframe of a
+    drive north, then east through RING, matched by the submap of the first keyframe (facing
+    north, a quarter turn from the last) with `covariance` in the submap's frame, its weakest
+    direction the submap's x pinned by `constraint` of the points' normals."""
+    rng = np.random.default_rng(11)
+    truth = drive([(1, 1), (1, 11), (19, 11)], step=0.25)
+    slam = Slam(dataclasses.replace(SlamConfig(), do_loop_closing=False))
+    run(slam, RING, truth, truth, rng)
+    slam.config = SlamConfig()
+    j = len(slam.keyframes) - 1
+    pose, anchor = slam.graph.poses[j], slam.graph.poses[0]
+    assert abs(wrap_angle(anchor[2] - np.pi / 2)) < 0.05 and abs(pose[2]) < 0.05
+    m = MatchResult(between(anchor, pose + np.array([0.05, 0.05, 0.0])), 0.9, 0.9, covariance,
+                    weakest_constraint=constraint, weakest_direction=np.array([1.0, 0.0]))
+    slam._loop_candidates = lambda j, pose: [0]
+    slam._submap = lambda chunk: SimpleNamespace(matcher=SimpleNamespace(match=lambda *args, **kwargs: m))
+    assert slam._close_loops(j, slam.keyframes[j], pose)
+    _, kind, i, k, measurement, factor_covariance, _ = slam.graph.factor_rows[-1]
+    assert (kind, i, k) == (LOOP, 0, j)
+    return _in_map(factor_covariance, compose(anchor, measurement)[2]), _in_map(covariance, anchor[2])
+
+
+def test_a_loop_closure_pins_the_keyframe_in_the_map_where_its_match_pins_it():
+    # The match's covariance is in the submap's frame; the factor's, in the keyframe's. In the
+    # map both must say the same: here, certain north, less so east. With the submap's x pinned
+    # by under match_minimum_constraint of the points (where aliasing hides), the factor leaves
+    # north to the rest of the graph (1 m more variance) and pins east as the match does.
+    pinned_north = np.diag([2.5e-5, 8e-4, 1e-4])
+    factor, match = _loop_factor_in_map(pinned_north, 0.5)
+    assert match[1, 1] == pytest.approx(2.5e-5, rel=0.01)
+    assert factor == pytest.approx(match, abs=1e-9)
+    factor, match = _loop_factor_in_map(pinned_north, SlamConfig().match_minimum_constraint / 2)
+    assert factor[1, 1] == pytest.approx(match[1, 1] + 1.0, rel=1e-3)
+    assert factor[0, 0] == pytest.approx(match[0, 0], rel=1e-3) and factor[2, 2] == pytest.approx(match[2, 2])
 
 
 def _front_end_pose_after(shift, constraint, odometry=True, direction=(1.0, 0.0), previous_odometry=True):

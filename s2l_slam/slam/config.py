@@ -95,7 +95,8 @@ class SlamConfig:
     """... may move the pose along it at most this far from where it was expected (odometry's
     prediction in scan matching, the current estimate in loop closure); one that moves it
     farther is distrusted: a few points that happen to fit are all that put it there, which is
-    where aliasing hides. Without odometry, scan matching is not held to it."""
+    where aliasing hides. Without odometry, scan matching is not held to it. A weakly pinned
+    loop closure that passes enters the graph 1 m more uncertain along that direction."""
     match_unobserved_constraint: float = 0.03
     """A weakest direction pinned by under this share is not observed at all (about what the
     normals' noise alone gives along a flat wall: a normal tilted by 10 deg has 0.03 of it along

@@ -389,7 +389,7 @@ class Slam:
         cfg = self.config
         size = cfg.scan_buffer_size
         members = list(range(chunk * size, (chunk + 1) * size))
-        rel = np.array([between(self.graph.poses[members[0]], self.graph.poses[k]) for k in members])
+        rel = between(self.graph.poses[members[0]], self.graph.poses[members])
         cached = self._submaps.pop(chunk, None)  # re-inserted last: the cache is least-recently-used
         if cached is None or np.abs(cached.relative_poses[:, :2] - rel[:, :2]).max() > cfg.search_resolution / 2:
             cached = _Submap(rel, self._matcher(members, rel, cfg.loop_search_linear_window))
@@ -447,7 +447,8 @@ class Slam:
         closures = []
         for p in accepted:
             m = p.match
-            self.graph.add_between(LOOP, p.anchor, p.keyframe, m.pose, _body_covariance(m.covariance, p.heading),
+            # The submap is in the anchor's frame: so are the match's pose and covariance.
+            self.graph.add_between(LOOP, p.anchor, p.keyframe, m.pose, _body_covariance(_loosened(m, cfg), m.pose[2]),
                                    cfg.loop_robust_kernel_scale)
             closures.append(LoopClosure(p.keyframe, p.anchor, m.pose, m.response, float(np.hypot(*p.correction[:2]))))
         self._closure_travel = self._keyframe_travel[j]
@@ -600,6 +601,18 @@ def _moves_along_weak_direction(match: MatchResult, frame_heading: float, moved:
         return False
     weakest = transform_points(np.array([0.0, 0.0, frame_heading]), match.weakest_direction[None])[0]
     return abs(moved @ weakest) > cfg.match_maximum_weak_correction
+
+
+def _loosened(match: MatchResult, cfg: SlamConfig) -> np.ndarray:
+    """The match's covariance, 1 m more uncertain along a weakest direction that under
+    match_minimum_constraint of its points pin: those few points may be aliased (a doorway
+    along a corridor), yet the covariance, counting every point, would let such a loop closure
+    and the revisit's next ones outweigh one that pins the direction well."""
+    if match.weakest_constraint >= cfg.match_minimum_constraint:
+        return match.covariance
+    loose = match.covariance.copy()
+    loose[:2, :2] += np.outer(match.weakest_direction, match.weakest_direction)
+    return loose
 
 
 def _keep_along(direction: np.ndarray, pose: np.ndarray, prediction: np.ndarray) -> np.ndarray:
