@@ -302,6 +302,28 @@ def test_fusion_takes_each_beam_from_the_source_it_trusts():
     assert d.scan.frame_id == conventions.FRAME_LIDAR
 
 
+def test_fusion_keeps_a_degraded_lidars_strong_echoes():
+    # In smoke (a clutter ring of weak echoes), where the echoes' strength is known: every strong
+    # echo is kept, also where the prediction disagrees or cannot reach; the weak ones and the
+    # no-returns (absorbed?) take the prediction, or nothing where it is sure of none, since its
+    # "free up to 5 m" cannot be said under the LiDAR's 10 m range_max.
+    ranges = RING.copy()
+    ranges[100] = 7.0  # beyond the prediction's reach
+    ranges[[5, 9]] = np.inf
+    intensities = np.where(ranges >= 3.0, 600.0, 1.0)
+    prediction = np.full(N, 3.1)
+    prediction[104] = 4.0  # contradicts the LiDAR's strong echo at 3.0 m
+    prediction[[9, 13]] = np.inf
+    s = Selector(SelectorConfig(mode="fusion"))
+    s.predicted(predicted_scan(100, prediction))
+    (d,) = s.lidar(Scan(100 * MS, conventions.FRAME_LIDAR, ranges, DEFAULT_GRID, 0.05, 10.0, intensities))
+    assert d.state.source == "fused" and d.scan.range_max == 10.0
+    out = d.scan.ranges
+    assert out[100] == 7.0 and out[104] == 3.0 and out[108] == 3.0
+    assert out[1] == 3.1 and out[5] == 3.1  # a weak echo, a no-return: the prediction
+    assert np.isnan(out[9]) and np.isnan(out[13])
+
+
 def test_unsure_predicted_beams_reach_slam_as_no_valid_reading():
     # In smoke (a clutter ring), a prediction sure of a wall on the left half and of nothing on
     # the right, unsure in between: the wall comes through (reprojected), the free beams as +inf,

@@ -22,7 +22,7 @@ the sonar's mounting.
 
 The state's source names what leads the output: "lidar" (in fusion mode: the LiDAR, with the
 beams it is not trusted on filled from the prediction), "predicted", "fused" (fusion mode while the
-LiDAR is degraded: the prediction, with the LiDAR's beams that agree with it) or "none". Every
+LiDAR is degraded: the prediction, with the LiDAR's beams still trusted) or "none". Every
 change of source is a switch; its delay runs from the first evidence for it (the first scan of
 the run of doubtful scans that led to it, or the last message of a source that fell silent).
 """
@@ -65,8 +65,9 @@ class SelectorConfig:
     min_dwell_s: float = 1.0
     """s: how long the LiDAR must look clean before it is trusted again."""
     fusion_tolerance: float = 0.1
-    """m, fusion mode: a degraded LiDAR's beam is kept where it is this close to the
-    prediction (a smoke echo kept that way is off by no more)."""
+    """m, fusion mode, for a LiDAR whose echoes' strength is not known: a degraded LiDAR's
+    beam is kept where it is this close to the prediction (a smoke echo kept that way is off by
+    no more). Where it is known, a strong echo is kept wherever it is."""
     drop_weak_echoes: bool = True
     """Send the LiDAR's weak echoes (see QualityConfig.weak_echo_level) as invalid (NaN)
     wherever the LiDAR's scan goes out as it is: a fog filter for the scans that glance into
@@ -358,27 +359,28 @@ class Selector:
 
     def _fused_output(self, lidar: Scan, predicted, degraded: bool) -> Scan:
         """Per beam, the LiDAR where it is trusted, else the prediction. A weak echo is never
-        trusted. A trusted (clean) LiDAR loses only those where its echoes' strength is known,
-        else the beams the prediction contradicts. A degraded one keeps only the beams within
+        trusted. Where its echoes' strength is known, it alone judges a LiDAR return, clean or
+        degraded: a strong echo is a surface, in smoke or not (even where the prediction
+        disagrees or cannot reach); a degraded LiDAR's no-return may be an echo the smoke
+        absorbed, so there the prediction holds. Without echo strengths, a clean LiDAR loses
+        the beams the prediction contradicts; a degraded one keeps only the beams within
         fusion_tolerance of the prediction, and the scan is the prediction's: up to its reach,
         with its sure no-returns saying "free up to there" (which clears what smoke put in the
         map before the switch) and its unsure beams NaN."""
         ranges, confidences, reach = predicted
-        quality = self.config.quality
-        weak = self._weak(lidar)
-        if degraded:
-            use_lidar = agrees(lidar.ranges, ranges, self.config.fusion_tolerance) & ~weak
-            fused = np.where(use_lidar, lidar.ranges, ranges)
-            range_max = reach
+        if self._judges_echoes(lidar):
+            # Every sure return of the network that contradicted a strong echo on the worlds
+            # measured was wrong (docs/EXPERIMENT.md).
+            use_lidar = ~self._weak(lidar) & (np.isfinite(lidar.ranges) | ~degraded)
+        elif not degraded:
+            use_lidar = ~contradicted(lidar.ranges, ranges, self.config.quality.agreement_tolerance)
         else:
-            # Where the echoes' strength is known, it alone judges a clean LiDAR's beam: every
-            # sure return of the network that contradicted one on the worlds measured was wrong
-            # (docs/EXPERIMENT.md). Without it, contradiction is a beam's only sign of smoke.
-            if self._judges_echoes(lidar):
-                use_lidar = ~weak
-            else:
-                use_lidar = ~contradicted(lidar.ranges, ranges, quality.agreement_tolerance)
-            # a weak echo where the prediction sees nothing: neither says anything (NaN)
+            use_lidar = agrees(lidar.ranges, ranges, self.config.fusion_tolerance)
+        if degraded and not self._judges_echoes(lidar):
+            fused, range_max = np.where(use_lidar, lidar.ranges, ranges), reach
+        else:
+            # where neither is sure: nothing (NaN); the prediction's sure no-return cannot say
+            # "free" up to the LiDAR's range_max
             fused = np.where(use_lidar, lidar.ranges, np.where(np.isfinite(ranges), ranges, np.nan))
             range_max = lidar.range_max
         intensities = None if lidar.intensities is None else np.where(use_lidar, lidar.intensities, confidences)
