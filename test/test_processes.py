@@ -37,6 +37,41 @@ def stop(process: subprocess.Popen, timeout: float = 60.0) -> str:
         return process.communicate()[0] + f"\n[killed: still running {timeout:.0f} s after SIGINT]"
 
 
+def wait_for_subscribers(topics: list[str], processes: list[subprocess.Popen], timeout_s: float = 60.0) -> None:
+    """Until each topic has a subscriber in the graph (on this run's domain)."""
+    import rclpy
+
+    from s2l_slam.harness import default_domain_id
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=default_domain_id())
+    probe = rclpy.create_node("subscriber_probe", context=context)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while missing := [t for t in topics if probe.count_subscribers(t) == 0]:
+            assert time.monotonic() < deadline, f"no subscriber on {missing} after {timeout_s:.0f} s"
+            assert all(p.poll() is None for p in processes), "\n".join(stop(p) for p in processes)
+            time.sleep(0.1)
+    finally:
+        probe.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def header_stamps(bag: Path, topics: list[str]) -> dict[str, list[int]]:
+    """The header stamps (ns) of the messages recorded on `topics`."""
+    from s2l_slam.bag.types import ensure_known, typestore
+
+    store = typestore()
+    stamps: dict[str, list[int]] = {t: [] for t in topics}
+    with Reader(bag) as reader:
+        connections = [c for c in reader.connections if c.topic in stamps]
+        assert all(ensure_known(c.msgtype) for c in connections)
+        for connection, _, raw in reader.messages(connections):
+            stamp = store.deserialize_cdr(raw, connection.msgtype).header.stamp
+            stamps[connection.topic].append(stamp.sec * 10**9 + stamp.nanosec)
+    return stamps
+
+
 def run_ticker(ticks: int, period_s: float = 0.05) -> None:
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONPATH": str(TEST_DIR)}
     subprocess.run(
@@ -110,7 +145,9 @@ def test_the_graph_runs_as_separate_processes_at_real_time(tmp_path):
         node("selector", "selector.yaml", "use_sim_time:=true"),
         node("s2l_predictor", "predictor.yaml", "use_sim_time:=true", f"model:={model}"),
     ]
-    time.sleep(4.0)  # let every node subscribe before the simulator starts the clock
+    # every node subscribed before the simulator starts the clock (a loaded machine takes
+    # seconds to import torch and load the model)
+    wait_for_subscribers(["/sonar/energyscape", "/lidar/scan", "/s2l/scan", "/scan"], processes)
     processes.append(node("sim_node", "sim.yaml"))
     time.sleep(15.0)
     outputs = [stop(p) for p in reversed(processes)]
@@ -120,5 +157,11 @@ def test_the_graph_runs_as_separate_processes_at_real_time(tmp_path):
     report = (counts, "\n".join(outputs)[-3000:])
     assert counts.get("/lidar/scan", 0) > 50 and counts.get("/scan", 0) > 50, report
     assert counts.get("/map", 0) >= 2 and counts.get("/path", 0) >= 5, report
-    # the last energyscape or two may still be in flight when the processes stop
-    assert counts["/s2l/scan"] >= 0.99 * counts["/sonar/energyscape"] - 2, report
+    # Drops are counted while the predictor is connected: DDS matches the simulator's new
+    # publishers a second or so after it starts, and best-effort messages sent before that are
+    # lost to every subscriber (the recorder too); a prediction carries its energyscape's stamp.
+    stamps = header_stamps(bag, ["/sonar/energyscape", "/s2l/scan"])
+    predicted = set(stamps["/s2l/scan"])
+    offered = [t for t in stamps["/sonar/energyscape"] if min(predicted) <= t <= max(predicted)]
+    missed = [t for t in offered if t not in predicted]
+    assert len(offered) > 50 and len(missed) <= 0.01 * len(offered), (missed, report)
