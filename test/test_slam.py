@@ -231,6 +231,23 @@ def test_save_and_resume_continue_exactly_like_an_uninterrupted_run(tmp_path):
     np.testing.assert_allclose(resumed.occupancy_grid().log_odds, whole.occupancy_grid().log_odds, atol=1e-4)
 
 
+def test_a_pending_loop_closure_resumes_with_how_weakly_it_is_pinned(tmp_path):
+    # Accepted after the resume, its factor must be as loose along its weakest direction as it
+    # would have been without the interruption.
+    truth = drive([(0, 0), (6, 0)], step=0.1)
+    slam = Slam()
+    run(slam, CORRIDOR, truth, truth, np.random.default_rng(9))
+    match = MatchResult(np.array([1.0, 2.0, 0.3]), 0.9, 0.8, np.eye(3) * 1e-4, weakest_constraint=0.02,
+                        weakest_direction=np.array([0.6, 0.8]))
+    slam._pending = [_PendingClosure(len(slam.keyframes) - 1, 0, match, np.array([0.4, 0.0, 0.0]))]
+    slam.save_state(tmp_path / "state.npz")
+    (pending,) = Slam.load_state(tmp_path / "state.npz")._pending
+    assert pending.match.weakest_constraint == 0.02
+    np.testing.assert_array_equal(pending.match.weakest_direction, [0.6, 0.8])
+    np.testing.assert_array_equal(pending.match.pose, match.pose)
+    assert (pending.match.response, pending.match.inlier_fraction) == (0.9, 0.8)
+
+
 def test_a_state_saved_in_format_1_resumes(tmp_path):
     # Format 1 (before runs of sparse scans were mapped) had keyframes only in the map.
     truth = drive([(0, 0), (8, 0)], step=0.1)
@@ -409,7 +426,7 @@ def test_a_large_loop_correction_needs_confirmation_from_farther_on():
     first = newest - 4
     for j in (first, first + 1, newest):
         match = MatchResult(np.zeros(3), 0.9, 0.9, np.eye(3) * 1e-4)
-        offered[j] = _PendingClosure(j, 0, match, 0.0, correction)
+        offered[j] = _PendingClosure(j, 0, match, correction)
     travel = np.array(slam._keyframe_travel)
     assert travel[first + 1] - travel[first] < slam.config.loop_confirmation_travel <= travel[newest] - travel[first]
     assert slam._close_loops(first, None, None) == ()  # pending

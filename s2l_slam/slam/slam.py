@@ -72,7 +72,6 @@ class _PendingClosure:
     keyframe: int
     anchor: int
     match: MatchResult
-    heading: float  # of the keyframe as matched
     correction: np.ndarray
 
 
@@ -478,7 +477,7 @@ class Slam:
             if _moves_along_weak_direction(m, self.graph.poses[anchor][2], world[:2] - pose[:2], cfg):
                 log.debug("loop closure %d -> %d rejected: large correction along a direction few points pin", anchor, j)
                 continue
-            return _PendingClosure(j, anchor, m, world[2], _correction(world, pose))
+            return _PendingClosure(j, anchor, m, _correction(world, pose))
         return None
 
     def _consistent(self, a: np.ndarray, b: np.ndarray) -> bool:
@@ -515,7 +514,8 @@ class Slam:
             "pending_ints": np.array([(p.keyframe, p.anchor) for p in self._pending], dtype=np.int64).reshape(-1, 2),
             "pending_pose": np.array([p.match.pose for p in self._pending]).reshape(-1, 3),
             "pending_covariance": np.array([p.match.covariance for p in self._pending]).reshape(-1, 3, 3),
-            "pending_score": np.array([(p.match.response, p.match.inlier_fraction, p.heading) for p in self._pending]).reshape(-1, 3),
+            "pending_score": np.array([(p.match.response, p.match.inlier_fraction, p.match.weakest_constraint, *p.match.weakest_direction)
+                                       for p in self._pending]).reshape(-1, 5),
             "pending_correction": np.array([p.correction for p in self._pending]).reshape(-1, 3),
             "submap_chunks": np.array(list(self._submaps), dtype=np.int64),  # in LRU order
             "submap_poses": np.array([m.relative_poses for m in self._submaps.values()]).reshape(
@@ -561,8 +561,8 @@ class Slam:
         slam._last_motion = a["last_motion"]
         slam._closure_travel = float(a["closure_travel"])
         slam._closure_keyframe = None if int(a["closure_keyframe"]) < 0 else int(a["closure_keyframe"])
-        slam._pending = [
-            _PendingClosure(int(k), int(anchor), MatchResult(pose, score[0], score[1], cov), score[2], corr)
+        slam._pending = [  # saved before 8b0fc89 without the weakest direction: taken as well pinned
+            _PendingClosure(int(k), int(anchor), MatchResult(pose, score[0], score[1], cov, *_weakest(score[2:])), corr)
             for (k, anchor), pose, cov, score, corr in zip(
                 a["pending_ints"], a["pending_pose"], a["pending_covariance"], a["pending_score"], a["pending_correction"])
         ]
@@ -575,6 +575,12 @@ class Slam:
         slam._grid.drawn_poses = a["grid_drawn_poses"]
         slam._grid.rebuilds = int(a["grid_rebuilds"])
         return slam
+
+
+def _weakest(saved: np.ndarray) -> tuple:
+    """(weakest_constraint, weakest_direction) of a saved pending closure, MatchResult's defaults
+    for a state that has none."""
+    return (float(saved[0]), saved[1:3].copy()) if len(saved) == 3 else ()
 
 
 def _fuse(a: np.ndarray, cov_a: np.ndarray, b: np.ndarray, cov_b: np.ndarray) -> np.ndarray:
