@@ -59,16 +59,17 @@ def wait_for_subscribers(topics: list[str], processes: list[subprocess.Popen], t
 
 def header_stamps(bag: Path, topics: list[str]) -> dict[str, list[int]]:
     """The header stamps (ns) of the messages recorded on `topics`."""
-    from s2l_slam.bag.types import ensure_known, typestore
+    from rclpy.serialization import deserialize_message
 
-    store = typestore()
+    from s2l_slam.bag.io import read_bag
+    from s2l_slam.bag.types import import_message_class
+    from s2l_slam.nodes.messages import stamp_to_ns
+
     stamps: dict[str, list[int]] = {t: [] for t in topics}
-    with Reader(bag) as reader:
-        connections = [c for c in reader.connections if c.topic in stamps]
-        assert all(ensure_known(c.msgtype) for c in connections)
-        for connection, _, raw in reader.messages(connections):
-            stamp = store.deserialize_cdr(raw, connection.msgtype).header.stamp
-            stamps[connection.topic].append(stamp.sec * 10**9 + stamp.nanosec)
+    for msg in read_bag(bag):
+        if msg.topic in stamps:
+            header = deserialize_message(msg.data, import_message_class(msg.msgtype)).header
+            stamps[msg.topic].append(stamp_to_ns(header.stamp))
     return stamps
 
 

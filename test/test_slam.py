@@ -487,21 +487,28 @@ def test_a_match_reports_how_little_its_points_pin_their_weakest_direction():
         assert abs(m.weakest_direction[0]) == pytest.approx(1.0)  # along the corridor
 
 
+def _north_then_east():
+    """A drive north, then east through RING, mapped without loop closures: (the SLAM, now with
+    the default config and the first keyframe's submap as the only loop candidate, the last
+    keyframe's index, its pose, the first keyframe's pose, facing north)."""
+    truth = drive([(1, 1), (1, 11), (19, 11)], step=0.25)
+    slam = Slam(dataclasses.replace(SlamConfig(), do_loop_closing=False))
+    run(slam, RING, truth, truth, np.random.default_rng(11))
+    slam.config = SlamConfig()
+    slam._loop_candidates = lambda j, pose: [0]
+    j = len(slam.keyframes) - 1
+    anchor = slam.graph.poses[0]
+    assert abs(wrap_angle(anchor[2] - np.pi / 2)) < 0.05
+    return slam, j, slam.graph.poses[j], anchor
+
+
 def test_a_loop_closure_may_not_move_a_keyframe_far_along_a_direction_few_of_its_points_pin():
     # The submap's first keyframe faces north, so the match's weakest direction, the submap's x,
     # is north in the map. A 1 m correction along it is aliasing's signature when under
     # match_minimum_constraint of the points pin it; across it, within
     # match_maximum_weak_correction, or well pinned, the closure stands.
 
-    rng = np.random.default_rng(11)
-    truth = drive([(1, 1), (1, 11), (19, 11)], step=0.25)
-    slam = Slam(dataclasses.replace(SlamConfig(), do_loop_closing=False))
-    run(slam, RING, truth, truth, rng)
-    slam.config = SlamConfig()
-    j = len(slam.keyframes) - 1
-    pose, anchor = slam.graph.poses[j], slam.graph.poses[0]
-    assert abs(wrap_angle(anchor[2] - np.pi / 2)) < 0.05
-    slam._loop_candidates = lambda j, pose: [0]
+    slam, j, pose, anchor = _north_then_east()
 
     def verified(correction, constraint) -> bool:
         matched = between(anchor, pose + np.array([*correction, 0.0]))
@@ -529,17 +536,10 @@ def _loop_factor_in_map(covariance, constraint) -> np.ndarray:
     drive north, then east through RING, matched by the submap of the first keyframe (facing
     north, a quarter turn from the last) with `covariance` in the submap's frame, its weakest
     direction the submap's x pinned by `constraint` of the points' normals."""
-    rng = np.random.default_rng(11)
-    truth = drive([(1, 1), (1, 11), (19, 11)], step=0.25)
-    slam = Slam(dataclasses.replace(SlamConfig(), do_loop_closing=False))
-    run(slam, RING, truth, truth, rng)
-    slam.config = SlamConfig()
-    j = len(slam.keyframes) - 1
-    pose, anchor = slam.graph.poses[j], slam.graph.poses[0]
-    assert abs(wrap_angle(anchor[2] - np.pi / 2)) < 0.05 and abs(pose[2]) < 0.05
+    slam, j, pose, anchor = _north_then_east()
+    assert abs(pose[2]) < 0.05
     m = MatchResult(between(anchor, pose + np.array([0.05, 0.05, 0.0])), 0.9, 0.9, covariance,
                     weakest_constraint=constraint, weakest_direction=np.array([1.0, 0.0]))
-    slam._loop_candidates = lambda j, pose: [0]
     slam._submap = lambda chunk: SimpleNamespace(matcher=SimpleNamespace(match=lambda *args, **kwargs: m))
     assert slam._close_loops(j, slam.keyframes[j], pose)
     _, kind, i, k, measurement, factor_covariance, _ = slam.graph.factor_rows[-1]

@@ -368,7 +368,8 @@ class Selector:
         with its sure no-returns saying "free up to there" (which clears what smoke put in the
         map before the switch) and its unsure beams NaN."""
         ranges, confidences, reach = predicted
-        if self._judges_echoes(lidar):
+        judged = self._judges_echoes(lidar)
+        if judged:
             # Every sure return of the network that contradicted a strong echo on the worlds
             # measured was wrong (docs/EXPERIMENT.md).
             use_lidar = ~self._weak(lidar) & (np.isfinite(lidar.ranges) | ~degraded)
@@ -376,7 +377,7 @@ class Selector:
             use_lidar = ~contradicted(lidar.ranges, ranges, self.config.quality.agreement_tolerance)
         else:
             use_lidar = agrees(lidar.ranges, ranges, self.config.fusion_tolerance)
-        if degraded and not self._judges_echoes(lidar):
+        if degraded and not judged:
             fused, range_max = np.where(use_lidar, lidar.ranges, ranges), reach
         else:
             # where neither is sure: nothing (NaN); the prediction's sure no-return cannot say
