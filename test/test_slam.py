@@ -487,6 +487,18 @@ def test_a_match_reports_how_little_its_points_pin_their_weakest_direction():
         assert abs(m.weakest_direction[0]) == pytest.approx(1.0)  # along the corridor
 
 
+def test_points_with_nothing_near_them_neither_pull_the_match_nor_count_as_inliers():
+    # An L of walls, and a scan of it shifted 4 cm with as many points again out in empty space.
+    xs = np.arange(0.0, 4.0, 0.05)
+    walls = np.vstack([np.c_[xs, np.zeros_like(xs)], np.c_[np.zeros_like(xs), xs]])
+    normals = np.vstack([np.tile([0.0, 1.0], (len(xs), 1)), np.tile([1.0, 0.0], (len(xs), 1))])
+    stray = np.c_[np.full(len(walls), 9.0), np.linspace(-3.0, 3.0, len(walls))]
+    scan = np.vstack([walls + (0.03, -0.02), stray])
+    m = ScanMatcher(walls, normals, SlamConfig(), 0.5).match(scan, (0.0, 0.0, 0.0), 0.5, 0.1)
+    np.testing.assert_allclose(m.pose, (-0.03, 0.02, 0.0), atol=2e-3)
+    assert m.inlier_fraction == pytest.approx(0.5, abs=0.01)
+
+
 def _north_then_east():
     """A drive north, then east through RING, mapped without loop closures: (the SLAM, now with
     the default config and the first keyframe's submap as the only loop candidate, the last

@@ -18,7 +18,7 @@ from scipy.ndimage import gaussian_filter
 from scipy.spatial import cKDTree
 
 from s2l_slam.slam.config import SlamConfig
-from s2l_slam.slam.pose import transform_points, wrap_angle
+from s2l_slam.slam.pose import wrap_angle
 
 GAUSSIAN_TRUNCATE = 3.0  # the smear is cut off at this many standard deviations
 MIN_ROTATION_STEP = math.radians(0.25)
@@ -26,8 +26,8 @@ MAX_ROTATION_STEP = math.radians(2.0)
 # Weak prior (1 m, 1 rad) that keeps the refinement's information matrix invertible when the
 # scene constrains a direction poorly (a featureless corridor); odometry factors then dominate it.
 INFORMATION_PRIOR = np.diag([1.0, 1.0, 1.0])
-REFINE_DAMPING = 1e-3
-REFINE_DAMPING_FLOOR = 1e-2
+REFINE_DAMPING_SCALE = np.eye(3) * 1e-3 + 1.0  # h * this: h plus 1e-3 of its diagonal
+REFINE_DAMPING_FLOOR = np.eye(3) * 1e-2
 
 
 @dataclass(frozen=True)
@@ -71,17 +71,27 @@ class LikelihoodField:
         hi = points.max(axis=0) + margin
         self.origin = lo
         self.shape = tuple(np.ceil((hi - lo) / resolution).astype(int)[::-1] + 1)  # (rows=y, cols=x)
-        hits = np.zeros(self.shape, dtype=np.float32)
         cells = np.floor((points - lo) / resolution).astype(int)
-        hits[cells[:, 1], cells[:, 0]] = 1.0
         sigma_cells = sigma / resolution
-        field = gaussian_filter(hits, sigma_cells, truncate=GAUSSIAN_TRUNCATE)
-        field = np.minimum(field / _peak_of_single_point(sigma_cells), 1.0)
-        self.levels = [field]
+        # Smear and pool only the window that can be non-zero (the margin is mostly empty):
+        # the smear's reach around the points, and below them a pyramid block's width of
+        # zeros, which is all a block starting there can see.
+        reach = int(GAUSSIAN_TRUNCATE * sigma_cells + 0.5)  # gaussian_filter's kernel radius
+        (c0, r0), (c1, r1) = cells.min(axis=0) - reach - 2 ** (n_levels - 1), cells.max(axis=0) + reach + 1
+        c0, r0, c1, r1 = max(c0, 0), max(r0, 0), min(c1, self.shape[1]), min(r1, self.shape[0])
+        hits = np.zeros((r1 - r0, c1 - c0), dtype=np.float32)
+        hits[cells[:, 1] - r0, cells[:, 0] - c0] = 1.0
+        field = gaussian_filter(hits, sigma_cells, truncate=GAUSSIAN_TRUNCATE, mode="constant")
+        pooled = [np.minimum(field / _peak_of_single_point(sigma_cells), 1.0)]
         for h in range(n_levels - 1):
             d = 2**h
-            f = np.pad(self.levels[-1], ((0, d), (0, d)))
-            self.levels.append(np.maximum(np.maximum(f[:-d, :-d], f[d:, :-d]), np.maximum(f[:-d, d:], f[d:, d:])))
+            f = np.pad(pooled[-1], ((0, d), (0, d)))
+            pooled.append(np.maximum(np.maximum(f[:-d, :-d], f[d:, :-d]), np.maximum(f[:-d, d:], f[d:, d:])))
+        self.levels = []
+        for window in pooled:
+            level = np.zeros(self.shape, dtype=np.float32)
+            level[r0:r1, c0:c1] = window
+            self.levels.append(level)
         self.flat = [level.ravel() for level in self.levels]
 
     def cells(self, points: np.ndarray, keep_off: int) -> tuple[np.ndarray, np.ndarray]:
@@ -110,7 +120,9 @@ def correlative_search(
 ) -> tuple[np.ndarray, float]:
     """Best pose (on the search lattice) of `points` (robot frame) around `prediction`, and its score."""
     r = field.resolution
-    far = max(float(np.percentile(np.linalg.norm(points, axis=1), 90)), r)
+    reach = np.hypot(points[:, 0], points[:, 1])
+    tenth_farthest = int(0.9 * (len(reach) - 1))  # np.percentile costs ten times as much
+    far = max(float(np.partition(reach, tenth_farthest)[tenth_farthest]), r)
     rot_step = float(np.clip(r / far, MIN_ROTATION_STEP, MAX_ROTATION_STEP))
     n_rot = int(math.ceil(angular_window / rot_step))
     thetas = prediction[2] + rot_step * np.arange(-n_rot, n_rot + 1)
@@ -166,8 +178,8 @@ def correlative_search(
 
 def refine(
     points: np.ndarray,
-    map_points: np.ndarray,
-    map_normals: np.ndarray,
+    targets: np.ndarray,
+    target_normals: np.ndarray,
     tree: cKDTree,
     initial: np.ndarray,
     iterations: int,
@@ -177,43 +189,46 @@ def refine(
     response: float,
 ) -> MatchResult:
     """Gauss-Newton point-to-line alignment with Huber weights from `initial`, the correlative
-    search's pose of score `response`."""
+    search's pose of score `response`. targets/target_normals: the tree's points and their
+    normals, and one more row (a zero normal) for a point with no correspondence, so that it
+    drops out of every sum without being indexed out (each numpy call counts here)."""
     pose = np.array(initial, dtype=np.float64)
     for _ in range(iterations):
-        q = transform_points(pose, points)
-        dist, idx = tree.query(q, distance_upper_bound=max_correspondence)
-        ok = np.isfinite(dist)
-        if ok.sum() < 3:
+        n, err, jac, matched = _point_to_line(pose, points, targets, target_normals, tree, max_correspondence)
+        if matched < 3:
             break
-        q, n = q[ok], map_normals[idx[ok]]
-        err = ((q - map_points[idx[ok]]) * n).sum(axis=1)
-        lever = q - pose[:2]
-        jac = np.column_stack([n[:, 0], n[:, 1], n[:, 1] * lever[:, 0] - n[:, 0] * lever[:, 1]])
-        w = np.minimum(1.0, point_sigma / np.maximum(np.abs(err), 1e-12))
-        wj = jac * w[:, None]
+        wj = jac * (point_sigma / np.maximum(np.abs(err), point_sigma))[:, None]  # Huber
         h = wj.T @ jac
         # Marquardt damping, with a floor that keeps a direction the scene does not constrain
         # (along a featureless corridor) where it is instead of letting it wander.
-        delta = -np.linalg.solve(h + np.diag(REFINE_DAMPING * np.diag(h) + REFINE_DAMPING_FLOOR), wj.T @ err)
-        pose = pose + delta
-        pose[2] = wrap_angle(pose[2])
-        if np.abs(delta[:2]).max() < 1e-4 and abs(delta[2]) < 1e-5:
+        delta = np.linalg.solve(h * REFINE_DAMPING_SCALE + REFINE_DAMPING_FLOOR, -(wj.T @ err)).tolist()
+        pose = np.array([pose[0] + delta[0], pose[1] + delta[1], wrap_angle(pose[2] + delta[2])])
+        if max(abs(delta[0]), abs(delta[1])) < 1e-4 and abs(delta[2]) < 1e-5:
             break
-    q = transform_points(pose, points)
-    dist, idx = tree.query(q, distance_upper_bound=max_correspondence)
-    ok = np.isfinite(dist)
-    n = map_normals[idx[ok]]
-    lever = q[ok] - pose[:2]
-    jac = np.column_stack([n[:, 0], n[:, 1], n[:, 1] * lever[:, 0] - n[:, 0] * lever[:, 1]])
+    n, _, jac, matched = _point_to_line(pose, points, targets, target_normals, tree, max_correspondence)
     # Neighbouring points of a scan are far from independent: the information of the mean
     # point, counted `independent_points` times (or once per point, if fewer), keeps the
     # covariance realistic; a sparse scan must not look as certain as a dense one.
-    counted = min(1.0, independent_points / max(len(jac), 1))
-    information = jac.T @ jac * counted / point_sigma**2 + INFORMATION_PRIOR
+    counted = min(1.0, independent_points / max(matched, 1))
+    information = jac.T @ jac * (counted / point_sigma**2) + INFORMATION_PRIOR
     strength, directions = np.linalg.eigh(n.T @ n)
-    return MatchResult(pose=pose, response=response, inlier_fraction=float(ok.mean()) if len(ok) else 0.0,
-                       covariance=np.linalg.inv(information), weakest_constraint=float(strength[0] / max(len(n), 1)),
+    return MatchResult(pose=pose, response=response, inlier_fraction=matched / len(points) if len(points) else 0.0,
+                       covariance=np.linalg.inv(information), weakest_constraint=float(strength[0] / max(matched, 1)),
                        weakest_direction=directions[:, 0])
+
+
+def _point_to_line(pose, points, targets, target_normals, tree, max_correspondence):
+    """Each point's nearest target within max_correspondence at `pose`: the target's normal,
+    the point-to-line residual and its Jacobian in (x, y, theta) (all zero where there is no
+    target), and the number of points with one."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    rotated = points @ np.array([[c, s], [-s, c]])
+    q = rotated + pose[:2]
+    _, idx = tree.query(q, distance_upper_bound=max_correspondence)
+    n = target_normals[idx]
+    err = np.einsum("ij,ij->i", q - targets[idx], n)
+    jac = np.concatenate([n, (n[:, 1] * rotated[:, 0] - n[:, 0] * rotated[:, 1])[:, None]], axis=1)
+    return n, err, jac, int(np.count_nonzero(idx < tree.n))
 
 
 class ScanMatcher:
@@ -227,6 +242,8 @@ class ScanMatcher:
         self.map_points = map_points
         self.map_normals = map_normals
         self.tree = cKDTree(map_points)
+        self._targets = np.vstack([map_points, np.zeros((1, 2))])
+        self._target_normals = np.vstack([map_normals, np.zeros((1, 2))])
         r = config.search_resolution
         n_lin = int(math.ceil(linear_window / r))
         n_levels = min(config.search_levels, top_level(n_lin) + 1)
@@ -256,7 +273,7 @@ class ScanMatcher:
             return MatchResult(pose=coarse, response=response, inlier_fraction=0.0, covariance=np.linalg.inv(INFORMATION_PRIOR),
                                weakest_constraint=0.0)
         return refine(
-            points, self.map_points, self.map_normals, self.tree, coarse,
+            points, self._targets, self._target_normals, self.tree, coarse,
             cfg.refine_iterations, cfg.refine_max_correspondence, cfg.match_point_sigma, cfg.match_independent_points,
             response,
         )

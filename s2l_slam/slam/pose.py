@@ -1,8 +1,12 @@
 """SE(2) helpers on (x, y, theta) arrays; theta in radians, counter-clockwise positive.
 
-Each function takes single poses (3,) or stacks (N, 3) on either side (numpy broadcasting)."""
+Each function takes single poses (3,) or stacks (N, 3) on either side (numpy broadcasting).
+Single poses, most of the calls, are worked out in plain floats: numpy's cost per call is
+ten times the arithmetic there."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -15,6 +19,10 @@ def wrap_angle(a):
 def compose(a, b) -> np.ndarray:
     """a (+) b: pose b, given in the frame of a, expressed in a's parent frame."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.ndim == b.ndim == 1:
+        (ax, ay, at), (bx, by, bt) = a.tolist(), b.tolist()
+        c, s = math.cos(at), math.sin(at)
+        return np.array([ax + c * bx - s * by, ay + s * bx + c * by, _wrap(at + bt)])
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     return np.stack(
         [a[..., 0] + c * b[..., 0] - s * b[..., 1], a[..., 1] + s * b[..., 0] + c * b[..., 1], wrap_angle(a[..., 2] + b[..., 2])],
@@ -24,6 +32,10 @@ def compose(a, b) -> np.ndarray:
 
 def inverse(a) -> np.ndarray:
     a = np.asarray(a, dtype=float)
+    if a.ndim == 1:
+        x, y, t = a.tolist()
+        c, s = math.cos(t), math.sin(t)
+        return np.array([-c * x - s * y, s * x - c * y, _wrap(-t)])
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     return np.stack([-c * a[..., 0] - s * a[..., 1], s * a[..., 0] - c * a[..., 1], wrap_angle(-a[..., 2])], axis=-1)
 
@@ -34,6 +46,16 @@ def between(a, b) -> np.ndarray:
 
 
 def transform_points(pose, points: np.ndarray) -> np.ndarray:
-    """Points (N, 2) given in the frame of `pose`, expressed in its parent frame."""
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    return points @ np.array([[c, s], [-s, c]]) + np.asarray(pose[:2])
+    """Points (N, 2) given in the frame of `pose`, expressed in its parent frame; `pose` is one
+    pose or one per point (N, 3)."""
+    pose = np.asarray(pose, dtype=float)
+    if pose.ndim == 1:
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        return points @ np.array([[c, s], [-s, c]]) + pose[:2]
+    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    x, y = points[:, 0], points[:, 1]
+    return np.stack([c * x - s * y + pose[:, 0], s * x + c * y + pose[:, 1]], axis=-1)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi

@@ -377,9 +377,13 @@ class Slam:
 
     def _matcher(self, members: list[int], poses, linear_window: float) -> ScanMatcher:
         """A matcher for the points of `members` drawn at `poses` (in whatever frame those are)."""
-        points = np.vstack([transform_points(p, self.keyframes[k].points) for k, p in zip(members, poses)])
-        normals = np.vstack([transform_points((0.0, 0.0, p[2]), self.keyframes[k].normals) for k, p in zip(members, poses)])
-        surfaces = np.vstack([transform_points(p, self._surfaces[k]) for k, p in zip(members, poses)])
+        poses = np.asarray(poses, dtype=np.float64)
+        scans = [self.keyframes[k] for k in members]
+        at_points = np.repeat(poses, [len(s.points) for s in scans], axis=0)  # each point's keyframe pose
+        points = transform_points(at_points, np.vstack([s.points for s in scans]))
+        normals = transform_points(at_points * (0.0, 0.0, 1.0), np.vstack([s.normals for s in scans]))
+        surfaces = [self._surfaces[k] for k in members]
+        surfaces = transform_points(np.repeat(poses, [len(s) for s in surfaces], axis=0), np.vstack(surfaces))
         return ScanMatcher(points, normals, self.config, linear_window, field_points=surfaces)
 
     def _submap(self, chunk: int) -> _Submap:
