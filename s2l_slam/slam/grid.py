@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from s2l_slam.slam.pose import transform_points, wrap_angle
+from s2l_slam.slam.pose import bounds, transform_points, wrap_angle
 
 LOG_ODDS_LIMIT = 10.0  # clamp when read: p in [4.5e-5, 0.99995]
 GROW_MARGIN = 5.0  # metres added around the grid when it has to grow
@@ -90,12 +90,12 @@ class GridBuilder:
         # Chunks never split a scan, so each cell is counted once per scan.
         n_scans = len(scans)
         per_chunk = max(1, RAYS_PER_CHUNK * n_scans // len(ends))
-        bounds = np.r_[np.searchsorted(scan_id, np.arange(0, n_scans, per_chunk)), len(ends)]
-        for a, b in zip(bounds[:-1], bounds[1:]):
+        starts = np.r_[np.searchsorted(scan_id, np.arange(0, n_scans, per_chunk)), len(ends)]
+        for a, b in zip(starts[:-1], starts[1:]):
             self._draw_rays(origins[a:b], ends[a:b], is_hit[a:b], scan_id[a:b])
 
     def _grow(self, points: np.ndarray) -> None:
-        lo, hi = points.min(axis=0), points.max(axis=0)
+        lo, hi = bounds(points)
         res = self.resolution
         if self.grid is None:
             origin = np.floor((lo - GROW_MARGIN) / res) * res

@@ -18,7 +18,7 @@ from scipy.ndimage import gaussian_filter
 from scipy.spatial import cKDTree
 
 from s2l_slam.slam.config import SlamConfig
-from s2l_slam.slam.pose import wrap_angle
+from s2l_slam.slam.pose import bounds, wrap_angle
 
 GAUSSIAN_TRUNCATE = 3.0  # the smear is cut off at this many standard deviations
 MIN_ROTATION_STEP = math.radians(0.25)
@@ -67,8 +67,8 @@ class LikelihoodField:
 
     def __init__(self, points: np.ndarray, resolution: float, sigma: float, margin: float, n_levels: int):
         self.resolution = resolution
-        lo = points.min(axis=0) - margin
-        hi = points.max(axis=0) + margin
+        lo, hi = bounds(points)
+        lo, hi = lo - margin, hi + margin
         self.origin = lo
         self.shape = tuple(np.ceil((hi - lo) / resolution).astype(int)[::-1] + 1)  # (rows=y, cols=x)
         cells = np.floor((points - lo) / resolution).astype(int)
@@ -77,16 +77,20 @@ class LikelihoodField:
         # the smear's reach around the points, and below them a pyramid block's width of
         # zeros, which is all a block starting there can see.
         reach = int(GAUSSIAN_TRUNCATE * sigma_cells + 0.5)  # gaussian_filter's kernel radius
-        (c0, r0), (c1, r1) = cells.min(axis=0) - reach - 2 ** (n_levels - 1), cells.max(axis=0) + reach + 1
-        c0, r0, c1, r1 = max(c0, 0), max(r0, 0), min(c1, self.shape[1]), min(r1, self.shape[0])
+        low, high = bounds(cells)
+        c0, r0 = np.maximum(low - reach - 2 ** (n_levels - 1), 0).tolist()
+        c1, r1 = np.minimum(high + reach + 1, self.shape[::-1]).tolist()
         hits = np.zeros((r1 - r0, c1 - c0), dtype=np.float32)
         hits[cells[:, 1] - r0, cells[:, 0] - c0] = 1.0
         field = gaussian_filter(hits, sigma_cells, truncate=GAUSSIAN_TRUNCATE, mode="constant")
         pooled = [np.minimum(field / _peak_of_single_point(sigma_cells), 1.0)]
-        for h in range(n_levels - 1):
-            d = 2**h
-            f = np.pad(pooled[-1], ((0, d), (0, d)))
-            pooled.append(np.maximum(np.maximum(f[:-d, :-d], f[d:, :-d]), np.maximum(f[:-d, d:], f[d:, d:])))
+        for h in range(n_levels - 1):  # beyond the window is 0, and the field is never below it
+            d, finer = 2**h, pooled[-1]
+            down = finer.copy()
+            np.maximum(down[:-d], finer[d:], out=down[:-d])
+            block = down.copy()
+            np.maximum(block[:, :-d], down[:, d:], out=block[:, :-d])
+            pooled.append(block)
         self.levels = []
         for window in pooled:
             level = np.zeros(self.shape, dtype=np.float32)
@@ -146,8 +150,7 @@ def correlative_search(
     # Top level: every rotation, translation blocks of 2^top cells.
     step = 2**top
     offs = np.arange(-n_lin, n_lin + 1, step)
-    ox, oy = np.meshgrid(offs, offs, indexing="ij")
-    ox, oy = ox.ravel(), oy.ravel()
+    ox, oy = np.repeat(offs, len(offs)), np.tile(offs, len(offs))  # every (x, y) offset pair
     scores = field.flat[top][base[:, None, :] + (oy * cols + ox)[None, :, None]].mean(axis=-1)
     rot_idx, t_idx = np.divmod(np.arange(scores.size), len(ox))
     cand_rot, cand_x, cand_y = rot_idx, ox[t_idx], oy[t_idx]
@@ -201,7 +204,7 @@ def refine(
         h = wj.T @ jac
         # Marquardt damping, with a floor that keeps a direction the scene does not constrain
         # (along a featureless corridor) where it is instead of letting it wander.
-        delta = np.linalg.solve(h * REFINE_DAMPING_SCALE + REFINE_DAMPING_FLOOR, -(wj.T @ err)).tolist()
+        delta = _solve_spd3(h * REFINE_DAMPING_SCALE + REFINE_DAMPING_FLOOR, -(wj.T @ err))
         pose = np.array([pose[0] + delta[0], pose[1] + delta[1], wrap_angle(pose[2] + delta[2])])
         if max(abs(delta[0]), abs(delta[1])) < 1e-4 and abs(delta[2]) < 1e-5:
             break
@@ -215,6 +218,24 @@ def refine(
     return MatchResult(pose=pose, response=response, inlier_fraction=matched / len(points) if len(points) else 0.0,
                        covariance=np.linalg.inv(information), weakest_constraint=float(strength[0] / max(matched, 1)),
                        weakest_direction=directions[:, 0])
+
+
+def _solve_spd3(a: np.ndarray, b: np.ndarray) -> list[float]:
+    """x with a x = b for a symmetric positive definite 3x3 a, by Cholesky in plain floats:
+    np.linalg.solve costs ten times as much at this size, and the refinement solves one per step."""
+    (a00, _, _), (a10, a11, _), (a20, a21, a22) = a.tolist()
+    b0, b1, b2 = b.tolist()
+    l00 = math.sqrt(a00)
+    l10, l20 = a10 / l00, a20 / l00
+    l11 = math.sqrt(a11 - l10 * l10)
+    l21 = (a21 - l20 * l10) / l11
+    l22 = math.sqrt(a22 - l20 * l20 - l21 * l21)
+    y0 = b0 / l00
+    y1 = (b1 - l10 * y0) / l11
+    y2 = (b2 - l20 * y0 - l21 * y1) / l22
+    x2 = y2 / l22
+    x1 = (y1 - l21 * x2) / l11
+    return [(y0 - l10 * x1 - l20 * x2) / l00, x1, x2]
 
 
 def _point_to_line(pose, points, targets, target_normals, tree, max_correspondence):
@@ -241,7 +262,7 @@ class ScanMatcher:
         self.config = config
         self.map_points = map_points
         self.map_normals = map_normals
-        self.tree = cKDTree(map_points)
+        self.tree = cKDTree(map_points, balanced_tree=False)  # a quarter quicker to build, same answers
         self._targets = np.vstack([map_points, np.zeros((1, 2))])
         self._target_normals = np.vstack([map_normals, np.zeros((1, 2))])
         r = config.search_resolution
