@@ -98,12 +98,19 @@ class LikelihoodField:
             self.levels.append(level)
         self.flat = [level.ravel() for level in self.levels]
 
-    def cells(self, points: np.ndarray, keep_off: int) -> tuple[np.ndarray, np.ndarray]:
-        """Cell column/row of each point, clamped `keep_off` cells inside the border so that
-        offsets up to that size stay on the grid (clamped points land in the empty margin)."""
-        c = np.floor((points - self.origin) / self.resolution).astype(np.int64)
+    def flat_cells(self, x: np.ndarray, y: np.ndarray, keep_off: int) -> np.ndarray:
+        """Flat index of the cell of each point (x, y in the map frame), clamped `keep_off`
+        cells inside the border so that offsets up to that size stay on the grid (clamped
+        points land in the empty margin)."""
         rows, cols = self.shape
-        return (np.clip(c[..., 0], keep_off, cols - 1 - keep_off), np.clip(c[..., 1], keep_off, rows - 1 - keep_off))
+        # Truncation is the floor on the grid; below it, both clamp to keep_off alike.
+        cx = ((x - self.origin[0]) / self.resolution).astype(np.int64)
+        cy = ((y - self.origin[1]) / self.resolution).astype(np.int64)
+        np.clip(cx, keep_off, cols - 1 - keep_off, out=cx)
+        np.clip(cy, keep_off, rows - 1 - keep_off, out=cy)
+        cy *= cols
+        cy += cx
+        return cy
 
 
 def top_level(n_lin: int) -> int:
@@ -133,12 +140,10 @@ def correlative_search(
     n_lin = int(math.ceil(linear_window / r))
     top = min(len(field.levels) - 1, top_level(n_lin))
 
-    c, s = np.cos(thetas), np.sin(thetas)
-    rotated = np.stack([c[:, None] * points[:, 0] - s[:, None] * points[:, 1],
-                        s[:, None] * points[:, 0] + c[:, None] * points[:, 1]], axis=-1)
-    cx, cy = field.cells(rotated + prediction[:2], keep_off=n_lin + 2**top)
+    c, s = np.cos(thetas)[:, None], np.sin(thetas)[:, None]
+    px, py = points[:, 0], points[:, 1]
+    base = field.flat_cells(c * px - s * py + prediction[0], s * px + c * py + prediction[1], keep_off=n_lin + 2**top)  # (rotations, points)
     cols = field.shape[1]
-    base = cy * cols + cx  # (rotations, points)
 
     def prior(rot_idx, ox, oy):
         if prior_weight == 0.0:
