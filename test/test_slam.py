@@ -7,12 +7,14 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy.ndimage import gaussian_filter
 
 from s2l_slam.conventions import AZIMUTH_INCREMENT, AZIMUTH_MIN, azimuths
 from s2l_slam.slam.config import SlamConfig
 from s2l_slam.slam.graph import LOOP
 from s2l_slam.slam.grid import log_odds
-from s2l_slam.slam.matcher import MatchResult, ScanMatcher
+from s2l_slam.slam.matcher import GAUSSIAN_TRUNCATE, LikelihoodField, MatchResult, ScanMatcher
 from s2l_slam.slam.pose import between, compose, wrap_angle
 from s2l_slam.slam.scan import make_scan
 from s2l_slam.slam.slam import Slam, _PendingClosure
@@ -487,8 +489,25 @@ def test_a_match_reports_how_little_its_points_pin_their_weakest_direction():
         assert abs(m.weakest_direction[0]) == pytest.approx(1.0)  # along the corridor
 
 
+def test_the_likelihood_field_is_the_clipped_smear_and_each_level_the_maximum_of_its_blocks():
+    points = np.random.default_rng(3).uniform(-4.0, 4.0, (300, 2)) * (1.0, 0.4)
+    field = LikelihoodField(points, 0.1, 0.1, margin=3.2, n_levels=4)
+    hits = np.zeros(field.shape, np.float32)
+    cells = np.floor((points - field.origin) / 0.1).astype(int)
+    hits[cells[:, 1], cells[:, 0]] = 1.0
+    delta = np.zeros((9, 9), np.float32)
+    delta[4, 4] = 1.0
+    one_point = gaussian_filter(delta, 1.0, truncate=GAUSSIAN_TRUNCATE).max()  # a lone point scores 1
+    smear = gaussian_filter(hits, 1.0, truncate=GAUSSIAN_TRUNCATE)
+    np.testing.assert_allclose(field.levels[0], np.minimum(smear / one_point, 1.0), rtol=1e-6, atol=1e-7)
+    for h, level in enumerate(field.levels):
+        d = 2**h
+        padded = np.pad(field.levels[0], ((0, d - 1), (0, d - 1)))
+        np.testing.assert_array_equal(level, sliding_window_view(padded, (d, d)).max(axis=(-2, -1)))
+
+
 def test_points_with_nothing_near_them_neither_pull_the_match_nor_count_as_inliers():
-    # An L of walls, and a scan of it shifted 4 cm with as many points again out in empty space.
+    # An L of walls, and a scan of it shifted by (3, -2) cm with as many points again out in empty space.
     xs = np.arange(0.0, 4.0, 0.05)
     walls = np.vstack([np.c_[xs, np.zeros_like(xs)], np.c_[np.zeros_like(xs), xs]])
     normals = np.vstack([np.tile([0.0, 1.0], (len(xs), 1)), np.tile([1.0, 0.0], (len(xs), 1))])

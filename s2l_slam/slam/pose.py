@@ -65,4 +65,5 @@ def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _wrap(a: float) -> float:
+    """wrap_angle of one float, without numpy."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
