@@ -265,8 +265,6 @@ class ScanMatcher:
         """map_points/map_normals: the refinement's target; field_points: what the likelihood
         field is drawn from (default: map_points)."""
         self.config = config
-        self.map_points = map_points
-        self.map_normals = map_normals
         self.tree = cKDTree(map_points, balanced_tree=False)  # a quarter quicker to build, same answers
         self._targets = np.vstack([map_points, np.zeros((1, 2))])
         self._target_normals = np.vstack([map_normals, np.zeros((1, 2))])
