@@ -285,8 +285,9 @@ def test_noisy_short_range_scans_with_many_no_returns():
 
 
 def test_a_sparse_scan_is_matched_with_a_wider_covariance_than_a_dense_one():
-    # The same room seen by every beam and by every seventh one: each point counts once up to
-    # match_independent_points, so the sparse scan must not come out as certain as the dense one.
+    # The same room seen by every beam and by every seventh one: a scan of m points counts as
+    # min(m, I) * min(1, m / I) independent ones (I = match_independent_points), so the sparse
+    # scan, which covers less of the room, must come out far less certain than the dense one.
 
     cfg = SlamConfig()
     room = box(-3, -2, 4, 3)
@@ -304,8 +305,9 @@ def test_a_sparse_scan_is_matched_with_a_wider_covariance_than_a_dense_one():
         assert np.abs(m.pose).max() < 0.02
         sigma[every] = np.sqrt(np.diag(m.covariance))
     assert len(scans[7].points) < cfg.match_independent_points / 3
-    # 181 points count as 100, 26 as 26: about sqrt(100 / 26) ~ 2 times the standard deviation
-    assert (sigma[7] / sigma[1] > 1.6).all()
+    # 181 points count as 100, 26 as 26 * 0.26 ~ 6.8: about sqrt(100 / 6.8) ~ 3.8 times the
+    # standard deviation (counting each of the 26 once would give 2)
+    assert (sigma[7] / sigma[1] > 3.0).all()
 
 
 def sparse(ranges: np.ndarray, every: int = 6) -> np.ndarray:

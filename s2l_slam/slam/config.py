@@ -77,8 +77,9 @@ class SlamConfig:
     match_point_sigma: float = 0.03
     """Per-point noise (m) that scales the match covariance."""
     match_independent_points: float = 100.0
-    """Correlated scan points count as this many independent measurements in the covariance
-    (a scan with fewer points counts each once). A keyframe with fewer points is sparse: it
+    """Correlated scan points count as this many independent measurements in the covariance;
+    a scan with fewer, m, sees less of the scene and counts as m * m / this many. A keyframe
+    with fewer points is sparse: it
     counts as part of a keyframe in the local map and in loop-closure submaps, and does not
     search for loop closures itself."""
     search_prior_weight: float = 0.2

@@ -215,9 +215,11 @@ def refine(
             break
     n, _, jac, matched = _point_to_line(pose, points, targets, target_normals, tree, max_correspondence)
     # Neighbouring points of a scan are far from independent: the information of the mean
-    # point, counted `independent_points` times (or once per point, if fewer), keeps the
-    # covariance realistic; a sparse scan must not look as certain as a dense one.
-    counted = min(1.0, independent_points / max(matched, 1))
+    # point, counted `independent_points` times, keeps the covariance realistic. A scan with
+    # fewer matched points sees less of the scene, so what the points cannot show (an error in
+    # the map, a wall seen from one side only) weighs more: its m points count as m * m / I.
+    share = max(matched, 1) / independent_points
+    counted = min(share, 1.0 / share)  # per point: I / m for a dense scan, m / I for a sparse one
     information = jac.T @ jac * (counted / point_sigma**2) + INFORMATION_PRIOR
     strength, directions = np.linalg.eigh(n.T @ n)
     return MatchResult(pose=pose, response=response, inlier_fraction=matched / len(points) if len(points) else 0.0,
