@@ -79,9 +79,8 @@ class SlamConfig:
     match_independent_points: float = 100.0
     """Correlated scan points count as this many independent measurements in the covariance;
     a scan with fewer, m, sees less of the scene and counts as m * m / this many. A keyframe
-    with fewer points is sparse: it
-    counts as part of a keyframe in the local map and in loop-closure submaps, and does not
-    search for loop closures itself."""
+    with fewer points is sparse: it counts as part of a keyframe in the local map and in
+    loop-closure submaps, and does not search for loop closures itself."""
     search_prior_weight: float = 0.2
     """Score penalty at the edge of the search window, so ties go to the predicted pose."""
     search_minimum_gain: float = 0.1
