@@ -38,7 +38,7 @@ def run(args) -> int:
 
     from s2l_slam.net.evaluate import evaluate
     from s2l_slam.net.predict import DEFAULT_THREADS
-    from s2l_slam.net.weights import SHIPPED_WEIGHTS, convert_config_of, load_weights
+    from s2l_slam.net.weights import SHIPPED_WEIGHTS, convert_config_of, load_weights, seen_world_hashes
     from s2l_slam.sim.dataset import make_samples, random_poses, world_seed
     from s2l_slam.sim.generator import generate_world
     from s2l_slam.sim.scenario import SimConfig
@@ -48,7 +48,7 @@ def run(args) -> int:
     model_path = Path(args.model) if args.model else SHIPPED_WEIGHTS
     torch.set_num_threads(DEFAULT_THREADS)  # as the predictor node runs it
     model, training = load_weights(model_path)
-    seen = {w["hash"] for w in training.get("training_worlds", []) + training.get("validation_worlds", [])}
+    seen = seen_world_hashes(training)
     if args.world:
         worlds = [load_world(args.world)]
     else:

@@ -13,6 +13,8 @@ def register(sub) -> None:
                    help=f"configurations (default all: {', '.join(CONFIGURATIONS)})")
     p.add_argument("--out", default="out/experiment", help="output directory")
     p.add_argument("--model", help="S2L-Net weights (default: the shipped model)")
+    p.add_argument("--max-steps", type=int, metavar="N",
+                   help="end each run after N simulation steps (default: the whole route; a quick look at a world)")
     p.add_argument("--force", action="store_true",
                    help="rerun every run (default: a complete run under --out is reused when its world file, "
                         "weights (for the S2L configurations) and seed are the same; code changes need --force)")
@@ -21,18 +23,28 @@ def register(sub) -> None:
 
 def run(args) -> int:
     import json
+    import sys
     from pathlib import Path
 
     import numpy as np
 
     from s2l_slam.evaluation.figures import plot_runs
-    from s2l_slam.pipeline import RunResult, run_inputs
+    from s2l_slam.net.weights import SHIPPED_WEIGHTS, load_weights, seen_world_hashes
+    from s2l_slam.pipeline import CONFIGURATIONS, RunResult, run_inputs
     from s2l_slam.pipeline import run as run_once
-    from s2l_slam.sim.world import default_world_path, load_world
+    from s2l_slam.sim.world import default_world_path, load_world, world_hash
 
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     world_path = args.world or str(default_world_path())
     world = load_world(world_path)
+    summary = {"world": world_path, "seeds": seeds}
+    if any(CONFIGURATIONS[name].predictor for name in args.configs):
+        # S2L-Net on a world it was trained on is no held-out measurement: run it, but say so
+        model_path = args.model or SHIPPED_WEIGHTS
+        summary["world_in_model_training"] = world_hash(world) in seen_world_hashes(load_weights(model_path)[1])
+        if summary["world_in_model_training"]:
+            print(f"experiment: warning: {world_path} was used to train {model_path}; the S2L "
+                  "configurations' results on it are not held out", file=sys.stderr)
     out = Path(args.out)
     per_config: dict[str, list[dict]] = {}
     first_seed = []
@@ -40,16 +52,17 @@ def run(args) -> int:
     for name in args.configs:
         for seed in seeds:
             run_dir = out / name / f"seed{seed}"
-            if not args.force and _recorded_inputs(run_dir) == run_inputs(name, world_path, seed, args.model):
+            if not args.force and _recorded_inputs(run_dir) == run_inputs(name, world_path, seed, args.model, args.max_steps):
                 result = RunResult.load(run_dir)
             else:
-                result = run_once(name, world_path=world_path, seed=seed, out_dir=run_dir, model=args.model)
+                result = run_once(name, world_path=world_path, seed=seed, out_dir=run_dir, model=args.model,
+                                  max_steps=args.max_steps)
             per_config.setdefault(name, []).append(result.metrics)
             if seed == seeds[0]:
                 first_seed.append(result)
             print(f"{name} seed {seed}: ATE {result.metrics['ate_rmse_m']:.3f} m, "
                   f"map F1 {result.metrics['map_f1']:.3f} ({result.wall_s:.0f} s)", flush=True)
-    summary = {"world": world_path, "seeds": seeds, "configs": {}}
+    summary["configs"] = {}
     for name, runs in per_config.items():
         summary["configs"][name] = {
             key: {

@@ -24,6 +24,12 @@ def convert_config_of(training: dict) -> ConvertConfig:
     return ConvertConfig(**training.get("convert_config", {}))
 
 
+def seen_world_hashes(training: dict) -> set[str]:
+    """Geometry hashes (s2l_slam.sim.world.world_hash) of every world a model was trained or
+    validated on, from its training record."""
+    return {w["hash"] for w in training.get("training_worlds", []) + training.get("validation_worlds", [])}
+
+
 def save_weights(path: str | Path, model: S2LNet, training: dict | None = None) -> None:
     """Write the model's parameters and buffers, its config and `training` (JSON-able)."""
     path = Path(path)

@@ -1,0 +1,36 @@
+"""s2l experiment: metrics.json in the issue's shape, the figure, finished runs reused, and a
+warning where S2L-Net runs on a world it was trained on."""
+
+import json
+
+import numpy as np
+
+from s2l_slam.cli import main as s2l
+from s2l_slam.sim.world import default_world_path, load_world, world_hash
+from test_eval_net import tiny_model
+
+
+def test_experiment_writes_metrics_per_configuration_and_seed_and_reuses_finished_runs(tmp_path, capsys):
+    office = load_world(default_world_path())
+    model = tiny_model(tmp_path / "m.safetensors", {"training_worlds": [{"seed": 0, "hash": world_hash(office)}]})
+    out = tmp_path / "exp"
+    args = ["experiment", "--seeds", "0,1", "--configs", "lidar_clean", "s2l_smoke", "--max-steps", "15",
+            "--model", str(model), "--out", str(out)]
+    assert s2l(args) == 0
+    assert "was used to train" in capsys.readouterr().err
+    summary = json.loads((out / "metrics.json").read_text())
+    assert summary["seeds"] == [0, 1] and summary["world_in_model_training"] is True
+    assert set(summary["configs"]) == {"lidar_clean", "s2l_smoke"}
+    for metrics in summary["configs"].values():
+        for key in ("ate_rmse_m", "final_ate_rmse_m", "max_error_in_smoke_m", "map_f1", "scans_total"):
+            cell = metrics[key]
+            assert len(cell["per_seed"]) == 2
+            assert cell["mean"] == np.nanmean(cell["per_seed"]) and cell["max"] == np.nanmax(cell["per_seed"])
+    assert (out / "figure.png").stat().st_size > 0
+
+    runs = sorted(out.glob("*/seed*/run.json"))
+    assert len(runs) == 4
+    written = [r.stat().st_mtime_ns for r in runs]
+    assert s2l(args) == 0  # the same inputs: every run is read back, none is redone
+    assert [r.stat().st_mtime_ns for r in runs] == written
+    assert json.loads((out / "metrics.json").read_text())["configs"] == summary["configs"]
