@@ -19,6 +19,7 @@ COMMAND_MODULES = [
     "eval_net",
     "figure",
     "dataset",
+    "world",
 ]
 
 

@@ -186,3 +186,18 @@ def test_smoke_along_rays_agrees_with_point_tests():
         points = origin + ranges[None, :, None] * unit[:, None, :]
         expected = world.smoke_density(points.reshape(-1, 2)).reshape(along.shape)
         assert np.count_nonzero(along != expected) <= 2  # a sample exactly on an edge may differ
+
+
+def test_s2l_world_writes_a_generated_world_that_loads_back_the_same(tmp_path, capsys):
+    from s2l_slam.cli import main as s2l
+
+    out = tmp_path / "gen.yaml"
+    assert s2l(["world", "--generated", "910002", "--smoke", "--laps", "3", "--out", str(out)]) == 0
+    assert "wrote" in capsys.readouterr().out
+    generated, loaded = generate_world(910002, smoke=True), load_world(out)
+    assert world_hash(loaded) == world_hash(generated)  # so eval-net knows a training world in it
+    assert loaded.laps == 3 and len(loaded.smoke) == 1
+    np.testing.assert_allclose(loaded.waypoints, generated.waypoints)
+    np.testing.assert_allclose(loaded.start, generated.start)
+    assert s2l(["world", "--generated", "1", "--laps", "0", "--out", str(tmp_path / "x.yaml")]) == 2
+    assert "--laps" in capsys.readouterr().err and not (tmp_path / "x.yaml").exists()

@@ -193,6 +193,19 @@ def world_from_dict(data, source: str = "<world>", default_name: str = "world") 
     return world
 
 
+def world_to_dict(world: World) -> dict:
+    """The world as world-file YAML data (every wall segment a two-point polyline), so that
+    load_world reads back the same geometry (world_hash), route and laps."""
+    return {
+        "name": world.name,
+        "laps": world.laps,
+        "start": {"x": float(world.start[0]), "y": float(world.start[1]), "heading_deg": math.degrees(world.start[2])},
+        "walls": np.asarray(world.segments, dtype=np.float64).reshape(-1, 2, 2).tolist(),
+        "smoke": [{"polygon": np.asarray(r.polygon, dtype=np.float64).tolist(), "sigma": float(r.sigma)} for r in world.smoke],
+        "waypoints": np.asarray(world.waypoints, dtype=np.float64).tolist(),
+    }
+
+
 def check_route(world: World, source: str = "<world>", clearance: float = 0.2) -> None:
     """Raise ValueError if the start is outside the walls' bounds or a leg of the waypoint loop
     (start -> first waypoint, then around the loop) passes closer than `clearance` to a wall."""
