@@ -8,12 +8,13 @@ that are not timings (for example `graph.realtime_factor`) are reported as they 
 from __future__ import annotations
 
 import importlib
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
+from s2l_slam.jsonio import to_json
 
 # component -> "module:function"; the function takes `quick: bool` and returns
 # {metric: list of milliseconds} or {metric: float} for scalar results.
@@ -65,4 +66,4 @@ def run_benchmarks(components: list[str] | None = None, quick: bool = False, log
 def write_report(report: dict, path: str | Path) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    path.write_text(to_json(report, indent=2, sort_keys=True) + "\n")

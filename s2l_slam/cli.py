@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         return 130
-    except (FileNotFoundError, ValueError) as err:
+    except (OSError, ValueError) as err:
         # User errors (bad paths, malformed files) get one clear line, not a traceback.
         print(f"s2l {args.command}: error: {err}", file=sys.stderr)
         return 2

@@ -79,19 +79,21 @@ def whole_multiple(value: float, unit: float, message: str) -> int:
     return round(ratio)
 
 
-def load_ros_yaml(cls, path: str | Path, node_name: str, *, strict: bool = True):
+def load_ros_yaml(cls, path: str | Path, node_name: str, *, beside: type | None = None):
     """The config of `node_name` in a ROS 2 parameter file (missing fields keep defaults).
-    strict=False leaves unknown top-level fields to the node's other configs (sections are
-    always checked)."""
+    beside: the other config the node's section also holds (the node's own fields beside the
+    core's, or the other way round), whose fields are left to it; any other field is an error."""
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as err:
+        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise ValueError(f"{path}: not valid YAML: {err}") from None
-    section = (doc.get(node_name) or doc.get(f"/{node_name}") or {}).get("ros__parameters", {})
-    section = {k: v for k, v in section.items() if k != "use_sim_time"}
+    node = doc.get(node_name, doc.get(f"/{node_name}")) if isinstance(doc, dict) else None
+    if not isinstance(node, dict) or not isinstance(node.get("ros__parameters", {}), dict):
+        raise ValueError(f"{path}: no '{node_name}: ros__parameters:' mapping (a ROS 2 parameter file of {node_name})")
+    section = {k: v for k, v in (node.get("ros__parameters") or {}).items() if k != "use_sim_time"}
     data = _nest(section)
-    tolerate = set() if strict else set(data) - field_names(cls)
+    tolerate = set(data) & field_names(beside) - field_names(cls) if beside is not None else set()
     return from_dict(cls, data, f"{path}:{node_name}", tolerate=tolerate)
 
 

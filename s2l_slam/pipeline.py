@@ -19,6 +19,9 @@ from s2l_interfaces.msg import SelectorState
 from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
+from s2l_slam.bag.io import mcap_files
+from s2l_slam.configurations import CONFIGURATIONS
+from s2l_slam.jsonio import numbers_from_json, to_json
 from s2l_slam.evaluation.metrics import (
     anchor,
     map_metrics,
@@ -41,40 +44,6 @@ from s2l_slam.sim.world import default_world_path, load_world
 from s2l_slam.slam.grid import OccupancyGrid
 from s2l_slam.slam.io import write_map_png, write_map_server, write_tum
 from s2l_slam.slam.pose import compose
-
-
-@dataclass(frozen=True)
-class Configuration:
-    """What feeds the SLAM in one experiment configuration. Every configuration runs the same
-    simulator (trajectory, odometry noise), selector code and SLAM parameters."""
-
-    name: str
-    smoke: bool
-    predictor: bool
-    selector_mode: str
-    use_smoke_detector: bool
-    fog_filter: bool
-    """The selector drops the LiDAR's weak echoes (smoke seen from outside); off for the
-    LiDAR-only baselines, which feed the SLAM the LiDAR as it is."""
-    description: str
-
-
-CONFIGURATIONS = {
-    c.name: c
-    for c in (
-        Configuration("lidar_clean", False, False, "lidar", True, False, "no smoke, LiDAR only"),
-        Configuration("lidar_smoke", True, False, "lidar", True, False, "smoke, LiDAR only"),
-        Configuration("lidar_fogfilter_smoke", True, False, "lidar", True, True,
-                      "smoke, LiDAR only, its weak (smoke) echoes dropped: the sceptic's baseline"),
-        Configuration("odom_smoke", True, False, "odom", True, True,
-                      "smoke; no scans while the LiDAR is degraded: the SLAM rides on odometry"),
-        Configuration("s2l_smoke", True, True, "switch", True, True, "smoke; the selector switches to S2L-Net"),
-        Configuration("s2l_smoke_nodetector", True, True, "switch", False, True,
-                      "as s2l_smoke, without the smoke detector"),
-        Configuration("fusion_smoke", True, True, "fusion", True, True,
-                      "smoke; per beam, the LiDAR where trusted, S2L-Net where not"),
-    )
-}
 
 
 @dataclass
@@ -101,11 +70,11 @@ class RunResult:
         )
         info = {"configuration": self.configuration, "seed": self.seed, "smoke": self.smoke, "scans": self.scans,
                 "wall_s": self.wall_s}
-        (out / "metrics.json").write_text(json.dumps({**info, **self.metrics}, indent=2) + "\n")
+        (out / "metrics.json").write_text(to_json({**info, **self.metrics}, indent=2) + "\n")
 
     @classmethod
     def load(cls, out: Path) -> RunResult:
-        info = json.loads((out / "metrics.json").read_text())
+        info = numbers_from_json(json.loads((out / "metrics.json").read_text()))
         with np.load(out / RUN_FILE, allow_pickle=False) as a:
             grid = OccupancyGrid(a["log_odds"], a["observed"], a["origin"], float(a["resolution"]))
             arrays = {k: a[k] for k in ("final_stamps", "final_poses", "online_poses", "truth_anchored")}
@@ -193,6 +162,7 @@ def replay(
     """Replay a recorded run's sensor data into fresh processing nodes and evaluate it. The
     configuration, seed and world default to the run.json written beside the bag."""
     bag = Path(bag)
+    mcap_files(bag)  # a missing or non-MCAP bag is the error to report, before anything else
     info_file = bag.parent / "run.json"
     info = json.loads(info_file.read_text()) if info_file.exists() else {}
     configuration = configuration or info.get("configuration")

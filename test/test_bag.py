@@ -151,3 +151,12 @@ def _store():
     from s2l_slam.bag.types import typestore
 
     return typestore()
+
+
+def test_a_file_that_is_no_mcap_is_refused_and_left_where_it_is(tmp_path, capsys):
+    notes = tmp_path / "notes.mcap"
+    notes.write_text("not a bag\n")
+    for command in (["bag", "recover"], ["bag", "info"], ["replay", "--config", "lidar_clean"]):
+        assert s2l([*command, str(notes)]) == 2
+        assert "not an MCAP file" in capsys.readouterr().err
+    assert notes.read_text() == "not a bag\n" and sorted(tmp_path.iterdir()) == [notes]

@@ -4,6 +4,7 @@ warning where S2L-Net runs on a world it was trained on."""
 import json
 
 import numpy as np
+import pytest
 
 from s2l_slam.cli import main as s2l
 from s2l_slam.sim.world import default_world_path, load_world, world_hash
@@ -18,7 +19,7 @@ def test_experiment_writes_metrics_per_configuration_and_seed_and_reuses_finishe
             "--model", str(model), "--out", str(out)]
     assert s2l(args) == 0
     assert "was used to train" in capsys.readouterr().err
-    summary = json.loads((out / "metrics.json").read_text())
+    summary = json.loads((out / "metrics.json").read_text(), parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
     assert summary["seeds"] == [0, 1] and summary["world_in_model_training"] is True
     assert set(summary["configs"]) == {"lidar_clean", "s2l_smoke"}
     for metrics in summary["configs"].values():

@@ -15,8 +15,8 @@ SIM_YAML = Path(__file__).resolve().parents[1] / "config" / "sim.yaml"
 
 
 def test_yaml_mirrors_the_dataclasses():
-    assert as_dict(load_sim_config(SIM_YAML)) == as_dict(SimConfig())
-    assert as_dict(load_ros_yaml(SimNodeConfig, SIM_YAML, "sim_node", strict=False)) == as_dict(SimNodeConfig())
+    assert as_dict(load_sim_config(SIM_YAML, SimNodeConfig)) == as_dict(SimConfig())
+    assert as_dict(load_ros_yaml(SimNodeConfig, SIM_YAML, "sim_node", beside=SimConfig)) == as_dict(SimNodeConfig())
     import yaml
 
     keys = set(yaml.safe_load(SIM_YAML.read_text())["sim_node"]["ros__parameters"])
@@ -31,7 +31,7 @@ def write(tmp_path, text: str) -> Path:
 
 
 def test_partial_config_keeps_defaults(tmp_path):
-    config = load_sim_config(write(tmp_path, "robot: {speed: 1}\nlidar: {mount: [0, 0, 0.5]}\nseed: 4"))
+    config = load_sim_config(write(tmp_path, "robot: {speed: 1}\nlidar: {mount: [0, 0, 0.5]}\nseed: 4"), SimNodeConfig)
     assert config.robot == RobotConfig(speed=1.0)
     assert config.lidar.mount == (0.0, 0.0, 0.5)
     assert config.smoke == SmokeConfig()
@@ -45,6 +45,7 @@ def test_partial_config_keeps_defaults(tmp_path):
         ("lidar: {mount: [1, 2]}", "lidar.mount: expected a list of 3 values"),
         ("world: {laps: 1.5}", "world.laps: expected int"),
         ("smoke: 3", "smoke: must be a mapping"),
+        ("sonr: {noise_rms: 1}", "unknown field(s) sonr"),  # a misspelt section is not ignored
     ],
 )
 def test_bad_config_names_the_field(tmp_path, text, message):

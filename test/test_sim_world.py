@@ -199,5 +199,6 @@ def test_s2l_world_writes_a_generated_world_that_loads_back_the_same(tmp_path, c
     assert loaded.laps == 3 and len(loaded.smoke) == 1
     np.testing.assert_allclose(loaded.waypoints, generated.waypoints)
     np.testing.assert_allclose(loaded.start, generated.start)
-    assert s2l(["world", "--generated", "1", "--laps", "0", "--out", str(tmp_path / "x.yaml")]) == 2
-    assert "--laps" in capsys.readouterr().err and not (tmp_path / "x.yaml").exists()
+    with pytest.raises(SystemExit) as refused:  # argparse's usage error
+        s2l(["world", "--generated", "1", "--laps", "0", "--out", str(tmp_path / "x.yaml")])
+    assert refused.value.code == 2 and "--laps" in capsys.readouterr().err and not (tmp_path / "x.yaml").exists()

@@ -17,8 +17,8 @@ def test_yaml_mirrors_the_dataclass_defaults():
     params = yaml.safe_load(YAML.read_text())[NODE_NAME]["ros__parameters"]
     names = [f.name for f in dataclasses.fields(SlamConfig)] + [f.name for f in dataclasses.fields(SlamNodeConfig)]
     assert list(params) == names  # same names, same order
-    assert load_slam_config(YAML) == SlamConfig()
-    assert as_dict(load_ros_yaml(SlamNodeConfig, YAML, NODE_NAME, strict=False)) == as_dict(SlamNodeConfig())
+    assert load_slam_config(YAML, SlamNodeConfig) == SlamConfig()
+    assert as_dict(load_ros_yaml(SlamNodeConfig, YAML, NODE_NAME, beside=SlamConfig)) == as_dict(SlamNodeConfig())
 
 
 def test_slam_toolbox_names_are_used():
@@ -40,5 +40,12 @@ def test_partial_file_and_bad_parameters(tmp_path):
         load_slam_config(write("do_loop_closing: 3"))
     with pytest.raises(ValueError, match=str(path)):
         load_slam_config(write("resolution: fine"))
+    with pytest.raises(ValueError, match="unknown field.*resolutoin"):  # a misspelt name is not ignored
+        load_slam_config(write("resolutoin: 0.1"), SlamNodeConfig)
+    assert load_slam_config(write("scan_topic: /laser"), SlamNodeConfig) == SlamConfig()  # the node's own
+    for text in ("- resolution: 0.1\n", "sim_node:\n  ros__parameters: {seed: 1}\n"):  # not slam_node's file
+        path.write_text(text)
+        with pytest.raises(ValueError, match=f"no '{NODE_NAME}: ros__parameters:'"):
+            load_slam_config(path)
     with pytest.raises(ValueError, match="below odometry_calibration_memory"):  # it would never start
         load_slam_config(write("{odometry_calibration_memory: 5.0, odometry_calibration_min_travel: 5.0}"))

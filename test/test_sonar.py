@@ -2,15 +2,12 @@
 
 import functools
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.ndimage import maximum_filter
 
 from s2l_slam import conventions
-from s2l_slam.config import as_dict
-from s2l_slam.sim.scenario import load_sim_config
 from s2l_slam.sim.acoustics import absorption_db_per_m, echo_gains, point_echoes
 from s2l_slam.sim.dataset import random_poses
 from s2l_slam.sim.generator import generate_world
@@ -31,11 +28,6 @@ def wall(centre, normal_deg, length):
     along = np.array([-np.sin(a), np.cos(a)]) * length / 2
     c = np.asarray(centre, dtype=float)
     return np.array([[*(c - along), *(c + along)]])
-
-
-def test_yaml_mirrors_the_dataclass_defaults():
-    path = Path(__file__).parents[1] / "config" / "sim.yaml"
-    assert as_dict(load_sim_config(path).sonar) == as_dict(SonarConfig())
 
 
 def test_layout_is_32_microphones_in_7p7_by_4_cm_with_minimum_spacing():

@@ -89,14 +89,25 @@ class BagContents:
     problems: list[str] = field(default_factory=list)
 
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"  # how every MCAP file begins (the format's specification)
+
+
 def mcap_files(path: str | Path) -> list[Path]:
     """The MCAP files of a bag: those listed in metadata.yaml, else every *.mcap in the folder;
-    a path to one .mcap file is that file."""
+    a path to one .mcap file is that file. A file without the MCAP magic at its start (which a
+    damaged bag still has) is a ValueError naming it: there is nothing in it to read."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"bag not found: {path}")
-    if path.is_file():
-        return [path]
+    files = [path] if path.is_file() else _listed_files(path)
+    for file in files:
+        with file.open("rb") as stream:
+            if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                raise ValueError(f"{file}: not an MCAP file (it does not begin with the MCAP magic)")
+    return files
+
+
+def _listed_files(path: Path) -> list[Path]:
     meta = path / "metadata.yaml"
     if meta.exists():
         try:

@@ -10,7 +10,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from s2l_slam.bag.io import BagContents, BagWriter, read_bag
+from s2l_slam.bag.io import BagContents, BagWriter, mcap_files, read_bag
 
 
 @dataclass
@@ -27,6 +27,7 @@ def recover_bag(path: str | Path) -> RecoveryReport:
     """Rewrite the bag at `path` from its readable messages; the original folder (or file)
     moves to `<path>.damaged`."""
     path = Path(path)
+    mcap_files(path)  # not a bag at all: refused before anything is moved
     original = path.with_name(path.name + ".damaged")
     if original.exists():
         raise FileExistsError(f"{original} exists already: move it away before recovering {path} again")

@@ -44,7 +44,12 @@ def run(args) -> int:
     from s2l_slam.sim.scenario import load_sim_config
     from s2l_slam.sim.sonar import SonarConfig
 
-    sonar = load_sim_config(args.sim_config).sonar if args.sim_config else SonarConfig()
+    if args.sim_config:
+        from s2l_slam.nodes.sim_node import SimNodeConfig
+
+        sonar = load_sim_config(args.sim_config, SimNodeConfig).sonar
+    else:
+        sonar = SonarConfig()
     spec = DatasetSpec(args.worlds, args.samples_per_world, args.seed, sonar=sonar)
     manifest = generate_dataset(spec, args.out, workers=args.workers)
     total = sum(s["n"] for s in manifest["shards"])

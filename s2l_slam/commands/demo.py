@@ -6,7 +6,7 @@ DEFAULT_CONFIGURATION = "s2l_smoke"
 
 
 def register(sub) -> None:
-    from s2l_slam.pipeline import CONFIGURATIONS
+    from s2l_slam.configurations import CONFIGURATIONS
 
     p = sub.add_parser("demo", help="the smoke-room scenario on the office world: bag, map, trajectory, metrics, figure")
     p.add_argument("--out", default="out/demo", help="output directory (default out/demo)")

@@ -12,13 +12,16 @@ PERTURBATIONS = {
 
 
 def register(sub) -> None:
+    from s2l_slam.commands import positive_int
+
     p = sub.add_parser("eval-net", help="S2L-Net and the baseline on held-out worlds (JSON)")
     p.add_argument("--model", help="weights (default: the shipped model)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--world", help="a world YAML (refused if the model was trained on it)")
-    where.add_argument("--random-worlds", type=int, metavar="N", help="N freshly generated worlds (default 10)")
+    where.add_argument("--random-worlds", type=positive_int, default=10, metavar="N",
+                       help="N freshly generated worlds (default 10)")
     p.add_argument("--perturb", action="store_true", help="also evaluate with shifted sonar physics")
-    p.add_argument("--samples", type=int, default=500, help="samples in all (default 500)")
+    p.add_argument("--samples", type=positive_int, default=500, help="samples in all (default 500)")
     p.add_argument("--seed", type=int, default=12345, help="seed of the worlds, poses and noise")
     # net.predict.PRECISIONS, spelled out: importing it here would load torch for every command
     p.add_argument("--precision", choices=("auto", "float32", "bfloat16"), default="auto",
@@ -29,7 +32,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     import dataclasses
-    import json
+    from s2l_slam.jsonio import to_json
     from pathlib import Path
 
     import numpy as np
@@ -52,7 +55,7 @@ def run(args) -> int:
     if args.world:
         worlds = [load_world(args.world)]
     else:
-        worlds = [generate_world(world_seed(args.seed, i)) for i in range(args.random_worlds or 10)]
+        worlds = [generate_world(world_seed(args.seed, i)) for i in range(args.random_worlds)]
     for world in worlds:
         if world_hash(world) in seen:
             raise ValueError(
@@ -85,8 +88,8 @@ def run(args) -> int:
                                                      precision=args.precision)
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2) + "\n")
+    out.write_text(to_json(report, indent=2) + "\n")
     keys = ("within_10cm", "baseline_within_10cm", "within_10cm_by_range", "detect_f1", "no_return_recall",
             "chamfer_m", "latency_ms_p50", "precision")
-    print(json.dumps({k: report.get(k) for k in keys}, indent=2))
+    print(to_json({k: report.get(k) for k in keys}, indent=2))
     return 0

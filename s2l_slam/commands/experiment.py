@@ -4,16 +4,17 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    from s2l_slam.pipeline import CONFIGURATIONS
+    from s2l_slam.commands import positive_int, seed_list
+    from s2l_slam.configurations import CONFIGURATIONS
 
     p = sub.add_parser("experiment", help="run the configurations over seeds: metrics.json + figure.png")
     p.add_argument("--world", help="world YAML (default: the shipped office world)")
-    p.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated seeds (default 0,1,2,3,4)")
-    p.add_argument("--configs", nargs="*", default=list(CONFIGURATIONS), choices=list(CONFIGURATIONS), metavar="NAME",
+    p.add_argument("--seeds", type=seed_list, default=[0, 1, 2, 3, 4], help="comma-separated seeds (default 0,1,2,3,4)")
+    p.add_argument("--configs", nargs="+", default=list(CONFIGURATIONS), choices=list(CONFIGURATIONS), metavar="NAME",
                    help=f"configurations (default all: {', '.join(CONFIGURATIONS)})")
     p.add_argument("--out", default="out/experiment", help="output directory")
     p.add_argument("--model", help="S2L-Net weights (default: the shipped model)")
-    p.add_argument("--max-steps", type=int, metavar="N",
+    p.add_argument("--max-steps", type=positive_int, metavar="N",
                    help="end each run after N simulation steps (default: the whole route; a quick look at a world)")
     p.add_argument("--force", action="store_true",
                    help="rerun every run (default: a complete run under --out is reused when its world file, "
@@ -22,7 +23,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    import json
+    from s2l_slam.jsonio import to_json
     import sys
     from pathlib import Path
 
@@ -30,11 +31,12 @@ def run(args) -> int:
 
     from s2l_slam.evaluation.figures import plot_runs
     from s2l_slam.net.weights import SHIPPED_WEIGHTS, load_weights, seen_world_hashes
-    from s2l_slam.pipeline import CONFIGURATIONS, RunResult, run_inputs
+    from s2l_slam.configurations import CONFIGURATIONS
+    from s2l_slam.pipeline import RunResult, run_inputs
     from s2l_slam.pipeline import run as run_once
     from s2l_slam.sim.world import default_world_path, load_world, world_hash
 
-    seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    seeds = args.seeds
     world_path = args.world or str(default_world_path())
     world = load_world(world_path)
     summary = {"world": world_path, "seeds": seeds}
@@ -72,7 +74,7 @@ def run(args) -> int:
             }
             for key in runs[0]
         }
-    (out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "metrics.json").write_text(to_json(summary, indent=2) + "\n")
     plot_runs(first_seed, world, out / "figure.png", title=f"{world.name}, seed {seeds[0]}")
     print(f"wrote {out / 'metrics.json'} and {out / 'figure.png'}")
     return 0

@@ -66,6 +66,7 @@ def run_world(args) -> int:
     from s2l_slam.sim.scenario import Scenario, SimConfig
     from s2l_slam.sim.world import default_world_path, load_world
 
+    _make_parent(args.out)
     if args.generated is not None:
         world = generate_world(args.generated)
     else:
@@ -109,6 +110,7 @@ def run_smoke(args) -> int:
     from s2l_slam.sim.lidar import Lidar, LidarConfig, SmokeConfig
     from s2l_slam.sim.world import default_world_path, load_world
 
+    _make_parent(args.out)
     world = load_world(args.world or default_world_path())
     clear = world.with_smoke_sigma(0.0)
     poses = [(x, y, math.radians(h)) for x, y, h in (args.pose or OFFICE_SMOKE_POSES)]
@@ -139,3 +141,10 @@ def run_smoke(args) -> int:
     fig.savefig(args.out, dpi=100)
     print(f"figure: wrote {args.out}")
     return 0
+
+
+def _make_parent(out: str) -> None:
+    """The PNG's folder, made before the simulation rather than found missing after it."""
+    from pathlib import Path
+
+    Path(out).parent.mkdir(parents=True, exist_ok=True)

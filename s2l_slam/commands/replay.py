@@ -4,7 +4,7 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    from s2l_slam.pipeline import CONFIGURATIONS
+    from s2l_slam.configurations import CONFIGURATIONS
 
     p = sub.add_parser(
         "replay",
@@ -19,11 +19,11 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    import json
+    from s2l_slam.jsonio import to_json
 
     from s2l_slam.pipeline import replay
 
     result = replay(args.bag, configuration=args.config, world_path=args.world, out_dir=args.out)
-    print(json.dumps({"configuration": result.configuration, **result.metrics}, indent=2))
+    print(to_json({"configuration": result.configuration, **result.metrics}, indent=2))
     print(f"wrote {args.out}/")
     return 0

@@ -16,7 +16,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    import json
+    from s2l_slam.jsonio import to_json
     import time
     from pathlib import Path
 
@@ -28,8 +28,18 @@ def run(args) -> int:
     from s2l_slam.slam.io import write_map_png, write_map_server, write_tum
     from s2l_slam.slam.slam import Slam
 
-    config = load_slam_config(args.config) if args.config else SlamConfig()
+    if args.config:
+        from s2l_slam.nodes.slam_node import SlamNodeConfig
+
+        config = load_slam_config(args.config, SlamNodeConfig)
+    else:
+        config = SlamConfig()
     log = read_carmen(args.log)
+    relations = None
+    if args.relations:  # read before the run: a bad file is an error now, not after it
+        from s2l_slam.evaluation.relations import load_relations, relation_errors, summarize
+
+        relations = load_relations(args.relations)
     slam = Slam(config)
     scan_ms, closures = [], 0
     t_start = time.perf_counter()
@@ -59,11 +69,9 @@ def run(args) -> int:
         "ms_per_scan_p99": float(np.percentile(scan_ms, 99)),
         "map_build_ms": map_ms,
     }
-    if args.relations:
-        from s2l_slam.evaluation.relations import load_relations, relation_errors, summarize
-
-        report.update(summarize(relation_errors(stamps, poses, load_relations(args.relations), args.max_dt)))
+    if relations is not None:
+        report.update(summarize(relation_errors(stamps, poses, relations, args.max_dt)))
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
-    print(json.dumps(report, indent=2))
+    Path(args.json).write_text(to_json(report, indent=2) + "\n")
+    print(to_json(report, indent=2))
     return 0

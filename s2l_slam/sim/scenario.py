@@ -45,11 +45,11 @@ class SimConfig:
     sonar: SonarConfig = field(default_factory=SonarConfig)
 
 
-def load_sim_config(path: str | Path) -> SimConfig:
+def load_sim_config(path: str | Path, node_config: type | None = None) -> SimConfig:
     """The simulator core's config from sim_node's parameter file (sections world, robot,
     lidar, smoke, sonar; any may be left out); an unknown or mistyped field in a section raises
     ValueError naming the file and the field. The node's own fields are left to it."""
-    return load_ros_yaml(SimConfig, path, SIM_NODE, strict=False)
+    return load_ros_yaml(SimConfig, path, SIM_NODE, beside=node_config)
 
 
 class SmokeDetector:

@@ -121,8 +121,8 @@ def load_world(path: str | Path) -> World:
     """Read and validate a world YAML file; a malformed file raises ValueError naming the field."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise ValueError(f"{path}: not valid YAML: {err}") from None
     return world_from_dict(data, source=str(path), default_name=path.stem)
 
@@ -140,6 +140,8 @@ def world_from_dict(data, source: str = "<world>", default_name: str = "world") 
             p.fail(key, "is required")
 
     walls = p.list(data["walls"], "walls")
+    if not walls:
+        p.fail("walls", "needs at least one wall")
     segments = [polyline_segments(p.points(w, f"walls[{i}]", 2)) for i, w in enumerate(walls)]
     for i, b in enumerate(p.list(data.get("blocks", []), "blocks")):
         segments.append(polygon_segments(p.points(b, f"blocks[{i}]", 3)))

@@ -182,7 +182,8 @@ class SlamConfig:
                 f"below odometry_calibration_memory ({self.odometry_calibration_memory})")
 
 
-def load_slam_config(path: str | Path) -> SlamConfig:
-    """SlamConfig from slam_node's ROS parameter file (missing fields keep their defaults; the
-    node's own fields, such as its topics, are left to it)."""
-    return load_ros_yaml(SlamConfig, path, NODE_NAME, strict=False)
+def load_slam_config(path: str | Path, node_config: type | None = None) -> SlamConfig:
+    """SlamConfig from slam_node's ROS parameter file (missing fields keep their defaults).
+    node_config: the node's own config (nodes.slam_node.SlamNodeConfig), whose fields, such as
+    its topics, are left to it; any other field SlamConfig does not know is an error."""
+    return load_ros_yaml(SlamConfig, path, NODE_NAME, beside=node_config)

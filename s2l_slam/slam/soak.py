@@ -59,11 +59,13 @@ def rss_mb() -> float:
 def configs():
     """(SlamConfig, SimConfig) from the nodes' parameter files, the defaults where absent (the
     files mirror the defaults; tests check that)."""
+    from s2l_slam.nodes.sim_node import SimNodeConfig  # only to leave the nodes' own fields alone
+    from s2l_slam.nodes.slam_node import SlamNodeConfig
     from s2l_slam.sim.scenario import SimConfig, load_sim_config
     from s2l_slam.slam.config import SlamConfig, load_slam_config
 
-    slam = load_slam_config(SLAM_YAML) if SLAM_YAML.exists() else SlamConfig()
-    sim = load_sim_config(SIM_YAML) if SIM_YAML.exists() else SimConfig()
+    slam = load_slam_config(SLAM_YAML, SlamNodeConfig) if SLAM_YAML.exists() else SlamConfig()
+    sim = load_sim_config(SIM_YAML, SimNodeConfig) if SIM_YAML.exists() else SimConfig()
     return slam, sim
 
 
