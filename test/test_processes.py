@@ -166,3 +166,13 @@ def test_the_graph_runs_as_separate_processes_at_real_time(tmp_path):
     offered = [t for t in stamps["/sonar/energyscape"] if min(predicted) <= t <= max(predicted)]
     missed = [t for t in offered if t not in predicted]
     assert len(offered) > 50 and len(missed) <= 0.01 * len(offered), (missed, report)
+
+
+def test_a_node_started_with_a_bad_parameter_says_so_in_one_line_and_exits_2(tmp_path):
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    missing = tmp_path / "no_such_world.yaml"
+    done = subprocess.run([BIN / "sim_node", "--ros-args", "-p", f"world.path:={missing}"], env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert f"SimNode: error: [Errno 2] No such file or directory: '{missing}'" in done.stderr
+    assert "Traceback" not in done.stderr

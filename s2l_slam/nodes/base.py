@@ -225,8 +225,13 @@ def run_node(node_cls, args: list[str] | None = None, *, until: Callable[[S2LNod
              **kwargs) -> S2LNode:
     """Create and spin a node as its own process until Ctrl-C (or `until(node)`), then close it.
     The entry point of every console script: `ros2 run s2l_slam <node> --ros-args ...`."""
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = node_cls(**kwargs)
+    try:
+        rclpy.init(args=args if args is not None else sys.argv)
+        node = node_cls(**kwargs)
+    except (RCLError, OSError, ValueError) as err:  # bad arguments, parameter file or parameter
+        rclpy.try_shutdown()
+        print(f"{node_cls.__name__}: error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
     try:
         while rclpy.ok() and not (until and until(node)):
             rclpy.spin_once(node, timeout_sec=0.05)
