@@ -15,9 +15,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from s2l_slam.jsonio import to_json
-
     from s2l_slam.bench import run_benchmarks, write_report
+    from s2l_slam.jsonio import to_json
 
     report = run_benchmarks(args.only, quick=args.quick)
     write_report(report, args.json)

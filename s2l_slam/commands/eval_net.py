@@ -32,13 +32,13 @@ def register(sub) -> None:
 
 def run(args) -> int:
     import dataclasses
-    from s2l_slam.jsonio import to_json
     from pathlib import Path
 
     import numpy as np
     import torch
     from tqdm import tqdm
 
+    from s2l_slam.jsonio import to_json
     from s2l_slam.net.evaluate import evaluate
     from s2l_slam.net.predict import DEFAULT_THREADS
     from s2l_slam.net.weights import SHIPPED_WEIGHTS, convert_config_of, load_weights, seen_world_hashes

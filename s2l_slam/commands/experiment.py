@@ -23,20 +23,20 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from s2l_slam.jsonio import to_json
     import sys
     from pathlib import Path
 
     import numpy as np
 
-    from s2l_slam.evaluation.figures import plot_runs
-    from s2l_slam.net.weights import SHIPPED_WEIGHTS, load_weights, seen_world_hashes
     from s2l_slam.configurations import CONFIGURATIONS
+    from s2l_slam.evaluation.figures import plot_runs
+    from s2l_slam.jsonio import to_json
+    from s2l_slam.net.weights import SHIPPED_WEIGHTS, load_weights, seen_world_hashes
     from s2l_slam.pipeline import RunResult, run_inputs
     from s2l_slam.pipeline import run as run_once
     from s2l_slam.sim.world import default_world_path, load_world, world_hash
 
-    seeds = args.seeds
+    seeds = args.seeds  # parsed and checked by seed_list
     world_path = args.world or str(default_world_path())
     world = load_world(world_path)
     summary = {"world": world_path, "seeds": seeds}

@@ -20,7 +20,6 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from s2l_slam.jsonio import to_json
-
     from s2l_slam.pipeline import replay
 
     result = replay(args.bag, configuration=args.config, world_path=args.world, out_dir=args.out)

@@ -16,13 +16,13 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from s2l_slam.jsonio import to_json
     import time
     from pathlib import Path
 
     import numpy as np
     from tqdm import tqdm
 
+    from s2l_slam.jsonio import to_json
     from s2l_slam.slam.carmen import read_carmen
     from s2l_slam.slam.config import SlamConfig, load_slam_config
     from s2l_slam.slam.io import write_map_png, write_map_server, write_tum
