@@ -31,6 +31,7 @@ slam_node:
     minimum_match_response: 0.25
     match_minimum_constraint: 0.08
     match_maximum_weak_correction: 0.3
+    match_sparse_gate: 16.3
     match_unobserved_constraint: 0.03
     odometry_translation_sigma: 0.05
     odometry_translation_sigma_per_meter: 0.2

@@ -594,12 +594,13 @@ def test_a_loop_closure_pins_the_keyframe_in_the_map_where_its_match_pins_it():
     assert factor[0, 0] == pytest.approx(match[0, 0], rel=1e-3) and factor[2, 2] == pytest.approx(match[2, 2])
 
 
-def _front_end_pose_after(shift, constraint, odometry=True, direction=(1.0, 0.0), previous_odometry=True):
+def _front_end_pose_after(shift, constraint, odometry=True, direction=(1.0, 0.0), previous_odometry=True,
+                          turn=0.0, inliers=0.9):
     """Where the last scan of a drive north through RING ends up, relative to where it was
-    expected, when scan matching finds it `shift` (map frame) off that, with its weakest
-    direction `direction` (map frame) pinned by `constraint` of the points' normals.
-    previous_odometry=False: the scan before it comes without odometry, so the last one is
-    predicted at constant velocity."""
+    expected, when scan matching finds it `shift` (map frame) and `turn` (rad) off that, with
+    `inliers` of its points matched and its weakest direction `direction` (map frame) pinned by
+    `constraint` of the points' normals. previous_odometry=False: the scan before it comes
+    without odometry, so the last one is predicted at constant velocity."""
 
     rng = np.random.default_rng(12)
     truth = drive([(1, 1), (1, 4)], step=0.1)
@@ -608,7 +609,7 @@ def _front_end_pose_after(shift, constraint, odometry=True, direction=(1.0, 0.0)
     run(slam, RING, truth, truth if odometry and previous_odometry else None, rng, start=len(truth) - 2, stop=len(truth) - 1)
     previous = slam.path()[1][-1]
     expected = compose(previous, between(truth[-2], truth[-1])) if odometry else previous
-    m = MatchResult(expected + np.array([*shift, 0.0]), 0.9, 0.9, np.eye(3) * 1e-6, weakest_constraint=constraint,
+    m = MatchResult(expected + np.array([*shift, turn]), 0.9, inliers, np.eye(3) * 1e-6, weakest_constraint=constraint,
                     weakest_direction=np.array(direction))
     slam._local_matcher = lambda window: SimpleNamespace(match=lambda *args, **kwargs: m)
     return run(slam, RING, truth, truth if odometry else None, rng, start=len(truth) - 1)[0].pose - expected
@@ -647,3 +648,15 @@ def test_scan_matching_leaves_an_unobserved_direction_to_odometry():
     d = np.array([np.cos(np.pi / 6), np.sin(np.pi / 6)])
     shift = np.array([0.05, 0.02])
     np.testing.assert_allclose(_front_end_pose_after(shift, unobserved, direction=d)[:2], shift - (shift @ d) * d, atol=1e-3)
+
+
+def test_a_sparse_scan_matched_far_from_odometry_keeps_odometry_s_pose():
+    # Found on a generated world: the first predicted scan out of a smoke room, 25 points, was
+    # matched 23 deg off odometry's heading, and the estimate never came back. A scan with under
+    # match_independent_points matched points (here 30 % of about 180) whose match lies beyond
+    # the gate from odometry's prediction keeps the prediction; a small correction it still
+    # makes, and a full scan may overrule odometry by as much (wheel slip).
+    assert abs(_front_end_pose_after((0.0, 0.0), 0.5, turn=0.4, inliers=0.3)[2]) < 0.005
+    assert _front_end_pose_after((0.0, 0.0), 0.5, turn=0.01, inliers=0.3)[2] == pytest.approx(0.01, abs=0.002)
+    assert _front_end_pose_after((0.0, 0.0), 0.5, turn=0.4)[2] == pytest.approx(0.4, abs=0.01)
+

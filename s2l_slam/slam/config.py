@@ -97,6 +97,12 @@ class SlamConfig:
     farther is distrusted: a few points that happen to fit are all that put it there, which is
     where aliasing hides. Without odometry, scan matching is not held to it. A weakly pinned
     loop closure that passes enters the graph 1 m more uncertain along that direction."""
+    match_sparse_gate: float = 16.3
+    """A sparse scan's match (under match_independent_points matched points) is distrusted
+    where its squared Mahalanobis distance from odometry's prediction, under both covariances,
+    exceeds this (16.3: chi-square of 3 degrees of freedom at 99.9 %): a scan that sees that
+    little is likelier aliased (an arc of a dozen points fits any rotation) than odometry off by
+    that much. A full scan may still overrule odometry (wheel slip)."""
     match_unobserved_constraint: float = 0.03
     """A weakest direction pinned by under this share is not observed at all (about what the
     normals' noise alone gives along a flat wall: a normal tilted by 10 deg has 0.03 of it along

@@ -170,12 +170,20 @@ class Slam:
         elif odom is not None and _moves_along_weak_direction(match, 0.0, match.pose[:2] - prediction[:2], cfg):
             trusted = False
             log.info("scan at %.6f: the match moves it far along a direction few of its points pin; using the prediction", stamp)
-        pose = match.pose if trusted else prediction
         last = len(self.keyframes) - 1
-        if trusted and odom is not None and self._keyframe_odom[last] is not None:
-            # Odometry since the last keyframe holds what the scan leaves open (along a corridor).
+        odometry_covariance = None
+        if odom is not None and self._keyframe_odom[last] is not None:
             step = between(self._keyframe_odom[last], odom)
-            pose = _fuse(prediction, _world_covariance(self._odometry_covariance(step), prediction[2]), match.pose, match.covariance)
+            odometry_covariance = _world_covariance(self._odometry_covariance(step), prediction[2])
+        if (trusted and odometry_covariance is not None
+                and match.inlier_fraction * len(scan.points) < cfg.match_independent_points
+                and _mahalanobis2(match.pose - prediction, odometry_covariance + match.covariance) > cfg.match_sparse_gate):
+            trusted = False
+            log.info("scan at %.6f: a sparse scan's match is far from what odometry predicts; using the prediction", stamp)
+        pose = match.pose if trusted else prediction
+        if trusted and odometry_covariance is not None:
+            # Odometry since the last keyframe holds what the scan leaves open (along a corridor).
+            pose = _fuse(prediction, odometry_covariance, match.pose, match.covariance)
             if predicted_by_odometry and match.weakest_constraint < cfg.match_unobserved_constraint:
                 pose = _keep_along(match.weakest_direction, pose, prediction)
         # Travel by the match or by odometry: a scan seeing too little to fix its pose along
@@ -595,6 +603,12 @@ def _fuse(a: np.ndarray, cov_a: np.ndarray, b: np.ndarray, cov_b: np.ndarray) ->
     fused = b + np.linalg.solve(info_a + info_b, info_a @ diff)
     fused[2] = wrap_angle(fused[2])
     return fused
+
+
+def _mahalanobis2(difference: np.ndarray, covariance: np.ndarray) -> float:
+    """Squared Mahalanobis length of a pose difference (x, y, theta; theta wrapped)."""
+    d = np.array([difference[0], difference[1], wrap_angle(difference[2])])
+    return float(d @ np.linalg.solve(covariance, d))
 
 
 def _world_covariance(covariance: np.ndarray, theta: float) -> np.ndarray:
