@@ -89,11 +89,11 @@ def load_ros_yaml(cls, path: str | Path, node_name: str, *, beside: type | None 
     except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise ValueError(f"{path}: not valid YAML: {err}") from None
     node = doc.get(node_name, doc.get(f"/{node_name}")) if isinstance(doc, dict) else None
-    if not isinstance(node, dict) or not isinstance(node.get("ros__parameters", {}), dict):
+    params = (node.get("ros__parameters") or {}) if isinstance(node, dict) else None
+    if not isinstance(params, dict):
         raise ValueError(f"{path}: no '{node_name}: ros__parameters:' mapping (a ROS 2 parameter file of {node_name})")
-    section = {k: v for k, v in (node.get("ros__parameters") or {}).items() if k != "use_sim_time"}
-    data = _nest(section)
-    tolerate = set(data) & field_names(beside) - field_names(cls) if beside is not None else set()
+    data = _nest({k: v for k, v in params.items() if k != "use_sim_time"})
+    tolerate = (set(data) & field_names(beside)) - field_names(cls) if beside is not None else set()
     return from_dict(cls, data, f"{path}:{node_name}", tolerate=tolerate)
 
 

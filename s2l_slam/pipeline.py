@@ -21,7 +21,6 @@ from tf2_msgs.msg import TFMessage
 from s2l_slam import conventions
 from s2l_slam.bag.io import mcap_files
 from s2l_slam.configurations import CONFIGURATIONS
-from s2l_slam.jsonio import numbers_from_json, to_json
 from s2l_slam.evaluation.metrics import (
     anchor,
     map_metrics,
@@ -30,6 +29,7 @@ from s2l_slam.evaluation.metrics import (
     visible_wall_points,
 )
 from s2l_slam.harness import Harness
+from s2l_slam.jsonio import numbers_from_json, to_json
 from s2l_slam.net.predict import resolved_precision
 from s2l_slam.net.weights import SHIPPED_WEIGHTS
 from s2l_slam.nodes.messages import odometry_to_pose, stamp_to_seconds, transform_to_pose

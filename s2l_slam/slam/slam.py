@@ -171,11 +171,12 @@ class Slam:
             trusted = False
             log.info("scan at %.6f: the match moves it far along a direction few of its points pin; using the prediction", stamp)
         last = len(self.keyframes) - 1
+        # odometry since the last keyframe, and how uncertain it makes the prediction
+        step = between(self._keyframe_odom[last], odom) if odom is not None and self._keyframe_odom[last] is not None else None
         odometry_covariance = None
-        if odom is not None and self._keyframe_odom[last] is not None:
-            step = between(self._keyframe_odom[last], odom)
+        if trusted and step is not None:
             odometry_covariance = _world_covariance(self._odometry_covariance(step), prediction[2])
-        if (trusted and odometry_covariance is not None
+        if (odometry_covariance is not None
                 and match.inlier_fraction * len(scan.points) < cfg.match_independent_points
                 and _mahalanobis2(match.pose - prediction, odometry_covariance + match.covariance) > cfg.match_sparse_gate):
             trusted = False
@@ -189,8 +190,8 @@ class Slam:
         # Travel by the match or by odometry: a scan seeing too little to fix its pose along
         # a corridor must not keep the keyframes (and so the local map) from moving on.
         steps = [between(self.graph.poses[last], pose)]
-        if odom is not None and self._keyframe_odom[last] is not None:
-            steps.append(between(self._keyframe_odom[last], odom))
+        if step is not None:
+            steps.append(step)
         if self._new_view(steps, stamp - self.keyframes[last].stamp):
             return self._add_keyframe(scan, pose, odom, previous, match if trusted else None)
         self._append_path(stamp, pose, previous)
