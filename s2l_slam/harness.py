@@ -84,6 +84,7 @@ class Harness:
         self._seq = 0
         self._received: dict[int, int] = defaultdict(int)
         self._base: dict[int, int] = {}
+        self._topics: dict[int, str] = {}  # subscription id -> topic: rclpy asks the middleware each time
         self._pending: list[_Pending] = []
         self._started = False
         self._collector = self.add(_Collector)
@@ -125,6 +126,12 @@ class Harness:
 
     def _subscriptions(self):
         return [(n, s) for n in self.nodes for s in n.subscriptions]
+
+    def _topic_of(self, subscription) -> str:
+        topic = self._topics.get(id(subscription))
+        if topic is None:
+            topic = self._topics[id(subscription)] = subscription.topic_name
+        return topic
 
     def node(self, cls: type[S2LNode]) -> S2LNode:
         return next(n for n in self.nodes if isinstance(n, cls))
@@ -181,10 +188,13 @@ class Harness:
 
     def _base_of(self, subscription) -> int:
         """Messages on the topic published before the subscription took part."""
-        return self._base.setdefault(id(subscription), len(self._published[subscription.topic_name]))
+        base = self._base.get(id(subscription))
+        if base is None:
+            base = self._base[id(subscription)] = len(self._published[self._topic_of(subscription)])
+        return base
 
     def deliver(self, node: S2LNode, subscription, callback: Callable, msg) -> None:
-        topic = subscription.topic_name
+        topic = self._topic_of(subscription)
         index = self._base_of(subscription) + self._received[id(subscription)]
         self._received[id(subscription)] += 1
         log = self._published[topic]
@@ -193,13 +203,13 @@ class Harness:
         first = 0 if topic == conventions.TOPIC_CLOCK else 1  # nodes see the new time first
         self._pending.append(_Pending((first, seq, node.get_fully_qualified_name()), node, callback, msg))
 
-    def _lagging(self) -> list[str]:
-        lag = []
+    def _lagging_subscriptions(self):
         for node, sub in self._subscriptions():
-            expected = len(self._published[sub.topic_name]) - self._base_of(sub)
-            if self._received[id(sub)] < expected:
-                lag.append(f"{sub.topic_name} -> {node.get_name()}")
-        return lag
+            if self._received[id(sub)] < len(self._published[self._topic_of(sub)]) - self._base_of(sub):
+                yield node, sub
+
+    def _lagging(self) -> list[str]:
+        return [f"{self._topic_of(sub)} -> {node.get_name()}" for node, sub in self._lagging_subscriptions()]
 
     # --- running --------------------------------------------------------------------------------
     def settle(self) -> None:
@@ -208,7 +218,7 @@ class Harness:
             raise HarnessError("settle() needs lock-step mode")
         while True:
             self._spin_until(
-                lambda: not self._lagging(),
+                lambda: next(self._lagging_subscriptions(), None) is None,
                 lambda: "waiting for messages (lost? queue too short?): " + ", ".join(self._lagging()),
             )
             if not self._pending:
