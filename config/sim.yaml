@@ -8,6 +8,7 @@ sim_node:
     seed: 0                      # every random stream (odometry, LiDAR and smoke, sonar noise)
     simulate_smoke: true         # false: the clean-air control run
     simulate_sonar: true         # false: no energyscapes (saves time in LiDAR-only runs)
+    sonar_process: true          # the sonar in a process of its own, a tick ahead (another core); false: in this thread
     sonar_mount: [0.1, -0.08, 0.0]  # sonar_link in base_link: x, y, yaw (beside the LiDAR)
     realtime_factor: 1.0         # as its own process: simulated seconds per wall second
     publish_ground_truth: true   # /ground_truth/odom, for evaluation only

@@ -13,6 +13,7 @@ from s2l_slam.sim.dataset import random_poses
 from s2l_slam.sim.generator import generate_world
 from s2l_slam.sim.sonar import Sonar, SonarConfig, microphone_layout
 from s2l_slam.sim.sonar_reference import beamformed, microphone_signals, reference_energy
+from s2l_slam.sim.sonar_worker import SonarWorker, SonarWorkerError
 
 QUIET = SonarConfig(noise_rms=0.0)
 
@@ -198,6 +199,25 @@ def test_energyscape_shape_scale_and_determinism(sonar):
     # the same scene in world coordinates: the sonar frame follows the pose
     shifted = segs + np.array([1.0, 2.0, 1.0, 2.0])
     np.testing.assert_allclose(sonar.energyscape(shifted, (1.0, 2.0, 0.1)), sonar.energyscape(segs, (0.0, 0.0, 0.1)), atol=0.05)
+
+
+def test_the_sonar_worker_process_gives_the_energyscapes_of_this_process_in_order():
+    room = np.array([[3, -2, 3, 2], [3, 2, -1, 2], [-1, 2, -1, -2], [-1, -2, 3, -2]], dtype=float)
+    poses = [(0.5, 0.3, 0.2), (0.6, 0.3, 0.25), (1.0, -0.5, -1.0)]
+    config = replace(SonarConfig(), microphone_jitter=0.001)  # a config off the defaults travels too
+    here, there = (SonarWorker(config, room, [4, 2], separate_process=p) for p in (False, True))
+    try:
+        for worker in (here, there):
+            for pose in poses:
+                worker.request(pose)
+        for _ in poses:
+            np.testing.assert_array_equal(there.receive(), here.receive())  # noise included
+        there.request(poses[0])
+        there._process.kill()
+        with pytest.raises(SonarWorkerError, match="sonar worker process stopped"):
+            there.receive()
+    finally:
+        there.close()
 
 
 def test_multipath_adds_later_echoes(sonar):

@@ -33,8 +33,8 @@ from s2l_slam.nodes.messages import (
     pose_to_transform,
     seconds_to_stamp,
 )
-from s2l_slam.sim.scenario import Scenario, SimConfig
-from s2l_slam.sim.sonar import Sonar
+from s2l_slam.sim.scenario import Scenario, SimConfig, SimFrame
+from s2l_slam.sim.sonar_worker import SonarWorker
 from s2l_slam.sim.world import load_world, default_world_path
 from s2l_slam.slam.pose import compose
 
@@ -54,6 +54,10 @@ class SimNodeConfig:
     """Publish /ground_truth/odom (read by evaluation only, never by a processing node)."""
     simulate_sonar: bool = True
     """Simulate the sonar (one energyscape per LiDAR tick); false saves its time in LiDAR-only runs."""
+    sonar_process: bool = True
+    """Simulate the sonar in a process of its own, a LiDAR tick ahead, so that it runs on
+    another core beside the rest of the graph (the same energyscapes to the bit); false: in
+    this node's thread."""
     sonar_mount: tuple[float, float, float] = (0.1, -0.08, 0.0)
     """Pose (x, y, yaw) of sonar_link in base_link (m, m, rad): beside the LiDAR, facing forward."""
     lidar_until: float = -1.0
@@ -75,9 +79,10 @@ class SimNode(S2LNode):
         self.scenario = Scenario(self.sim_config, world=world, seed=self.config.seed)
         self.lidar_mount = np.asarray(self.sim_config.lidar.mount, dtype=float)
         self.sonar_mount = np.asarray(self.config.sonar_mount, dtype=float)
-        self.sonar = Sonar(self.sim_config.sonar) if self.config.simulate_sonar else None
         # The sonar's noise has a stream of its own, so that switching it off changes nothing else.
-        self.sonar_rng = np.random.default_rng([self.config.seed, 0x5011A2])
+        self.sonar = (SonarWorker(self.sim_config.sonar, world.segments, [self.config.seed, 0x5011A2],
+                                  separate_process=self.config.sonar_process)
+                      if self.config.simulate_sonar else None)
         self.scans = 0
         self._static_sent = False
 
@@ -99,19 +104,32 @@ class SimNode(S2LNode):
         self._period = period
         self._behind = 0
         self._timer = self.create_timer(period, self._tick_free_running, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._ahead = self._next_scan()
 
     # --- driving ---------------------------------------------------------------------------------
     def step(self) -> bool:
-        """One LiDAR tick: advance the robot to its next scan and publish everything."""
-        if self.scenario.done:
+        """One LiDAR tick: publish the robot's next scan and everything with it."""
+        if self._ahead is None:
             return False
-        frame = self.scenario.step()
-        while frame.scan is None:
-            if self.scenario.done:
-                return False
-            frame = self.scenario.step()
-        self._publish(frame)
+        (frame, energyscape), self._ahead = self._ahead, self._next_scan()
+        self._publish(frame, energyscape)
         return True
+
+    def _next_scan(self) -> tuple[SimFrame, bool] | None:
+        """The robot advanced to its next LiDAR tick, and whether the energyscape to publish
+        there is under way; None once the route is done."""
+        while not self.scenario.done:
+            frame = self.scenario.step()
+            if frame.scan is not None:
+                sonar_on = self.sonar is not None and _running(self.config.sonar_until, frame.time)
+                if sonar_on:
+                    self.sonar.request(compose(frame.true_pose, self.sonar_mount))
+                return frame, sonar_on
+        return None
+
+    def close(self) -> None:
+        if self.sonar is not None:
+            self.sonar.close()
 
     def _tick_free_running(self) -> None:
         if self._lockstep is not None:
@@ -132,7 +150,7 @@ class SimNode(S2LNode):
             )
 
     # --- publishing -----------------------------------------------------------------------------
-    def _publish(self, frame) -> None:
+    def _publish(self, frame: SimFrame, energyscape: bool) -> None:
         stamp = seconds_to_stamp(frame.time)
         self.clock_pub.publish(ClockMsg(clock=stamp))
         if not self._static_sent:
@@ -170,11 +188,10 @@ class SimNode(S2LNode):
                 )
             )
         self.scans += 1
-        if self.sonar is not None and _running(self.config.sonar_until, frame.time):
-            self._publish_energyscape(frame, stamp)
+        if energyscape:
+            self._publish_energyscape(self.sonar.receive(), stamp)
 
-    def _publish_energyscape(self, frame, stamp) -> None:
-        image = self.sonar.energyscape(self.scenario.world, compose(frame.true_pose, self.sonar_mount), self.sonar_rng)
+    def _publish_energyscape(self, image: np.ndarray, stamp) -> None:
         # Published in steps of 1/8 dB, far below the noise: the float32 image then compresses to
         # about 30 % in a bag instead of 80 %.
         image = np.round(image * DB_STEPS) / DB_STEPS
