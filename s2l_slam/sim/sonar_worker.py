@@ -72,7 +72,7 @@ class SonarWorker:
         size = int(np.prod(self._shape)) * 4
         data = self._process.stdout.read(size)
         if len(data) != size:
-            raise SonarWorkerError(f"the sonar worker process stopped (exit code {self._process.wait()})")
+            raise self._stopped()
         return np.frombuffer(data, dtype=np.float32).reshape(self._shape).copy()
 
     def _send(self, data: bytes) -> None:
@@ -80,7 +80,10 @@ class SonarWorker:
             self._process.stdin.write(data)
             self._process.stdin.flush()
         except BrokenPipeError:
-            raise SonarWorkerError(f"the sonar worker process stopped (exit code {self._process.wait()})") from None
+            raise self._stopped() from None
+
+    def _stopped(self) -> SonarWorkerError:
+        return SonarWorkerError(f"the sonar worker process stopped (exit code {self._process.wait()})")
 
     def close(self) -> None:
         if self._process is not None:
