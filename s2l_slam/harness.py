@@ -83,8 +83,9 @@ class Harness:
         self._published: dict[str, list[int]] = defaultdict(list)  # topic -> global publish seqs
         self._seq = 0
         self._received: dict[int, int] = defaultdict(int)
-        self._base: dict[int, int] = {}
-        self._topics: dict[int, str] = {}  # subscription id -> topic: rclpy asks the middleware each time
+        # subscription id -> (topic, messages on it published before it took part); cached:
+        # rclpy asks the middleware for a topic name each time
+        self._tracked: dict[int, tuple[str, int]] = {}
         self._pending: list[_Pending] = []
         self._started = False
         self._collector = self.add(_Collector)
@@ -127,11 +128,12 @@ class Harness:
     def _subscriptions(self):
         return [(n, s) for n in self.nodes for s in n.subscriptions]
 
-    def _topic_of(self, subscription) -> str:
-        topic = self._topics.get(id(subscription))
-        if topic is None:
-            topic = self._topics[id(subscription)] = subscription.topic_name
-        return topic
+    def _tracked_of(self, subscription) -> tuple[str, int]:
+        tracked = self._tracked.get(id(subscription))
+        if tracked is None:
+            topic = subscription.topic_name
+            tracked = self._tracked[id(subscription)] = (topic, len(self._published[topic]))
+        return tracked
 
     def node(self, cls: type[S2LNode]) -> S2LNode:
         return next(n for n in self.nodes if isinstance(n, cls))
@@ -147,7 +149,7 @@ class Harness:
                 node.on_graph_ready()
         self._wait_for_matching()
         for _, sub in self._subscriptions():
-            self._base_of(sub)
+            self._tracked_of(sub)
         self._started = True
 
     def _wait_for_graph(self) -> None:
@@ -186,16 +188,9 @@ class Harness:
         self._seq += 1
         self._published[topic].append(self._seq)
 
-    def _base_of(self, subscription) -> int:
-        """Messages on the topic published before the subscription took part."""
-        base = self._base.get(id(subscription))
-        if base is None:
-            base = self._base[id(subscription)] = len(self._published[self._topic_of(subscription)])
-        return base
-
     def deliver(self, node: S2LNode, subscription, callback: Callable, msg) -> None:
-        topic = self._topic_of(subscription)
-        index = self._base_of(subscription) + self._received[id(subscription)]
+        topic, base = self._tracked_of(subscription)
+        index = base + self._received[id(subscription)]
         self._received[id(subscription)] += 1
         log = self._published[topic]
         # DDS keeps each publisher's order, so the k-th arrival is the k-th publication.
@@ -205,11 +200,12 @@ class Harness:
 
     def _lagging_subscriptions(self):
         for node, sub in self._subscriptions():
-            if self._received[id(sub)] < len(self._published[self._topic_of(sub)]) - self._base_of(sub):
-                yield node, sub
+            topic, base = self._tracked_of(sub)
+            if self._received[id(sub)] < len(self._published[topic]) - base:
+                yield node, sub, topic
 
     def _lagging(self) -> list[str]:
-        return [f"{self._topic_of(sub)} -> {node.get_name()}" for node, sub in self._lagging_subscriptions()]
+        return [f"{topic} -> {node.get_name()}" for node, _, topic in self._lagging_subscriptions()]
 
     # --- running --------------------------------------------------------------------------------
     def settle(self) -> None:

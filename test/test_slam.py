@@ -659,4 +659,3 @@ def test_a_sparse_scan_matched_far_from_odometry_keeps_odometry_s_pose():
     assert abs(_front_end_pose_after((0.0, 0.0), 0.5, turn=0.4, inliers=0.3)[2]) < 0.005
     assert _front_end_pose_after((0.0, 0.0), 0.5, turn=0.01, inliers=0.3)[2] == pytest.approx(0.01, abs=0.002)
     assert _front_end_pose_after((0.0, 0.0), 0.5, turn=0.4)[2] == pytest.approx(0.4, abs=0.01)
-

@@ -158,6 +158,21 @@ def emitted_sweep(config: SonarConfig) -> np.ndarray:
     return tukey(n, config.sweep_taper) * np.cos(2.0 * np.pi * (config.sweep_start * t + 0.5 * rate * t**2))
 
 
+def sonar_metadata(config: SonarConfig) -> EnergyscapeMetadata:
+    """What the energyscapes of a sonar with this config mean, without setting the sonar up."""
+    azimuths = conventions.azimuths()
+    sweep_energy = (1.0 / config.sample_rate) * float(np.sum(emitted_sweep(config) ** 2))
+    axes = conventions.EnergyscapeAxes(
+        azimuth_min=float(azimuths[0]), azimuth_max=float(azimuths[-1]), azimuth_count=len(azimuths),
+        range_min=float(conventions.ENERGYSCAPE_RANGE_MIN), range_max=float(conventions.ENERGYSCAPE_RANGE_MAX),
+        range_count=conventions.ENERGYSCAPE_RANGE_BINS, energy_scale=conventions.ENERGYSCAPE_SCALE_DB,
+        # the squared peak of the matched filter's analytic output for a unit echo
+        scale_reference=sweep_energy**2, scale_floor=config.db_floor)
+    return EnergyscapeMetadata(axes, speed_of_sound=config.speed_of_sound,
+                               frequency_min=min(config.sweep_start, config.sweep_end),
+                               frequency_max=max(config.sweep_start, config.sweep_end))
+
+
 def scatter_model(config: SonarConfig) -> ScatterModel:
     return ScatterModel(
         speed_of_sound=config.speed_of_sound * (1.0 + config.speed_of_sound_error),
@@ -207,28 +222,14 @@ class Sonar:
         self.azimuths = conventions.azimuths()
         self.range_edges = np.linspace(conventions.ENERGYSCAPE_RANGE_MIN, conventions.ENERGYSCAPE_RANGE_MAX,
                                        conventions.ENERGYSCAPE_RANGE_BINS + 1)
-        dt = 1.0 / config.sample_rate
-        sweep_energy = dt * float(np.sum(self.sweep**2))
-        # Reference: the squared peak of the matched filter's analytic output for a unit echo.
-        self.scale_reference = sweep_energy**2
+        self.metadata = sonar_metadata(config)
+        self.scale_reference = self.metadata.axes.scale_reference
         self._scene_key: bytes | None = None
         self._scene = None
         self._rng = np.random.default_rng(config.noise_seed)
         self._setup_baseband()
 
     # --- public -------------------------------------------------------------------------------
-    @property
-    def metadata(self) -> EnergyscapeMetadata:
-        c = self.config
-        axes = conventions.EnergyscapeAxes(
-            azimuth_min=float(self.azimuths[0]), azimuth_max=float(self.azimuths[-1]),
-            azimuth_count=len(self.azimuths), range_min=float(self.range_edges[0]),
-            range_max=float(self.range_edges[-1]), range_count=len(self.range_edges) - 1,
-            energy_scale=conventions.ENERGYSCAPE_SCALE_DB, scale_reference=self.scale_reference,
-            scale_floor=c.db_floor)
-        return EnergyscapeMetadata(axes, speed_of_sound=c.speed_of_sound, frequency_min=min(c.sweep_start, c.sweep_end),
-                                   frequency_max=max(c.sweep_start, c.sweep_end))
-
     def echoes(self, world_or_segments, pose) -> Echoes:
         segments = np.asarray(getattr(world_or_segments, "segments", world_or_segments), dtype=np.float64)
         key = segments.tobytes()

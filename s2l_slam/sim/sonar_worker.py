@@ -25,7 +25,7 @@ from collections import deque
 import numpy as np
 
 from s2l_slam.config import as_dict, from_dict
-from s2l_slam.sim.sonar import EnergyscapeMetadata, Sonar, SonarConfig
+from s2l_slam.sim.sonar import Sonar, SonarConfig, sonar_metadata
 
 
 class SonarWorkerError(RuntimeError):
@@ -40,9 +40,8 @@ class SonarWorker:
 
     def __init__(self, config: SonarConfig, segments: np.ndarray, noise_seed: list[int],
                  separate_process: bool = True):
-        self._sonar = Sonar(config)
-        axes = self._sonar.metadata.axes
-        self._shape = (axes.azimuth_count, axes.range_count)
+        self.metadata = sonar_metadata(config)
+        self._shape = (self.metadata.axes.azimuth_count, self.metadata.axes.range_count)
         segments = np.ascontiguousarray(segments, dtype=np.float64).reshape(-1, 4)
         self._process = None
         if separate_process:
@@ -51,13 +50,10 @@ class SonarWorker:
             header = {"config": as_dict(config), "noise_seed": list(noise_seed), "segments": len(segments)}
             self._send(json.dumps(header).encode() + b"\n" + segments.tobytes())
         else:
+            self._sonar = Sonar(config)
             self._segments = segments
             self._rng = np.random.default_rng(noise_seed)
             self._done: deque[np.ndarray] = deque()
-
-    @property
-    def metadata(self) -> EnergyscapeMetadata:
-        return self._sonar.metadata
 
     def request(self, pose) -> None:
         pose = np.asarray(pose, dtype=np.float64)

@@ -178,7 +178,7 @@ class Slam:
             odometry_covariance = _world_covariance(self._odometry_covariance(step), prediction[2])
         if (odometry_covariance is not None
                 and match.inlier_fraction * len(scan.points) < cfg.match_independent_points
-                and _mahalanobis2(match.pose - prediction, odometry_covariance + match.covariance) > cfg.match_sparse_gate):
+                and _mahalanobis2(match.pose, prediction, odometry_covariance + match.covariance) > cfg.match_sparse_gate):
             trusted = False
             log.info("scan at %.6f: a sparse scan's match is far from what odometry predicts; using the prediction", stamp)
         pose = match.pose if trusted else prediction
@@ -599,16 +599,21 @@ def _weakest(saved: np.ndarray) -> tuple:
 def _fuse(a: np.ndarray, cov_a: np.ndarray, b: np.ndarray, cov_b: np.ndarray) -> np.ndarray:
     """Information-weighted mean of two pose estimates."""
     info_a, info_b = np.linalg.inv(cov_a), np.linalg.inv(cov_b)
-    diff = a - b
-    diff[2] = wrap_angle(diff[2])
-    fused = b + np.linalg.solve(info_a + info_b, info_a @ diff)
+    fused = b + np.linalg.solve(info_a + info_b, info_a @ _difference(a, b))
     fused[2] = wrap_angle(fused[2])
     return fused
 
 
-def _mahalanobis2(difference: np.ndarray, covariance: np.ndarray) -> float:
-    """Squared Mahalanobis length of a pose difference (x, y, theta; theta wrapped)."""
-    d = np.array([difference[0], difference[1], wrap_angle(difference[2])])
+def _difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a - b for poses (x, y, theta), theta wrapped."""
+    d = np.asarray(a, dtype=np.float64) - b
+    d[2] = wrap_angle(d[2])
+    return d
+
+
+def _mahalanobis2(a: np.ndarray, b: np.ndarray, covariance: np.ndarray) -> float:
+    """Squared Mahalanobis length of the difference of poses a and b."""
+    d = _difference(a, b)
     return float(d @ np.linalg.solve(covariance, d))
 
 
