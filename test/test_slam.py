@@ -659,3 +659,19 @@ def test_a_sparse_scan_matched_far_from_odometry_keeps_odometry_s_pose():
     assert abs(_front_end_pose_after((0.0, 0.0), 0.5, turn=0.4, inliers=0.3)[2]) < 0.005
     assert _front_end_pose_after((0.0, 0.0), 0.5, turn=0.01, inliers=0.3)[2] == pytest.approx(0.01, abs=0.002)
     assert _front_end_pose_after((0.0, 0.0), 0.5, turn=0.4)[2] == pytest.approx(0.4, abs=0.01)
+
+
+def test_a_match_refined_out_of_the_search_window_keeps_odometry_s_pose():
+    # Found on a generated world: a predicted scan of 23 points, 6 of them on one wall, was
+    # searched 13 deg off odometry's heading and then refined to 39 deg off; fused with
+    # odometry along the correlations of its broad covariance, it moved the estimate 0.75 m back
+    # along the path. The refinement only polishes the search's pose: a match outside the
+    # searched window keeps odometry's pose, even a full, well-pinned one; just inside, it
+    # stands. Without odometry the window is the wider one of the loop-closure search.
+    cfg = SlamConfig()
+    assert abs(_front_end_pose_after((0.0, 0.0), 0.5, turn=cfg.search_angular_window + 0.05)[2]) < 0.005
+    assert np.abs(_front_end_pose_after((0.0, cfg.search_linear_window + 0.05), 0.5)).max() < 0.02
+    inside = cfg.search_linear_window - 0.05
+    assert _front_end_pose_after((0.0, inside), 0.5)[1] == pytest.approx(inside, abs=0.01)
+    beyond = cfg.search_linear_window + 0.05
+    assert _front_end_pose_after((0.0, beyond), 0.5, odometry=False)[1] == pytest.approx(beyond, abs=0.01)

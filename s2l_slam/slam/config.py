@@ -63,7 +63,8 @@ class SlamConfig:
     search_linear_window: float = 0.6
     """Half-width of the translational search around the predicted pose (m)."""
     search_angular_window: float = 0.4
-    """Half-width of the rotational search around the predicted heading (rad)."""
+    """Half-width of the rotational search around the predicted heading (rad). A match that the
+    refinement takes outside either window is distrusted."""
     search_levels: int = 4
     """Levels of the max-pooled field pyramid used by the branch-and-bound style search."""
     search_beam_width: int = 24

@@ -155,18 +155,22 @@ class Slam:
             return self._add_keyframe(scan, prediction, odom, previous, match=None)
 
         if odom is not None:
-            match = self._local_matcher(cfg.search_linear_window).match(
-                scan.points, prediction, cfg.search_linear_window, cfg.search_angular_window,
-                cfg.search_prior_weight, cfg.search_minimum_gain, search_points=scan.surface_points,
-            )
-        else:  # the prediction is a guess, not evidence: search as wide as for loop closures
-            match = self._local_matcher(cfg.loop_search_linear_window).match(
-                scan.points, prediction, cfg.loop_search_linear_window, cfg.loop_search_angular_window,
+            window = (cfg.search_linear_window, cfg.search_angular_window)
+            match = self._local_matcher(window[0]).match(
+                scan.points, prediction, *window, cfg.search_prior_weight, cfg.search_minimum_gain,
                 search_points=scan.surface_points,
             )
+        else:  # the prediction is a guess, not evidence: search as wide as for loop closures
+            window = (cfg.loop_search_linear_window, cfg.loop_search_angular_window)
+            match = self._local_matcher(window[0]).match(scan.points, prediction, *window, search_points=scan.surface_points)
         trusted = match.response >= cfg.minimum_match_response
         if not trusted:
             log.info("scan at %.6f: weak match (response %.2f); using the prediction", stamp, match.response)
+        elif _outside(match.pose, prediction, *window):
+            # The refinement only polishes the search's pose; one that slides out of the
+            # searched window follows points too few or too wrong to pin it.
+            trusted = False
+            log.info("scan at %.6f: the match's refinement left the search window; using the prediction", stamp)
         elif odom is not None and _moves_along_weak_direction(match, 0.0, match.pose[:2] - prediction[:2], cfg):
             trusted = False
             log.info("scan at %.6f: the match moves it far along a direction few of its points pin; using the prediction", stamp)
@@ -615,6 +619,12 @@ def _mahalanobis2(a: np.ndarray, b: np.ndarray, covariance: np.ndarray) -> float
     """Squared Mahalanobis length of the difference of poses a and b."""
     d = _difference(a, b)
     return float(d @ np.linalg.solve(covariance, d))
+
+
+def _outside(pose: np.ndarray, centre: np.ndarray, linear_window: float, angular_window: float) -> bool:
+    """Whether `pose` lies outside the search window around `centre`."""
+    d = np.abs(_difference(pose, centre))
+    return bool(d[0] > linear_window or d[1] > linear_window or d[2] > angular_window)
 
 
 def _world_covariance(covariance: np.ndarray, theta: float) -> np.ndarray:
