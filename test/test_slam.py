@@ -520,6 +520,18 @@ def test_points_with_nothing_near_them_neither_pull_the_match_nor_count_as_inlie
     assert m.inlier_fraction == pytest.approx(0.5, abs=0.01)
 
 
+def test_a_search_reports_a_best_pose_on_its_window_s_edge():
+    # An L of walls and a scan of it: offset within the window, the search finds the offset
+    # inside; offset beyond it (or turned beyond it), the best it can do is the window's edge.
+    xs = np.arange(0.0, 4.0, 0.05)
+    walls = np.vstack([np.c_[xs, np.zeros_like(xs)], np.c_[np.zeros_like(xs), xs]])
+    normals = np.vstack([np.tile([0.0, 1.0], (len(xs), 1)), np.tile([1.0, 0.0], (len(xs), 1))])
+    matcher = ScanMatcher(walls, normals, SlamConfig(), 0.5)
+    assert not matcher.match(walls, (0.3, -0.2, 0.1), 0.5, 0.2).on_window_edge
+    assert matcher.match(walls, (0.9, 0.0, 0.0), 0.5, 0.2).on_window_edge
+    assert matcher.match(walls, (0.0, 0.0, 0.3), 0.5, 0.2).on_window_edge
+
+
 def _north_then_east():
     """A drive north, then east through RING, mapped without loop closures: (the SLAM, now with
     the default config and the first keyframe's submap as the only loop candidate, the last
@@ -595,12 +607,13 @@ def test_a_loop_closure_pins_the_keyframe_in_the_map_where_its_match_pins_it():
 
 
 def _front_end_pose_after(shift, constraint, odometry=True, direction=(1.0, 0.0), previous_odometry=True,
-                          turn=0.0, inliers=0.9):
+                          turn=0.0, inliers=0.9, on_edge=False):
     """Where the last scan of a drive north through RING ends up, relative to where it was
     expected, when scan matching finds it `shift` (map frame) and `turn` (rad) off that, with
     `inliers` of its points matched and its weakest direction `direction` (map frame) pinned by
-    `constraint` of the points' normals. previous_odometry=False: the scan before it comes
-    without odometry, so the last one is predicted at constant velocity."""
+    `constraint` of the points' normals, its search's best pose on the window's edge if
+    `on_edge`. previous_odometry=False: the scan before it comes without odometry, so the last
+    one is predicted at constant velocity."""
 
     rng = np.random.default_rng(12)
     truth = drive([(1, 1), (1, 4)], step=0.1)
@@ -610,7 +623,7 @@ def _front_end_pose_after(shift, constraint, odometry=True, direction=(1.0, 0.0)
     previous = slam.path()[1][-1]
     expected = compose(previous, between(truth[-2], truth[-1])) if odometry else previous
     m = MatchResult(expected + np.array([*shift, turn]), 0.9, inliers, np.eye(3) * 1e-6, weakest_constraint=constraint,
-                    weakest_direction=np.array(direction))
+                    weakest_direction=np.array(direction), on_window_edge=on_edge)
     slam._local_matcher = lambda window: SimpleNamespace(match=lambda *args, **kwargs: m)
     return run(slam, RING, truth, truth if odometry else None, rng, start=len(truth) - 1)[0].pose - expected
 
@@ -675,3 +688,17 @@ def test_a_match_refined_out_of_the_search_window_keeps_odometry_s_pose():
     assert _front_end_pose_after((0.0, inside), 0.5)[1] == pytest.approx(inside, abs=0.01)
     beyond = cfg.search_linear_window + 0.05
     assert _front_end_pose_after((0.0, beyond), 0.5, odometry=False)[1] == pytest.approx(beyond, abs=0.01)
+
+
+def test_a_sparse_match_whose_search_peaked_on_the_window_s_edge_keeps_odometry_s_pose():
+    # Found on a generated world: a fused scan of 20 points on two short parallel walls, 11 s
+    # after the last keyframe and half a turn later (so odometry's covariance let it through),
+    # was searched to the window's edge, 0.6 m and 18 deg off odometry, and the estimate stayed
+    # 24 deg off for the rest of the run. A peak on the edge is no peak: a sparse scan (30 % of
+    # its points matched) keeps odometry's pose, however small the correction; found inside the
+    # window, the same match stands. A full scan on the edge may still overrule odometry (wheel
+    # slip), and without odometry there is nothing better to keep.
+    assert abs(_front_end_pose_after((0.0, 0.0), 0.5, turn=0.01, inliers=0.3, on_edge=True)[2]) < 0.002
+    assert _front_end_pose_after((0.0, 0.0), 0.5, turn=0.01, inliers=0.3)[2] == pytest.approx(0.01, abs=0.002)
+    assert _front_end_pose_after((0.0, 0.3), 0.5, turn=0.2, on_edge=True)[1] == pytest.approx(0.3, abs=0.01)
+    assert _front_end_pose_after((0.0, 0.0), 0.5, turn=0.01, inliers=0.3, on_edge=True, odometry=False)[2] == pytest.approx(0.01, abs=0.002)

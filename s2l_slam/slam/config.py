@@ -64,7 +64,8 @@ class SlamConfig:
     """Half-width of the translational search around the predicted pose (m)."""
     search_angular_window: float = 0.4
     """Half-width of the rotational search around the predicted heading (rad). A match that the
-    refinement takes outside either window is distrusted."""
+    refinement takes outside either window is distrusted, and so is a sparse one whose search
+    peaked on a window's edge (with odometry)."""
     search_levels: int = 4
     """Levels of the max-pooled field pyramid used by the branch-and-bound style search."""
     search_beam_width: int = 24

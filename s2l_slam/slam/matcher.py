@@ -10,7 +10,7 @@ the pyramid rather than the exact depth-first bound, which vectorises well).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import numpy as np
@@ -48,6 +48,9 @@ class MatchResult:
     aliasing hides; the covariance, counting every point, does not show it."""
     weakest_direction: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0]))
     """Unit vector of that direction, in the map frame of the matcher."""
+    on_window_edge: bool = False
+    """The correlative search's best lattice pose lay on the edge of its window (outermost
+    offset or rotation): the score still rose outward, so the window did not hold its peak."""
 
 
 @lru_cache(maxsize=8)
@@ -128,8 +131,9 @@ def correlative_search(
     beam_width: int,
     prior_weight: float,
     min_gain: float = 0.0,
-) -> tuple[np.ndarray, float]:
-    """Best pose (on the search lattice) of `points` (robot frame) around `prediction`, and its score."""
+) -> tuple[np.ndarray, float, bool]:
+    """Best pose (on the search lattice) of `points` (robot frame) around `prediction`, its
+    score, and whether that pose lies on the window's edge."""
     r = field.resolution
     reach = np.hypot(points[:, 0], points[:, 1])
     tenth_farthest = int(0.9 * (len(reach) - 1))  # np.percentile costs ten times as much
@@ -179,9 +183,10 @@ def correlative_search(
     # map (down a corridor) would otherwise be pulled back to where more of it lands on the map.
     at_prediction = float(field.flat[0][base[n_rot]].mean())
     if exact - at_prediction < min_gain:
-        return np.asarray(prediction, dtype=np.float64).copy(), at_prediction
+        return np.asarray(prediction, dtype=np.float64).copy(), at_prediction, False
     pose = np.array([prediction[0] + cand_x[best] * r, prediction[1] + cand_y[best] * r, wrap_angle(thetas[cand_rot[best]])])
-    return pose, exact
+    on_edge = max(abs(cand_x[best]), abs(cand_y[best])) >= n_lin or cand_rot[best] in (0, 2 * n_rot)
+    return pose, exact, bool(on_edge)
 
 
 def refine(
@@ -291,15 +296,16 @@ class ScanMatcher:
         cfg = self.config
         search_points = points if search_points is None or len(search_points) < 3 else search_points
         stride = max(1, int(math.ceil(len(search_points) / cfg.search_max_points)))
-        coarse, response = correlative_search(
+        coarse, response, on_edge = correlative_search(
             self.field, search_points[::stride], np.asarray(prediction, dtype=np.float64),
             linear_window, angular_window, cfg.search_beam_width, prior_weight, min_gain,
         )
         if response < minimum_response:
             return MatchResult(pose=coarse, response=response, inlier_fraction=0.0, covariance=np.linalg.inv(INFORMATION_PRIOR),
-                               weakest_constraint=0.0)
-        return refine(
+                               weakest_constraint=0.0, on_window_edge=on_edge)
+        refined = refine(
             points, self._targets, self._target_normals, self.tree, coarse,
             cfg.refine_iterations, cfg.refine_max_correspondence, cfg.match_point_sigma, cfg.match_independent_points,
             response,
         )
+        return replace(refined, on_window_edge=on_edge)

@@ -164,8 +164,15 @@ class Slam:
             window = (cfg.loop_search_linear_window, cfg.loop_search_angular_window)
             match = self._local_matcher(window[0]).match(scan.points, prediction, *window, search_points=scan.surface_points)
         trusted = match.response >= cfg.minimum_match_response
+        sparse = match.inlier_fraction * len(scan.points) < cfg.match_independent_points
         if not trusted:
             log.info("scan at %.6f: weak match (response %.2f); using the prediction", stamp, match.response)
+        elif odom is not None and sparse and match.on_window_edge:
+            # The search's best pose on the window's edge: the peak lies outside, unsearched, and
+            # what few points were matched lie on the nearest stretch of some other structure. A
+            # full scan may still pull the pose that way, step by step (wheel slip).
+            trusted = False
+            log.info("scan at %.6f: the search's best pose lies on its window's edge (%d points); using the prediction", stamp, len(scan.points))
         elif _outside(match.pose, prediction, *window):
             # The refinement only polishes the search's pose; one that slides out of the
             # searched window follows points too few or too wrong to pin it.
@@ -180,8 +187,7 @@ class Slam:
         odometry_covariance = None
         if trusted and step is not None:
             odometry_covariance = _world_covariance(self._odometry_covariance(step), prediction[2])
-        if (odometry_covariance is not None
-                and match.inlier_fraction * len(scan.points) < cfg.match_independent_points
+        if (odometry_covariance is not None and sparse
                 and _mahalanobis2(match.pose, prediction, odometry_covariance + match.covariance) > cfg.match_sparse_gate):
             trusted = False
             log.info("scan at %.6f: a sparse scan's match is far from what odometry predicts; using the prediction", stamp)
