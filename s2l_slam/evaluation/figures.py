@@ -26,6 +26,7 @@ def plot_runs(results, world, path: str | Path, title: str = "") -> Path:
     rows = int(np.ceil(n / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.4 * rows), squeeze=False)
     start = np.asarray(world.start, float)
+    extents = []
     for ax, result in zip(axes.flat, results):
         grid = result.grid
         extent = (
@@ -34,7 +35,10 @@ def plot_runs(results, world, path: str | Path, title: str = "") -> Path:
             grid.origin[1],
             grid.origin[1] + grid.log_odds.shape[0] * grid.resolution,
         )
-        shade = np.where(grid.observed, 1.0 - grid.probabilities(), 0.85)
+        extents.append(extent)
+        unknown = 0.85
+        shade = np.where(grid.observed, 1.0 - grid.probabilities(), unknown)
+        ax.set_facecolor(str(unknown))  # beyond this map's grid, where another panel's may reach
         ax.imshow(shade, origin="lower", extent=extent, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
         for region in world.smoke if result.smoke else []:
             polygon = transform_points(inverse(start), np.asarray(region.polygon))  # into the map frame
@@ -46,6 +50,12 @@ def plot_runs(results, world, path: str | Path, title: str = "") -> Path:
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
+    # One frame for every panel, so that maps compare at a glance and equal-aspect panels of
+    # different extents do not overlap one another's titles.
+    low, high = np.min(extents, axis=0), np.max(extents, axis=0)
+    for ax in list(axes.flat)[:n]:
+        ax.set_xlim(low[0], high[1])
+        ax.set_ylim(low[2], high[3])
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     handles, labels = axes.flat[0].get_legend_handles_labels()
