@@ -7,6 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+UNKNOWN_SHADE = 0.85
+"""Grey of cells never observed, and of the area beyond a panel's grid."""
+
 
 def plot_runs(results, world, path: str | Path, title: str = "") -> Path:
     """results: RunResults of one seed (one panel each); world: the simulated World. Everything
@@ -36,9 +39,8 @@ def plot_runs(results, world, path: str | Path, title: str = "") -> Path:
             grid.origin[1] + grid.log_odds.shape[0] * grid.resolution,
         )
         extents.append(extent)
-        unknown = 0.85
-        shade = np.where(grid.observed, 1.0 - grid.probabilities(), unknown)
-        ax.set_facecolor(str(unknown))  # beyond this map's grid, where another panel's may reach
+        shade = np.where(grid.observed, 1.0 - grid.probabilities(), UNKNOWN_SHADE)
+        ax.set_facecolor(str(UNKNOWN_SHADE))  # beyond this map's grid, where another panel's may reach
         ax.imshow(shade, origin="lower", extent=extent, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
         for region in world.smoke if result.smoke else []:
             polygon = transform_points(inverse(start), np.asarray(region.polygon))  # into the map frame
