@@ -26,3 +26,4 @@ train:  # s2l_slam.net.train.TrainConfig
   validation_fraction: 0.1
   shard_window: 8
   device: auto
+  precision: auto  # bfloat16 mixed precision where the CPU or GPU computes it natively

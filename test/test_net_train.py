@@ -93,6 +93,19 @@ def test_short_training_lowers_the_loss_and_resumes(tmp_path, toy):
     assert len(resumed["history"]) == 3
 
 
+@pytest.mark.parametrize("precision", ["float32", "bfloat16"])
+def test_training_in_either_precision_lowers_the_loss_and_keeps_float32_weights(tmp_path, toy, precision):
+    out = tmp_path / f"{precision}.safetensors"
+    record = train(toy, out, TrainConfig(**{**TINY.__dict__, "precision": precision}), log=lambda *_: None)
+    losses = [e["train_loss"] for e in record["history"]]
+    assert losses[-1] < losses[0] and record["precision"] == precision
+    model, training = load_weights(out)
+    assert training["precision"] == precision
+    assert all(p.dtype == torch.float32 for p in model.parameters())
+    with pytest.raises(ValueError, match="precision must be one of auto, float32, bfloat16"):
+        train(toy, out, TrainConfig(**{**TINY.__dict__, "precision": "float16"}), log=lambda *_: None)
+
+
 def test_fine_tuning_starts_from_the_weights_and_keeps_their_worlds_out_of_validation(tmp_path, toy):
     first = tmp_path / "first.safetensors"
     train(toy, first, TINY, log=lambda *_: None)

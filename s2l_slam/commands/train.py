@@ -10,7 +10,7 @@ from __future__ import annotations
 # option -> TrainConfig field
 OPTIONS = {
     "model": str, "epochs": int, "batch_size": int, "lr": float, "threads": int, "seed": int,
-    "validation_fraction": float, "device": str,
+    "validation_fraction": float, "device": str, "precision": str,
 }
 
 
@@ -18,7 +18,8 @@ def register(sub) -> None:
     p = sub.add_parser("train", help="train S2L-Net on a dataset (CPU by default, GPU if present)")
     p.add_argument("--data", required=True, metavar="DIR", help="dataset directory (manifest.json)")
     p.add_argument("--out", required=True, metavar="FILE", help="output weights (.safetensors)")
-    choices = {"model": ("paper", "improved"), "device": ("auto", "cpu", "cuda")}
+    choices = {"model": ("paper", "improved"), "device": ("auto", "cpu", "cuda"),
+               "precision": ("auto", "float32", "bfloat16")}
     for field, kind in OPTIONS.items():
         p.add_argument("--" + field.replace("_", "-"), dest=field, type=kind,
                        choices=choices.get(field), help=f"default: TrainConfig.{field}")

@@ -1,6 +1,10 @@
 """Training S2L-Net: seeded, resumable, on CPU by default, on a GPU when there is one, and
 unchanged under torchrun (DistributedDataParallel: gloo on CPU, nccl on GPUs).
 
+The forward and backward passes run in bfloat16 mixed precision (torch.autocast) where the
+hardware computes bfloat16 natively (TrainConfig.precision "auto"; on this project's AMX CPU
+about 1.6 times as fast as float32 per epoch, docs/MODEL_CARD.md), float32 elsewhere.
+
 Validation uses whole held-out worlds (s2l_slam.net.data.split_worlds) after every epoch, and
 fits the return threshold there; the best epoch by validation loss is written to the output
 weights file, with the training record (the dataset, its training and validation worlds with
@@ -26,6 +30,7 @@ import math
 import os
 import tempfile
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,6 +52,7 @@ from s2l_slam.net.data import (
 )
 from s2l_slam.net.loss import LossConfig, s2l_loss
 from s2l_slam.net.model import MODEL_NAMES, ModelConfig, build_model, config_by_name
+from s2l_slam.net.predict import PRECISIONS, native_bfloat16
 from s2l_slam.net.weights import load_weights, save_weights
 
 
@@ -73,6 +79,11 @@ class TrainConfig:
     """Shards shuffled together (more mixing, more memory: about 90 MB per 500-sample shard)."""
     device: str = "auto"
     """"auto" (a GPU when present), "cpu" or "cuda"."""
+    precision: str = "auto"
+    """Arithmetic of the forward and backward passes: "float32", "bfloat16" (mixed precision:
+    torch.autocast, with the weights, the optimiser, the loss and validation in float32) or
+    "auto": bfloat16 where the device computes it natively (a CPU with AVX512-BF16 or AMX, as
+    for inference; a GPU that supports it), float32 elsewhere."""
 
 
 # The loss and scan rule that go with each model preset: the paper trains on one-hot targets
@@ -107,6 +118,14 @@ def _device(config: TrainConfig, local_rank: int) -> torch.device:
     if config.device != "cpu" and torch.cuda.is_available():
         return torch.device("cuda", local_rank)
     return torch.device("cpu")
+
+
+def _autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
+    """The autocast dtype of a TrainConfig.precision on `device` (None: plain float32)."""
+    if precision == "auto":
+        native = torch.cuda.is_bf16_supported() if device.type == "cuda" else native_bfloat16()
+        precision = "bfloat16" if native else "float32"
+    return torch.bfloat16 if precision == "bfloat16" else None
 
 
 def _is_loopback(host: str) -> bool:
@@ -158,14 +177,17 @@ def validate(model, loader, device, loss_config: LossConfig,
             **{k: metrics[k] for k in reported}}, fitted
 
 
-def train_epoch(net, batches: tqdm, optimizer, schedule, device, loss_config: LossConfig) -> float:
+def train_epoch(net, batches: tqdm, optimizer, schedule, device, loss_config: LossConfig,
+                autocast_dtype: torch.dtype | None = None) -> float:
     """One pass of optimiser steps over `batches` (a progress bar over the loader, possibly
-    disabled); returns the mean training loss."""
+    disabled), the network's passes under autocast to `autocast_dtype` if given; returns the
+    mean training loss."""
     net.train()
     losses = []
     for energyscape, classes, _ in batches:
-        logits = net(energyscape.to(device, non_blocking=True).float())
-        loss, parts = s2l_loss(logits, classes.to(device), loss_config)
+        with torch.autocast(device.type, dtype=autocast_dtype) if autocast_dtype else nullcontext():
+            logits = net(energyscape.to(device, non_blocking=True).float())
+        loss, parts = s2l_loss(logits.float(), classes.to(device), loss_config)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -205,14 +227,18 @@ def train(
     weights to fine-tune (see the module's docstring)."""
     if config.model not in MODEL_NAMES:
         raise ValueError(f"train: unknown model {config.model!r}; choose {', '.join(MODEL_NAMES)}")
+    if config.precision not in PRECISIONS:
+        raise ValueError(f"train: precision must be one of {', '.join(PRECISIONS)}, got {config.precision!r}")
     preset_loss, preset_convert = PRESET_RULES[config.model]
     loss_config, convert = loss_config or preset_loss, convert or preset_convert
     out = Path(out)
     device, rank, world_size = _start_process(config)
+    autocast_dtype = _autocast_dtype(config.precision, device)
+    precision = "bfloat16" if autocast_dtype is not None else "float32"
     distributed, lead = world_size > 1, rank == 0
     say = log if lead else (lambda *_: None)
     say(f"train: {torch.get_num_threads()} CPU threads per process, device {device}, "
-        f"{world_size} process(es)")
+        f"{world_size} process(es), {precision}")
 
     manifest = read_manifest(data_dir)
     train_worlds, val_worlds = split_worlds(manifest, config.validation_fraction, config.seed)
@@ -279,6 +305,7 @@ def train(
         "loss_config": dataclasses.asdict(loss_config),
         "processes": world_size,
         "device": device.type,
+        "precision": precision,
         "threads": torch.get_num_threads(),
     }
     if init_record:
@@ -290,7 +317,7 @@ def train(
         progress = tqdm(loader, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not lead,
                         leave=False)
         entry = {"epoch": epoch + 1, "train_loss": train_epoch(
-            net, progress, optimizer, schedule, device, loss_config)}
+            net, progress, optimizer, schedule, device, loss_config, autocast_dtype)}
         if lead:
             fitted = convert
             if val_loader is not None:
