@@ -52,7 +52,7 @@ from s2l_slam.net.data import (
 )
 from s2l_slam.net.loss import LossConfig, s2l_loss
 from s2l_slam.net.model import MODEL_NAMES, ModelConfig, build_model, config_by_name
-from s2l_slam.net.predict import PRECISIONS, native_bfloat16
+from s2l_slam.net.predict import PRECISIONS, resolved_precision
 from s2l_slam.net.weights import load_weights, save_weights
 
 
@@ -120,12 +120,12 @@ def _device(config: TrainConfig, local_rank: int) -> torch.device:
     return torch.device("cpu")
 
 
-def _autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
-    """The autocast dtype of a TrainConfig.precision on `device` (None: plain float32)."""
-    if precision == "auto":
-        native = torch.cuda.is_bf16_supported() if device.type == "cuda" else native_bfloat16()
-        precision = "bfloat16" if native else "float32"
-    return torch.bfloat16 if precision == "bfloat16" else None
+def _resolved_precision(precision: str, device: torch.device) -> str:
+    """float32 or bfloat16 for a TrainConfig.precision on `device`: "auto" as for inference on
+    a CPU (predict.resolved_precision), bfloat16 on a GPU that supports it."""
+    if device.type == "cuda" and precision == "auto":
+        return "bfloat16" if torch.cuda.is_bf16_supported() else "float32"
+    return resolved_precision(precision)
 
 
 def _is_loopback(host: str) -> bool:
@@ -233,8 +233,8 @@ def train(
     loss_config, convert = loss_config or preset_loss, convert or preset_convert
     out = Path(out)
     device, rank, world_size = _start_process(config)
-    autocast_dtype = _autocast_dtype(config.precision, device)
-    precision = "bfloat16" if autocast_dtype is not None else "float32"
+    precision = _resolved_precision(config.precision, device)
+    autocast_dtype = torch.bfloat16 if precision == "bfloat16" else None
     distributed, lead = world_size > 1, rank == 0
     say = log if lead else (lambda *_: None)
     say(f"train: {torch.get_num_threads()} CPU threads per process, device {device}, "
