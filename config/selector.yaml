@@ -11,6 +11,7 @@ selector:
     min_dwell_s: 1.0
     fusion_tolerance: 0.1
     drop_weak_echoes: true
+    smoke_shadow_deg: 3.0
     base_frame: base_link
     lidar_frame: lidar_link
     lidar_mount: [0.0, 0.0, 0.0]  # fallbacks until /tf_static gives the mountings

@@ -429,6 +429,32 @@ def test_malformed_predictions_and_stale_stamps_are_refused():
     assert published(s.lidar(lidar_scan(600, CLEAN))) == [(100, "lidar"), (600, "lidar")]
 
 
+def test_no_returns_in_a_weak_echos_smoke_shadow_do_not_say_free():
+    # smoke at 3 m (weak echoes, beams 10-19) in front of a wall its neighbours' echoes do not
+    # come back from; beam 100 looks out of an open door
+    beam = np.arange(N)
+    ranges = np.where((beam >= 20) & (beam < 30), np.inf, 3.0)
+    ranges[100] = np.inf
+    intensities = np.where((beam >= 10) & (beam < 20), 0.5, np.where(np.isinf(ranges), 0.0, 66.0))
+    scan = Scan(100 * MS, conventions.FRAME_LIDAR, ranges, DEFAULT_GRID, 0.05, 10.0, intensities)
+    for shadow_deg, shadowed in ((3.0, 3), (0.0, 0)):
+        s = Selector(SelectorConfig(smoke_shadow_deg=shadow_deg))
+        s.lidar(scan)
+        *_, d = s.lidar(dataclasses.replace(scan, stamp_ns=700 * MS))  # the predictor is silent
+        assert d.state.source == "lidar"
+        out = d.scan.ranges
+        assert np.isnan(out[10:20 + shadowed]).all() and np.isposinf(out[20 + shadowed:30]).all()
+        assert np.isposinf(out[100]) and (out[:10] == 3.0).all()  # out of the shadow: free
+    # fusion: a shadowed no-return takes the prediction's sure return
+    s = Selector(SelectorConfig(mode="fusion"))
+    s.predicted(predicted_scan(100, np.full(N, 2.5)))
+    (d,) = s.lidar(scan)
+    np.testing.assert_allclose(d.scan.ranges[10:23], 2.5)
+    assert np.isposinf(d.scan.ranges[23:30]).all()
+    with pytest.raises(ValueError, match="smoke_shadow_deg"):
+        SelectorConfig(smoke_shadow_deg=-1.0)
+
+
 def test_weak_echoes_can_be_dropped_from_the_lidar_scans_that_go_out():
     intensities = np.where(np.arange(N) < 10, 0.5, 66.0)  # ten smoke echoes at 3 m
     for drop in (False, True):

@@ -35,6 +35,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.ndimage import binary_dilation
 
 from s2l_slam import conventions
 from s2l_slam.selection.policy import Hysteresis
@@ -75,6 +76,11 @@ class SelectorConfig:
     run's largest error in smoke drops from 0.18 m to 0.05 m). Off: the paper's switch, which
     passes them. Set quality.weak_echo_level to 0 for a LiDAR whose intensities are not the
     received power over its detection threshold."""
+    smoke_shadow_deg: float = 3.0
+    """deg: a LiDAR no-return within this angle of a weak echo is treated as one (NaN where
+    weak echoes are dropped, the prediction's in fusion): the smoke there may have absorbed the
+    echo of a surface behind it, and a +inf would clear free space through that surface up to
+    range_max (REP-117), erasing walls mapped before. 0: only the weak echoes themselves."""
     base_frame: str = conventions.FRAME_BASE
     """Frame the mountings are given in (/tf_static base_frame -> sensor frame)."""
     lidar_frame: str = conventions.FRAME_LIDAR
@@ -91,6 +97,8 @@ class SelectorConfig:
             raise ValueError(f"selector.mode: {self.mode!r} is not one of {', '.join(MODES)}")
         if not self.source_timeout_s > 0.0:
             raise ValueError(f"selector.source_timeout_s must be > 0, got {self.source_timeout_s}")
+        if not self.smoke_shadow_deg >= 0.0:
+            raise ValueError(f"selector.smoke_shadow_deg must be >= 0, got {self.smoke_shadow_deg}")
         for name in ("lidar_mount", "sonar_mount"):
             if len(getattr(self, name)) != 3:
                 raise ValueError(f"selector.{name} must be (x, y, yaw), got {getattr(self, name)}")
@@ -350,17 +358,22 @@ class Selector:
         return lidar.intensities is not None and self.config.quality.weak_echo_level > 0.0
 
     def _weak(self, lidar: Scan) -> np.ndarray:
+        """Per beam: a weak echo, or a no-return in a weak echo's smoke shadow (smoke_shadow_deg)."""
         if not self._judges_echoes(lidar):
             return np.zeros(len(lidar.ranges), bool)
-        return weak_echoes(lidar.ranges, lidar.intensities, lidar.range_max, self.config.quality.weak_echo_level)
+        weak = weak_echoes(lidar.ranges, lidar.intensities, lidar.range_max, self.config.quality.weak_echo_level)
+        reach = round(math.radians(self.config.smoke_shadow_deg) / abs(lidar.grid.angle_increment))
+        if reach == 0 or not weak.any():
+            return weak
+        return weak | (binary_dilation(weak, iterations=reach) & np.isposinf(lidar.ranges))
 
     def _filtered(self, lidar: Scan) -> Scan:
         return dataclasses.replace(lidar, ranges=np.where(self._weak(lidar), np.nan, lidar.ranges))
 
     def _fused_output(self, lidar: Scan, predicted, degraded: bool) -> Scan:
-        """Per beam, the LiDAR where it is trusted, else the prediction. A weak echo is never
-        trusted. Where its echoes' strength is known, it alone judges a LiDAR return, clean or
-        degraded: a strong echo is a surface, in smoke or not (even where the prediction
+        """Per beam, the LiDAR where it is trusted, else the prediction. A weak echo (or a
+        no-return in its smoke shadow) is never trusted. Where its echoes' strength is known, it
+        alone judges a LiDAR return, clean or degraded: a strong echo is a surface, in smoke or not (even where the prediction
         disagrees or cannot reach); a degraded LiDAR's no-return may be an echo the smoke
         absorbed, so there the prediction holds. Without echo strengths, a clean LiDAR loses
         the beams the prediction contradicts; a degraded one keeps only the beams within
