@@ -445,12 +445,12 @@ def test_no_returns_in_a_weak_echos_smoke_shadow_do_not_say_free():
         out = d.scan.ranges
         assert np.isnan(out[10:20 + shadowed]).all() and np.isposinf(out[20 + shadowed:30]).all()
         assert np.isposinf(out[100]) and (out[:10] == 3.0).all()  # out of the shadow: free
-    # fusion: a shadowed no-return takes the prediction's sure return
+    # fusion: the weak echoes take the prediction's sure returns, the shadowed no-returns say nothing
     s = Selector(SelectorConfig(mode="fusion"))
     s.predicted(predicted_scan(100, np.full(N, 2.5)))
     (d,) = s.lidar(scan)
-    np.testing.assert_allclose(d.scan.ranges[10:23], 2.5)
-    assert np.isposinf(d.scan.ranges[23:30]).all()
+    np.testing.assert_allclose(d.scan.ranges[10:20], 2.5)
+    assert np.isnan(d.scan.ranges[20:23]).all() and np.isposinf(d.scan.ranges[23:30]).all()
     with pytest.raises(ValueError, match="smoke_shadow_deg"):
         SelectorConfig(smoke_shadow_deg=-1.0)
 

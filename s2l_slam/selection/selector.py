@@ -77,10 +77,10 @@ class SelectorConfig:
     passes them. Set quality.weak_echo_level to 0 for a LiDAR whose intensities are not the
     received power over its detection threshold."""
     smoke_shadow_deg: float = 3.0
-    """deg: a LiDAR no-return within this angle of a weak echo is treated as one (NaN where
-    weak echoes are dropped, the prediction's in fusion): the smoke there may have absorbed the
+    """deg: a LiDAR no-return within this angle of a weak echo goes out as NaN, not +inf,
+    wherever weak echoes are dropped and in fusion mode: the smoke there may have absorbed the
     echo of a surface behind it, and a +inf would clear free space through that surface up to
-    range_max (REP-117), erasing walls mapped before. 0: only the weak echoes themselves."""
+    range_max (REP-117), erasing walls mapped before. 0: no-returns always go out as they are."""
     base_frame: str = conventions.FRAME_BASE
     """Frame the mountings are given in (/tf_static base_frame -> sensor frame)."""
     lidar_frame: str = conventions.FRAME_LIDAR
@@ -358,22 +358,26 @@ class Selector:
         return lidar.intensities is not None and self.config.quality.weak_echo_level > 0.0
 
     def _weak(self, lidar: Scan) -> np.ndarray:
-        """Per beam: a weak echo, or a no-return in a weak echo's smoke shadow (smoke_shadow_deg)."""
         if not self._judges_echoes(lidar):
             return np.zeros(len(lidar.ranges), bool)
-        weak = weak_echoes(lidar.ranges, lidar.intensities, lidar.range_max, self.config.quality.weak_echo_level)
+        return weak_echoes(lidar.ranges, lidar.intensities, lidar.range_max, self.config.quality.weak_echo_level)
+
+    def _smoke_shadow(self, lidar: Scan, weak: np.ndarray) -> np.ndarray:
+        """Per beam: a no-return within smoke_shadow_deg of one of the `weak` echoes."""
         reach = round(math.radians(self.config.smoke_shadow_deg) / abs(lidar.grid.angle_increment))
         if reach == 0 or not weak.any():
-            return weak
-        return weak | (binary_dilation(weak, iterations=reach) & np.isposinf(lidar.ranges))
+            return np.zeros(len(lidar.ranges), bool)
+        return binary_dilation(weak, iterations=reach) & np.isposinf(lidar.ranges)
 
     def _filtered(self, lidar: Scan) -> Scan:
-        return dataclasses.replace(lidar, ranges=np.where(self._weak(lidar), np.nan, lidar.ranges))
+        weak = self._weak(lidar)
+        return dataclasses.replace(lidar, ranges=np.where(weak | self._smoke_shadow(lidar, weak), np.nan, lidar.ranges))
 
     def _fused_output(self, lidar: Scan, predicted, degraded: bool) -> Scan:
-        """Per beam, the LiDAR where it is trusted, else the prediction. A weak echo (or a
-        no-return in its smoke shadow) is never trusted. Where its echoes' strength is known, it
-        alone judges a LiDAR return, clean or degraded: a strong echo is a surface, in smoke or not (even where the prediction
+        """Per beam, the LiDAR where it is trusted, else the prediction. A weak echo is never
+        trusted, and a no-return in its smoke shadow goes out as NaN, not as free space. Where
+        its echoes' strength is known, it alone judges a LiDAR return, clean or degraded: a
+        strong echo is a surface, in smoke or not (even where the prediction
         disagrees or cannot reach); a degraded LiDAR's no-return may be an echo the smoke
         absorbed, so there the prediction holds. Without echo strengths, a clean LiDAR loses
         the beams the prediction contradicts; a degraded one keeps only the beams within
@@ -382,10 +386,11 @@ class Selector:
         map before the switch) and its unsure beams NaN."""
         ranges, confidences, reach = predicted
         judged = self._judges_echoes(lidar)
+        weak = self._weak(lidar)
         if judged:
             # Every sure return of the network that contradicted a strong echo on the worlds
             # measured was wrong (docs/EXPERIMENT.md).
-            use_lidar = ~self._weak(lidar) & (np.isfinite(lidar.ranges) | ~degraded)
+            use_lidar = ~weak & (np.isfinite(lidar.ranges) | (not degraded))
         elif not degraded:
             use_lidar = ~contradicted(lidar.ranges, ranges, self.config.quality.agreement_tolerance)
         else:
@@ -396,6 +401,7 @@ class Selector:
             # where neither is sure: nothing (NaN); the prediction's sure no-return cannot say
             # "free" up to the LiDAR's range_max
             fused = np.where(use_lidar, lidar.ranges, np.where(np.isfinite(ranges), ranges, np.nan))
+            fused[use_lidar & self._smoke_shadow(lidar, weak)] = np.nan
             range_max = lidar.range_max
         intensities = None if lidar.intensities is None else np.where(use_lidar, lidar.intensities, confidences)
         return Scan(lidar.stamp_ns, lidar.frame_id, fused, lidar.grid, lidar.range_min, range_max, intensities)
