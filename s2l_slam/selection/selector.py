@@ -371,7 +371,8 @@ class Selector:
 
     def _filtered(self, lidar: Scan) -> Scan:
         weak = self._weak(lidar)
-        return dataclasses.replace(lidar, ranges=np.where(weak | self._smoke_shadow(lidar, weak), np.nan, lidar.ranges))
+        untrusted = weak | self._smoke_shadow(lidar, weak)
+        return dataclasses.replace(lidar, ranges=np.where(untrusted, np.nan, lidar.ranges))
 
     def _fused_output(self, lidar: Scan, predicted, degraded: bool) -> Scan:
         """Per beam, the LiDAR where it is trusted, else the prediction. A weak echo is never
