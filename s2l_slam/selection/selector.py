@@ -378,9 +378,9 @@ class Selector:
         """Per beam, the LiDAR where it is trusted, else the prediction. A weak echo is never
         trusted, and a no-return in its smoke shadow goes out as NaN, not as free space. Where
         its echoes' strength is known, it alone judges a LiDAR return, clean or degraded: a
-        strong echo is a surface, in smoke or not (even where the prediction
-        disagrees or cannot reach); a degraded LiDAR's no-return may be an echo the smoke
-        absorbed, so there the prediction holds. Without echo strengths, a clean LiDAR loses
+        strong echo is a surface, in smoke or not (even where the prediction disagrees or
+        cannot reach); a degraded LiDAR's no-return may be an echo the smoke absorbed, so there
+        the prediction holds. Without echo strengths, a clean LiDAR loses
         the beams the prediction contradicts; a degraded one keeps only the beams within
         fusion_tolerance of the prediction, and the scan is the prediction's: up to its reach,
         with its sure no-returns saying "free up to there" (which clears what smoke put in the
