@@ -1,4 +1,4 @@
-"""CARMEN ROBOTLASER1/ODOM parsing, map_server PGM + YAML, TUM trajectories, grid accessors."""
+"""CARMEN ROBOTLASER1/RAWLASER1/ODOM parsing, map_server PGM + YAML, TUM trajectories, grid accessors."""
 
 import numpy as np
 import pytest
@@ -27,6 +27,26 @@ def test_robotlaser1_uses_its_own_angles_offset_and_max_range(tmp_path):
     np.testing.assert_allclose(log.odom_poses, [[1.0, 2.0, 0.3]])
     path.write_text("FLASER 3 1.0 2.0\n")
     with pytest.raises(ValueError, match=r"log.clf:1: malformed FLASER"):
+        read_carmen(path)
+
+
+def test_rawlaser1_takes_its_pose_from_odom_and_its_mounting_from_params(tmp_path):
+    raw = "RAWLASER1 0 -1.0 2.0 1.0 30.0 0.01 0 3 2.0 30.0 2.5 0 {} host 0.0\n"
+    path = tmp_path / "log.clf"
+    path.write_text("PARAM robot_frontlaser_offset 0.25\nPARAM robot_frontlaser_side_offset 0.05\n"
+                    "ODOM 0.0 0.0 3.0 0.1 0.0 0.0 1.0 host 1.0\n" + raw.format(1.5)
+                    + "ODOM 1.0 2.0 -3.0 0.1 0.0 0.0 2.0 host 2.0\n")
+    (scan,) = read_carmen(path).scans
+    np.testing.assert_allclose(scan.angles, [-1.0, 0.0, 1.0])
+    assert np.isposinf(scan.ranges[1]) and scan.range_max == 30.0 and scan.stamp == 1.5
+    # halfway, the heading turning the short way through pi
+    np.testing.assert_allclose(scan.odom_pose, [0.5, 1.0, -np.pi], atol=1e-12)  # wrapped to [-pi, pi)
+    np.testing.assert_allclose(scan.laser_pose, [0.25, 0.05, 0.0])
+    flaser = "FLASER 3 1.0 1.0 1.0 0.0 0.0 0.0 0.0 0.0 0.0 1.5 host 1.5\n"
+    path.write_text(flaser + raw.format(1.5))  # the same reading logged twice: the one with a pose wins
+    assert [s.stamp for s in read_carmen(path).scans] == [1.5] and read_carmen(path).scans[0].angles.size == 3
+    path.write_text(raw.format(1.5))
+    with pytest.raises(ValueError, match="no ODOM lines"):
         read_carmen(path)
 
 

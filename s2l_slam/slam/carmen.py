@@ -1,4 +1,4 @@
-"""CARMEN log reader: FLASER / RLASER (180 deg field of view), ROBOTLASER1 and ODOM lines."""
+"""CARMEN log reader: FLASER / RLASER (180 deg field of view), ROBOTLASER1, RAWLASER1 and ODOM lines."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from s2l_slam.slam.pose import between
+from s2l_slam.slam.pose import between, wrap_angle
 
 SICK_NO_RETURN = 81.0  # a SICK LMS reports "nothing seen" as its maximum range (81.83 m in Intel)
 
@@ -47,11 +47,22 @@ def _no_return_to_inf(ranges: np.ndarray, limit: float) -> np.ndarray:
     return np.where(ranges >= limit, np.inf, ranges)
 
 
+def _interpolate_pose(stamps: np.ndarray, poses: np.ndarray, t: float) -> np.ndarray:
+    """The pose at stamp t, linear between the nearest two (held at either end)."""
+    heading = np.unwrap(poses[:, 2])
+    return np.array([np.interp(t, stamps, poses[:, 0]), np.interp(t, stamps, poses[:, 1]),
+                     wrap_angle(float(np.interp(t, stamps, heading)))])
+
+
 def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> CarmenLog:
     """Parse a CARMEN log. FLASER/RLASER readings at or beyond `no_return_range` become +inf;
-    ROBOTLASER1 uses its own maximum range for that."""
+    ROBOTLASER1 and RAWLASER1 use their own maximum range for that. RAWLASER1 (the front laser
+    without a pose) is read only where a log has no laser lines with poses: its robot pose is
+    interpolated from the ODOM lines, its mounting taken from the robot_frontlaser_offset,
+    _side_offset and _angular_offset PARAM lines (0 where missing)."""
     path = Path(path)
     scans, odom_stamps, odom_poses = [], [], []
+    raw, params = [], {}
     with path.open() as f:
         for line_no, line in enumerate(f, 1):
             tok = line.split()
@@ -77,11 +88,32 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
                     stamp = float(tok[k + 11])
                     scans.append(LaserReading(stamp, _no_return_to_inf(ranges, max_range), start + step * np.arange(n),
                                               max_range, robot, between(robot, laser)))
+                elif tok[0] == "RAWLASER1":
+                    start, _fov, step, max_range = map(float, tok[2:6])
+                    n = int(tok[8])
+                    ranges = np.array(tok[9 : 9 + n], dtype=np.float64)
+                    k = 9 + n
+                    k += 1 + int(tok[k])  # remissions
+                    raw.append((float(tok[k]), _no_return_to_inf(ranges, max_range), start + step * np.arange(n), max_range))
                 elif tok[0] == "ODOM":
                     odom_poses.append([float(t) for t in tok[1:4]])
                     odom_stamps.append(float(tok[7]))
+                elif tok[0] == "PARAM" and len(tok) >= 3:
+                    params[tok[1]] = tok[2]
             except (ValueError, IndexError) as err:
                 raise ValueError(f"{path}:{line_no}: malformed {tok[0]} line ({err})") from None
+    odom_stamps, odom_poses = np.array(odom_stamps), np.array(odom_poses).reshape(-1, 3)
+    if not scans and raw:
+        if not len(odom_stamps):
+            raise ValueError(f"{path}: RAWLASER1 lines carry no pose and there are no ODOM lines to take it from")
+        try:
+            laser = np.array([float(params.get(f"robot_frontlaser_{key}", 0.0))
+                              for key in ("offset", "side_offset", "angular_offset")])
+        except ValueError as err:
+            raise ValueError(f"{path}: malformed robot_frontlaser PARAM ({err})") from None
+        order = np.argsort(odom_stamps, kind="stable")
+        scans = [LaserReading(stamp, ranges, angles, max_range, _interpolate_pose(odom_stamps[order], odom_poses[order], stamp), laser)
+                 for stamp, ranges, angles, max_range in raw]
     if not scans:
-        raise ValueError(f"{path}: no FLASER, RLASER or ROBOTLASER1 lines")
-    return CarmenLog(scans, np.array(odom_stamps), np.array(odom_poses).reshape(-1, 3))
+        raise ValueError(f"{path}: no FLASER, RLASER, ROBOTLASER1 or RAWLASER1 lines")
+    return CarmenLog(scans, odom_stamps, odom_poses)
