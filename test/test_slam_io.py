@@ -50,6 +50,21 @@ def test_rawlaser1_takes_its_pose_from_odom_and_its_mounting_from_params(tmp_pat
         read_carmen(path)
 
 
+def test_a_laser_saying_nothing_seen_at_its_shorter_range_has_no_returns_there(tmp_path):
+    """A SICK in its 8 m mode logs 'nothing seen' as 8.19 m, far below FLASER's 81 m convention."""
+    lines = [f"FLASER 4 2.{k:02d} 8.19 3.5 8.19 0.0 0.0 0.0 0.0 0.0 0.0 {k}.0 host {k}.0" for k in range(60)]
+    path = tmp_path / "log.clf"
+    path.write_text("\n".join(lines) + "\n")
+    scans = read_carmen(path).scans
+    assert all(np.isposinf(s.ranges[[1, 3]]).all() and np.isfinite(s.ranges[[0, 2]]).all() for s in scans)
+    assert scans[0].range_max == 8.19
+    path.write_text("\n".join(lines[:40]) + "\n")  # 80 repeats are too few to tell
+    assert all(np.isfinite(s.ranges).all() for s in read_carmen(path).scans)
+    lines[0] = lines[0].replace("8.19 3.5 8.19", "8.20 3.5 8.17")  # the largest reading, seen once, is a wall
+    path.write_text("\n".join(lines) + "\n")
+    assert all(np.isfinite(s.ranges).all() for s in read_carmen(path).scans)
+
+
 def test_map_server_files_and_png(tmp_path):
     log_odds = np.zeros((3, 4), np.float32)
     log_odds[0, 0], log_odds[2, 3] = 5.0, -5.0  # occupied at the origin corner, free at the far one

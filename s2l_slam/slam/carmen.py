@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +11,8 @@ import numpy as np
 from s2l_slam.slam.pose import between, wrap_angle
 
 SICK_NO_RETURN = 81.0  # a SICK LMS reports "nothing seen" as its maximum range (81.83 m in Intel)
+SATURATED_FRACTION = 0.01  # a log's largest reading, this often (and SATURATED_COUNT times), is its laser's "nothing seen"
+SATURATED_COUNT = 100
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,20 @@ def _no_return_to_inf(ranges: np.ndarray, limit: float) -> np.ndarray:
     return np.where(ranges >= limit, np.inf, ranges)
 
 
+def _saturated_to_inf(scans: list[LaserReading]) -> list[LaserReading]:
+    """+inf for the log's largest finite reading where it makes up SATURATED_FRACTION of all
+    readings (and SATURATED_COUNT times): a laser in a shorter range mode (a SICK's 8 m mode reports 8.191 m) or with a
+    maximum range other than its header's says "nothing seen" so, and real ranges hardly ever
+    repeat to the last digit."""
+    finite = np.concatenate([s.ranges[np.isfinite(s.ranges)] for s in scans])
+    if not len(finite):
+        return scans
+    top = finite.max()
+    if np.count_nonzero(finite == top) < max(SATURATED_FRACTION * sum(len(s.ranges) for s in scans), SATURATED_COUNT):
+        return scans
+    return [replace(s, ranges=np.where(s.ranges == top, np.inf, s.ranges), range_max=min(s.range_max, top)) for s in scans]
+
+
 def _interpolate_pose(stamps: np.ndarray, poses: np.ndarray, t: float) -> np.ndarray:
     """The pose at stamp t, linear between the nearest two (held at either end)."""
     heading = np.unwrap(poses[:, 2])
@@ -56,7 +72,8 @@ def _interpolate_pose(stamps: np.ndarray, poses: np.ndarray, t: float) -> np.nda
 
 def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> CarmenLog:
     """Parse a CARMEN log. FLASER/RLASER readings at or beyond `no_return_range` become +inf;
-    ROBOTLASER1 and RAWLASER1 use their own maximum range for that. RAWLASER1 (the front laser
+    ROBOTLASER1 and RAWLASER1 use their own maximum range for that, and any log its largest
+    reading where that repeats often (_saturated_to_inf). RAWLASER1 (the front laser
     without a pose) is read only where a log has no laser lines with poses: its robot pose is
     interpolated from the ODOM lines, its mounting taken from the robot_frontlaser_offset,
     _side_offset and _angular_offset PARAM lines (0 where missing)."""
@@ -116,4 +133,4 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
                  for stamp, ranges, angles, max_range in raw]
     if not scans:
         raise ValueError(f"{path}: no FLASER, RLASER, ROBOTLASER1 or RAWLASER1 lines")
-    return CarmenLog(scans, odom_stamps, odom_poses)
+    return CarmenLog(_saturated_to_inf(scans), odom_stamps, odom_poses)
