@@ -141,3 +141,28 @@ def test_a_broken_chain_is_no_evidence():
         estimates[breaks] = calibration.scale, calibration.heading_bias
     assert abs(estimates[True][0] - 1 / 0.97) < 1e-3 and abs(estimates[True][1] - 0.008 / 0.97) < 1e-4  # per metre measured
     assert estimates[False][1] > 0.012  # the bump, spread over the 4 m the pair spans
+
+
+def test_a_reset_of_the_odometry_mid_run_is_left_out():
+    # Halfway down the corridor the odometry restarts from zero (10+ m back, 10 Hz scans): as
+    # motion it would throw the estimate far beyond any search window.
+    rng = np.random.default_rng(6)
+    truth = drive([(0, 0), (25, 0)], step=0.1)
+    odom = wheel_odometry(truth, rng, scale=0.98, bias=0.004)
+    reset = 120
+    odom[reset:] = [between(odom[reset], p) for p in odom[reset:]]
+    errors = {}
+    for speed in (SlamConfig().odometry_max_speed, np.inf):
+        slam = Slam(SlamConfig(odometry_max_speed=speed))
+        for k, pose in enumerate(truth):
+            ranges = ray_cast(CORRIDOR, pose) + rng.normal(0, 0.01, len(azimuths()))
+            slam.add_scan(0.1 * k, ranges, angle_min=AZIMUTH_MIN, angle_increment=AZIMUTH_INCREMENT, odom_pose=odom[k])
+        errors[speed] = position_errors(slam, truth)
+    assert errors[np.inf].max() > 5.0
+    assert errors[SlamConfig().odometry_max_speed].max() < 0.1
+    calibration = CalibratedOdometry(memory=50.0, min_travel=5.0, max_speed=5.0, max_turn_rate=6.3)
+    poses = [calibration.correct(p, dt=None if k == 0 else 0.1) for k, p in enumerate(odom)]
+    assert np.hypot(*np.diff(np.array(poses)[:, :2], axis=0).T).max() < 0.2  # no step of the jump's size
+    # odometry updating at 10 Hz steps 0.1 m between scans a few ms apart: no jump
+    last = calibration.correct(compose(odom[-1], [0.1, 0.0, 0.0]), dt=0.005)
+    assert np.hypot(*(last[:2] - poses[-1][:2])) > 0.09

@@ -122,6 +122,13 @@ class SlamConfig:
     odometry_rotation_sigma_per_radian: float = 0.2
     """Odometry rotation noise growth per radian turned."""
 
+    odometry_max_speed: float = 5.0
+    """m/s: an odometry increment faster than this (over at least ODOMETRY_JUMP_MIN_DT, s2l_slam/slam/odometry.py)
+    is a jump of the odometry (a reset, a glitch), not motion: it is left out, and the odometry
+    goes on from its new reading."""
+    odometry_max_turn_rate: float = 6.3
+    """rad/s: the same for the odometry's turn."""
+
     calibrate_odometry: bool = True
     """Estimate the odometry's systematic errors (distance scale, heading drift per metre) from
     the motion between well-matched keyframes and correct every odometry increment by them

@@ -14,11 +14,14 @@ about it). A pair whose distances disagree by more than a factor of `MAX_DISTANC
 wheel radius' doing (slip, a bump, a jump of the odometry) and is left out. It corrects
 each odometry increment as it arrives, and integrates the corrected increments: the SLAM uses
 that pose wherever it would use the odometry's. Until `min_travel` metres of evidence are in,
-the odometry passes through unchanged.
+the odometry passes through unchanged. An increment faster than a robot drives (a reset of the
+odometry to zero mid-log, a glitch) is no motion at all: it is left out, and the odometry goes on
+from its new reading.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -26,12 +29,17 @@ import numpy as np
 from s2l_slam.slam.pose import between, compose, wrap_angle
 
 MAX_DISTANCE_RATIO = 2.0
+ODOMETRY_JUMP_MIN_DT = 0.2  # s: odometry that updates less often than the scans moves in steps this long
+
+log = logging.getLogger(__name__)
 
 
 class CalibratedOdometry:
-    def __init__(self, memory: float, min_travel: float) -> None:
+    def __init__(self, memory: float, min_travel: float, max_speed: float = math.inf, max_turn_rate: float = math.inf) -> None:
         self.memory = memory
         self.min_travel = min_travel
+        self.max_speed = max_speed
+        self.max_turn_rate = max_turn_rate
         self._raw: np.ndarray | None = None  # the odometry's last pose, as given
         self._pose: np.ndarray | None = None  # the same, integrated from corrected increments
         self._raw_at_keyframe: np.ndarray | None = None
@@ -53,8 +61,9 @@ class CalibratedOdometry:
         travel, error_path, path_sq = self._sums[0], self._sums[3], self._sums[4]
         return error_path / path_sq if travel >= self.min_travel and path_sq > 0.0 else 0.0
 
-    def correct(self, raw_pose) -> np.ndarray | None:
-        """The calibrated odometry pose for the odometry's pose `raw_pose` (None: none)."""
+    def correct(self, raw_pose, dt: float | None = None) -> np.ndarray | None:
+        """The calibrated odometry pose for the odometry's pose `raw_pose` (None: none), `dt`
+        seconds after the last one (None: not known; then no increment counts as a jump)."""
         if raw_pose is None:
             return None
         raw = np.asarray(raw_pose, dtype=np.float64)
@@ -62,10 +71,19 @@ class CalibratedOdometry:
             self._pose = raw.copy()
         else:
             step = between(self._raw, raw)
+            if dt is not None and self._is_jump(step, dt):
+                log.warning("odometry jumped %.2f m / %.0f deg in %.3f s: left out, going on from its new reading",
+                            math.hypot(step[0], step[1]), math.degrees(abs(step[2])), dt)
+                step = np.zeros(3)
+                self.break_chain()
             self._path_since_keyframe += _signed_distance(step)
             self._pose = compose(self._pose, self.corrected(step))
         self._raw = raw
         return self._pose.copy()
+
+    def _is_jump(self, step: np.ndarray, dt: float) -> bool:
+        dt = max(dt, ODOMETRY_JUMP_MIN_DT)
+        return math.hypot(step[0], step[1]) > self.max_speed * dt or abs(step[2]) > self.max_turn_rate * dt
 
     def corrected(self, step: np.ndarray) -> np.ndarray:
         """An odometry increment without the systematic errors: the heading bias taken out of

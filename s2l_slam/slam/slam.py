@@ -94,7 +94,8 @@ class Slam:
         self._path_rel: list[np.ndarray] = []
         cfg = self.config
         min_travel = cfg.odometry_calibration_min_travel if cfg.calibrate_odometry else np.inf
-        self._odometry = CalibratedOdometry(cfg.odometry_calibration_memory, min_travel)
+        self._odometry = CalibratedOdometry(cfg.odometry_calibration_memory, min_travel, cfg.odometry_max_speed,
+                                            cfg.odometry_max_turn_rate)
         self._last_odom: np.ndarray | None = None  # calibrated, as all odometry below add_scan
         self._last_motion = np.zeros(3)
         self._closure_travel = 0.0  # trajectory length at the last accepted loop closure ...
@@ -136,7 +137,7 @@ class Slam:
         angles = beam_angles(len(ranges), angles, angle_min, angle_increment)
         cfg = self.config
         scan = make_scan(stamp, ranges, angles, range_max, cfg.max_laser_range, range_min, sensor_pose, cfg.surface_max_point_gap)
-        odom = self._odometry.correct(odom_pose)
+        odom = self._odometry.correct(odom_pose, stamp - self._path_stamp[-1] if self._path_stamp else None)
         prediction = self._predict(odom)
         predicted_by_odometry = odom is not None and self._last_odom is not None
         previous = self._last_pose()
