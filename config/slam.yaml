@@ -38,7 +38,6 @@ slam_node:
     odometry_rotation_sigma: 0.02
     odometry_rotation_sigma_per_radian: 0.2
     odometry_max_speed: 5.0
-    odometry_max_turn_rate: 6.3
     calibrate_odometry: true
     odometry_calibration_memory: 50.0
     odometry_calibration_min_travel: 5.0

@@ -160,7 +160,7 @@ def test_a_reset_of_the_odometry_mid_run_is_left_out():
         errors[speed] = position_errors(slam, truth)
     assert errors[np.inf].max() > 5.0
     assert errors[SlamConfig().odometry_max_speed].max() < 0.1
-    calibration = CalibratedOdometry(memory=50.0, min_travel=5.0, max_speed=5.0, max_turn_rate=6.3)
+    calibration = CalibratedOdometry(memory=50.0, min_travel=5.0, max_speed=5.0)
     poses = [calibration.correct(p, dt=None if k == 0 else 0.1) for k, p in enumerate(odom)]
     assert np.hypot(*np.diff(np.array(poses)[:, :2], axis=0).T).max() < 0.2  # no step of the jump's size
     # odometry updating at 10 Hz steps 0.1 m between scans a few ms apart: no jump

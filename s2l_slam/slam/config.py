@@ -125,9 +125,7 @@ class SlamConfig:
     odometry_max_speed: float = 5.0
     """m/s: an odometry increment faster than this (over at least ODOMETRY_JUMP_MIN_DT, s2l_slam/slam/odometry.py)
     is a jump of the odometry (a reset, a glitch), not motion: it is left out, and the odometry
-    goes on from its new reading."""
-    odometry_max_turn_rate: float = 6.3
-    """rad/s: the same for the odometry's turn."""
+    goes on from its new reading. (Its turn alone is no sign: a log's scans may be a turn apart.)"""
 
     calibrate_odometry: bool = True
     """Estimate the odometry's systematic errors (distance scale, heading drift per metre) from

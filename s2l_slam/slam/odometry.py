@@ -35,11 +35,10 @@ log = logging.getLogger(__name__)
 
 
 class CalibratedOdometry:
-    def __init__(self, memory: float, min_travel: float, max_speed: float = math.inf, max_turn_rate: float = math.inf) -> None:
+    def __init__(self, memory: float, min_travel: float, max_speed: float = math.inf) -> None:
         self.memory = memory
         self.min_travel = min_travel
         self.max_speed = max_speed
-        self.max_turn_rate = max_turn_rate
         self._raw: np.ndarray | None = None  # the odometry's last pose, as given
         self._pose: np.ndarray | None = None  # the same, integrated from corrected increments
         self._raw_at_keyframe: np.ndarray | None = None
@@ -71,7 +70,7 @@ class CalibratedOdometry:
             self._pose = raw.copy()
         else:
             step = between(self._raw, raw)
-            if dt is not None and self._is_jump(step, dt):
+            if dt is not None and math.hypot(step[0], step[1]) > self.max_speed * max(dt, ODOMETRY_JUMP_MIN_DT):
                 log.warning("odometry jumped %.2f m / %.0f deg in %.3f s: left out, going on from its new reading",
                             math.hypot(step[0], step[1]), math.degrees(abs(step[2])), dt)
                 step = np.zeros(3)
@@ -80,10 +79,6 @@ class CalibratedOdometry:
             self._pose = compose(self._pose, self.corrected(step))
         self._raw = raw
         return self._pose.copy()
-
-    def _is_jump(self, step: np.ndarray, dt: float) -> bool:
-        dt = max(dt, ODOMETRY_JUMP_MIN_DT)
-        return math.hypot(step[0], step[1]) > self.max_speed * dt or abs(step[2]) > self.max_turn_rate * dt
 
     def corrected(self, step: np.ndarray) -> np.ndarray:
         """An odometry increment without the systematic errors: the heading bias taken out of

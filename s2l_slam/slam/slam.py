@@ -94,8 +94,7 @@ class Slam:
         self._path_rel: list[np.ndarray] = []
         cfg = self.config
         min_travel = cfg.odometry_calibration_min_travel if cfg.calibrate_odometry else np.inf
-        self._odometry = CalibratedOdometry(cfg.odometry_calibration_memory, min_travel, cfg.odometry_max_speed,
-                                            cfg.odometry_max_turn_rate)
+        self._odometry = CalibratedOdometry(cfg.odometry_calibration_memory, min_travel, cfg.odometry_max_speed)
         self._last_odom: np.ndarray | None = None  # calibrated, as all odometry below add_scan
         self._last_motion = np.zeros(3)
         self._closure_travel = 0.0  # trajectory length at the last accepted loop closure ...
