@@ -43,6 +43,8 @@ def test_rawlaser1_takes_its_pose_from_odom_and_its_mounting_from_params(tmp_pat
     np.testing.assert_allclose(scan.odom_pose, [0.5, 1.0, -np.pi], atol=1e-12)  # wrapped to [-pi, pi)
     np.testing.assert_allclose(scan.laser_pose, [0.25, 0.05, 0.0])
     flaser = "FLASER 3 1.0 1.0 1.0 0.0 0.0 0.0 0.0 0.0 0.0 1.5 host 1.5\n"
+    path.write_text(raw.format(2.5) + raw.format(1.5) + "ODOM 0.0 0.0 3.0 0.1 0.0 0.0 1.0 host 1.0\n")
+    assert [s.stamp for s in read_carmen(path).scans] == [1.5, 2.5]  # in stamp order, as the SLAM needs them
     path.write_text(flaser + raw.format(1.5))  # the same reading logged twice: the one with a pose wins
     assert [s.stamp for s in read_carmen(path).scans] == [1.5] and read_carmen(path).scans[0].angles.size == 3
     path.write_text(raw.format(1.5))

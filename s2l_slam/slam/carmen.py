@@ -76,7 +76,7 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
     reading where that repeats often (_saturated_to_inf). RAWLASER1 (the front laser
     without a pose) is read only where a log has no laser lines with poses: its robot pose is
     interpolated from the ODOM lines, its mounting taken from the robot_frontlaser_offset,
-    _side_offset and _angular_offset PARAM lines (0 where missing)."""
+    _side_offset and _angular_offset PARAM lines (0 where missing). Scans come in stamp order."""
     path = Path(path)
     scans, odom_stamps, odom_poses = [], [], []
     raw, params = [], {}
@@ -133,4 +133,5 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
                  for stamp, ranges, angles, max_range in raw]
     if not scans:
         raise ValueError(f"{path}: no FLASER, RLASER, ROBOTLASER1 or RAWLASER1 lines")
+    scans.sort(key=lambda scan: scan.stamp)  # lines come in logging order; merged logs interleave
     return CarmenLog(_saturated_to_inf(scans), odom_stamps, odom_poses)
