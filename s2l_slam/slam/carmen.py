@@ -11,7 +11,9 @@ import numpy as np
 from s2l_slam.slam.pose import between, wrap_angle
 
 SICK_NO_RETURN = 81.0  # a SICK LMS reports "nothing seen" as its maximum range (81.83 m in Intel)
-SATURATED_FRACTION = 0.01  # a log's largest reading, this often (and SATURATED_COUNT times), is its laser's "nothing seen"
+# A log's largest reading, as often as this (a fraction of all readings, and at least a count),
+# is its laser's "nothing seen".
+SATURATED_FRACTION = 0.01
 SATURATED_COUNT = 100
 
 
@@ -51,16 +53,17 @@ def _no_return_to_inf(ranges: np.ndarray, limit: float) -> np.ndarray:
 
 def _saturated_to_inf(scans: list[LaserReading]) -> list[LaserReading]:
     """+inf for the log's largest finite reading where it makes up SATURATED_FRACTION of all
-    readings (and SATURATED_COUNT times): a laser in a shorter range mode (a SICK's 8 m mode reports 8.191 m) or with a
-    maximum range other than its header's says "nothing seen" so, and real ranges hardly ever
-    repeat to the last digit."""
+    readings (and SATURATED_COUNT of them): a laser in a shorter range mode (a SICK's 8 m mode
+    reports 8.191 m) or with a maximum range other than its header's says "nothing seen" so,
+    and real ranges hardly ever repeat to the last digit."""
     finite = np.concatenate([s.ranges[np.isfinite(s.ranges)] for s in scans])
     if not len(finite):
         return scans
     top = finite.max()
     if np.count_nonzero(finite == top) < max(SATURATED_FRACTION * sum(len(s.ranges) for s in scans), SATURATED_COUNT):
         return scans
-    return [replace(s, ranges=np.where(s.ranges == top, np.inf, s.ranges), range_max=min(s.range_max, top)) for s in scans]
+    return [replace(s, ranges=np.where(s.ranges == top, np.inf, s.ranges), range_max=min(s.range_max, top))
+            for s in scans]
 
 
 def _interpolate_pose(stamps: np.ndarray, poses: np.ndarray, t: float) -> np.ndarray:
@@ -111,7 +114,8 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
                     ranges = np.array(tok[9 : 9 + n], dtype=np.float64)
                     k = 9 + n
                     k += 1 + int(tok[k])  # remissions
-                    raw.append((float(tok[k]), _no_return_to_inf(ranges, max_range), start + step * np.arange(n), max_range))
+                    angles = start + step * np.arange(n)
+                    raw.append((float(tok[k]), _no_return_to_inf(ranges, max_range), angles, max_range))
                 elif tok[0] == "ODOM":
                     odom_poses.append([float(t) for t in tok[1:4]])
                     odom_stamps.append(float(tok[7]))
@@ -129,8 +133,9 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
         except ValueError as err:
             raise ValueError(f"{path}: malformed robot_frontlaser PARAM ({err})") from None
         order = np.argsort(odom_stamps, kind="stable")
-        scans = [LaserReading(stamp, ranges, angles, max_range, _interpolate_pose(odom_stamps[order], odom_poses[order], stamp), laser)
-                 for stamp, ranges, angles, max_range in raw]
+        at = [_interpolate_pose(odom_stamps[order], odom_poses[order], stamp) for stamp, *_ in raw]
+        scans = [LaserReading(stamp, ranges, angles, max_range, robot, laser)
+                 for (stamp, ranges, angles, max_range), robot in zip(raw, at)]
     if not scans:
         raise ValueError(f"{path}: no FLASER, RLASER, ROBOTLASER1 or RAWLASER1 lines")
     scans.sort(key=lambda scan: scan.stamp)  # lines come in logging order; merged logs interleave
