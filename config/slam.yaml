@@ -14,6 +14,7 @@ slam_node:
     keyframe_time_interval: 10.0
     scan_buffer_size: 10
     scan_buffer_maximum_scan_distance: 10.0
+    seen_through_margin: 0.2
     search_resolution: 0.1
     correlation_search_space_smear_deviation: 0.1
     surface_max_point_gap: 0.5

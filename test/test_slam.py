@@ -16,7 +16,7 @@ from s2l_slam.slam.graph import LOOP
 from s2l_slam.slam.grid import log_odds
 from s2l_slam.slam.matcher import GAUSSIAN_TRUNCATE, LikelihoodField, MatchResult, ScanMatcher
 from s2l_slam.slam.pose import between, compose, wrap_angle
-from s2l_slam.slam.scan import make_scan
+from s2l_slam.slam.scan import Seers, make_scan, rays, seen_through
 from s2l_slam.slam.slam import Slam, _PendingClosure
 
 LIDAR_RANGE = 10.0  # the simulated LiDAR of the project
@@ -188,6 +188,51 @@ def test_no_odometry_falls_back_to_scan_matching():
     slam = Slam()
     run(slam, CORRIDOR, truth, None, rng)
     assert position_errors(slam, truth).max() < 0.2
+
+
+def test_seen_through_flags_what_a_view_looked_past_and_nothing_on_its_surfaces():
+    angles = np.radians(np.arange(-45.0, 45.5, 1.0))
+    ranges = 3.0 / np.cos(angles)  # a wall at x = 3 m
+    ranges[np.abs(np.degrees(angles) + 30.0) < 3.0] = np.nan  # a 5 deg gap in the returns
+    seer = make_scan(0.0, ranges, angles, range_max=LIDAR_RANGE, max_laser_range=LIDAR_RANGE)
+    gap = 3.0 * np.array([1.0, np.tan(np.radians(-30.0))])
+    points = np.array([(2.0, 0.5), (2.85, -0.8), (3.0, 0.5), (3.0, 2.9), (2.9, 0.2), (3.6, 0.0), 0.5 * gap, (4.0, 5.0),
+                       (2.0, 0.5), (2.0, 0.0)])
+    facing = np.tile([-1.0, 0.0], (len(points), 1))  # surfaces facing the seer
+    facing[-2] = (0.0, 0.0)  # an isolated return: no surface to tell
+    facing[-1] = (0.0, 1.0)  # the end of a surface that runs on towards the wall, seen edge-on
+    seen = seen_through(points, facing, np.zeros(len(points), dtype=np.int64), Seers([rays(seer)], [seer.origin]), margin=0.2)
+    # in front of the wall; 0.15 m in front; on it, head-on and at a glancing 44 deg; within the
+    # margin; behind it; in the gap of the returns; outside the field of view; the last two
+    assert seen.tolist() == [True, False, False, False, False, False, False, False, False, False]
+    moved_on = make_scan(0.0, ranges, angles + 0.3, range_max=LIDAR_RANGE, max_laser_range=LIDAR_RANGE)
+    assert seen_through(points[:1], facing[:1], np.array([1]), Seers([rays(moved_on), rays(seer)], [moved_on.origin, seer.origin]), margin=0.2).tolist() == [True]  # per-point seers
+
+
+def legs(x, y) -> list:
+    """A person at a 2D LiDAR's height: two legs 12 cm across."""
+    return box(x - 0.06, y - 0.19, x + 0.06, y - 0.07) + box(x - 0.06, y + 0.07, x + 0.06, y + 0.19)
+
+
+def test_people_walking_along_a_corridor_do_not_drag_the_estimate_with_them():
+    rng = np.random.default_rng(1)
+    walls = (wall_with_doors(-2, 40, 1.2, 0.5, every=7.0) + wall_with_doors(-2, 40, -1.2, -0.5, every=8.0, first=4.0)
+             + [((-2, -1.2), (-2, 1.2))])  # few doors: little else fixes the motion along it
+    walkers = [(3.0, 0.75, 0.05), (6.0, -0.75, 0.03), (24.0, 0.75, -0.08)]  # (x, y, m per scan)
+    truth = drive([(0, 0), (25, 0)], step=0.1)
+    odom = odometry(truth, rng)
+    scans = [ray_cast(walls + [s for x, y, v in walkers for s in legs(x + v * k, y)], pose) + rng.normal(0, 0.01, len(azimuths()))
+             for k, pose in enumerate(truth)]
+    along = {}
+    for margin in (SlamConfig().seen_through_margin, np.inf):
+        slam = Slam(dataclasses.replace(SlamConfig(), seen_through_margin=margin))
+        for k, ranges in enumerate(scans):
+            slam.add_scan(0.1 * k, ranges, angle_min=AZIMUTH_MIN, angle_increment=AZIMUTH_INCREMENT, odom_pose=odom[k],
+                          range_max=LIDAR_RANGE)
+        _, path = slam.path()
+        along[margin] = np.abs(path[:, 0] - truth[:, 0]).max()
+    assert along[np.inf] > 0.5  # matched with the people in the local map, it walks with them
+    assert along[SlamConfig().seen_through_margin] < 0.25
 
 
 def test_no_return_clears_free_space_up_to_range_max_and_nan_does_not():
@@ -617,7 +662,9 @@ def _front_end_pose_after(shift, constraint, odometry=True, direction=(1.0, 0.0)
 
     rng = np.random.default_rng(12)
     truth = drive([(1, 1), (1, 4)], step=0.1)
-    slam = Slam()
+    # The match is made up: its pose need not put the scan's points on the map, so none of
+    # them may count as seen through there.
+    slam = Slam(dataclasses.replace(SlamConfig(), seen_through_margin=np.inf))
     run(slam, RING, truth, truth if odometry else None, rng, stop=len(truth) - 2)
     run(slam, RING, truth, truth if odometry and previous_odometry else None, rng, start=len(truth) - 2, stop=len(truth) - 1)
     previous = slam.path()[1][-1]

@@ -108,3 +108,54 @@ def densify(points: np.ndarray, max_gap: float, spacing: float) -> np.ndarray:
     k = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n) + 1
     t = (k / (n[seg] + 1.0))[:, None]
     return np.vstack([points, points[seg] + gap[seg] * t])
+
+
+
+
+
+SEEN_THROUGH_MAX_BEAM_GAP = np.radians(2.0)  # wider gaps between returns (dropped beams) say nothing
+_LANE = 8.0  # bearings of different seers are kept apart by this much (rad) in one sorted array
+
+
+def rays(scan: Scan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(bearing, range, point) of each return of `scan` from its sensor, sorted by bearing."""
+    r = scan.points - scan.origin
+    bearing = np.arctan2(r[:, 1], r[:, 0])
+    order = np.argsort(bearing)
+    return bearing[order], np.hypot(r[order, 0], r[order, 1]), scan.points[order]
+
+
+class Seers:
+    """The returns of some scans (their rays(), and their sensors' origins) for seen_through()."""
+
+    def __init__(self, scan_rays: list[tuple[np.ndarray, np.ndarray, np.ndarray]], origins: list[np.ndarray]):
+        self.bearing = np.concatenate([np.zeros(0)] + [b + _LANE * k for k, (b, _, _) in enumerate(scan_rays)])
+        self.reach = np.concatenate([np.zeros(0)] + [r for _, r, _ in scan_rays])
+        self.ends = np.vstack([np.zeros((0, 2))] + [e for _, _, e in scan_rays])
+        self.origins = np.array(origins).reshape(-1, 2)
+
+
+def seen_through(points: np.ndarray, normals: np.ndarray, seer_of_point: np.ndarray, seers: Seers,
+                 margin: float) -> np.ndarray:
+    """Which of `points` (each in the robot frame of scan seer_of_point of `seers`, with its
+    surface normal) their seer looked through: its returns on both sides of the point's
+    bearing, each within SEEN_THROUGH_MAX_BEAM_GAP of it, lie more than `margin` beyond the point
+    and more than `margin` off the point's surface line. Inside a static surface one of the two
+    returns is at most about as far; at a surface's end seen edge-on both may be farther, but
+    one lies on the surface's line; a point without a normal (isolated) is never flagged."""
+    if len(points) == 0 or len(seers.bearing) < 2:
+        return np.zeros(len(points), dtype=bool)
+    query = points - seers.origins[seer_of_point]
+    q_bearing = np.arctan2(query[:, 1], query[:, 0]) + _LANE * seer_of_point
+    q_range = np.hypot(query[:, 0], query[:, 1])
+    right = np.clip(np.searchsorted(seers.bearing, q_bearing), 1, len(seers.bearing) - 1)
+    left = right - 1
+    bearing, reach, ends = seers.bearing, seers.reach, seers.ends
+
+    def off_line(i):
+        return np.abs(np.einsum("ij,ij->i", ends[i] - points, normals))
+
+    return ((bearing[left] <= q_bearing) & (q_bearing - bearing[left] <= SEEN_THROUGH_MAX_BEAM_GAP)
+            & (q_bearing <= bearing[right]) & (bearing[right] - q_bearing <= SEEN_THROUGH_MAX_BEAM_GAP)
+            & (np.minimum(reach[left], reach[right]) > q_range + margin)
+            & (np.minimum(off_line(left), off_line(right)) > margin))

@@ -25,7 +25,7 @@ from s2l_slam.slam.grid import GridBuilder, OccupancyGrid
 from s2l_slam.slam.matcher import MatchResult, ScanMatcher
 from s2l_slam.slam.odometry import CalibratedOdometry
 from s2l_slam.slam.pose import between, compose, inverse, transform_points, wrap_angle
-from s2l_slam.slam.scan import Scan, beam_angles, densify, make_scan
+from s2l_slam.slam.scan import Scan, Seers, beam_angles, densify, make_scan, rays, seen_through, surface_normals
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +87,9 @@ class Slam:
         self.graph = PoseGraph()
         self.keyframes: list[Scan] = []
         self._surfaces: list[np.ndarray] = []  # each keyframe's densified surfaces (its frame)
+        self._moved: list[np.ndarray] = []  # per keyframe: which of its returns a later look saw through
+        self._static: list[Scan] = []  # per keyframe: the scan without them, which matching uses
+        self._rays: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # per keyframe: its rays()
         self._keyframe_odom: list[np.ndarray | None] = []
         self._keyframe_travel: list[float] = []
         self._path_stamp: list[float] = []
@@ -156,15 +159,21 @@ class Slam:
 
         if odom is not None:
             window = (cfg.search_linear_window, cfg.search_angular_window)
-            match = self._local_matcher(window[0]).match(
-                scan.points, prediction, *window, cfg.search_prior_weight, cfg.search_minimum_gain,
-                search_points=scan.surface_points,
-            )
+            search = dict(prior_weight=cfg.search_prior_weight, min_gain=cfg.search_minimum_gain)
         else:  # the prediction is a guess, not evidence: search as wide as for loop closures
             window = (cfg.loop_search_linear_window, cfg.loop_search_angular_window)
-            match = self._local_matcher(window[0]).match(scan.points, prediction, *window, search_points=scan.surface_points)
+            search = {}
+        matcher = self._local_matcher(window[0])
+        matched = scan
+        match = matcher.match(scan.points, prediction, *window, **search, search_points=scan.surface_points)
+        # What the local map's keyframes saw through, where the match put it, has moved (people
+        # walking by); the match may have followed it, so it is matched again without it.
+        moved = self._seen_through(scan.points, scan.normals, match.pose, self._local_members())
+        if moved.any():
+            matched = self._keeping(scan, ~moved)
+            match = matcher.match(matched.points, prediction, *window, **search, search_points=matched.surface_points)
         trusted = match.response >= cfg.minimum_match_response
-        sparse = match.inlier_fraction * len(scan.points) < cfg.match_independent_points
+        sparse = match.inlier_fraction * len(matched.points) < cfg.match_independent_points
         if not trusted:
             log.info("scan at %.6f: weak match (response %.2f); using the prediction", stamp, match.response)
         elif odom is not None and sparse and match.on_window_edge:
@@ -172,7 +181,7 @@ class Slam:
             # what few points were matched lie on the nearest stretch of some other structure. A
             # full scan may still pull the pose that way, step by step (wheel slip).
             trusted = False
-            log.info("scan at %.6f: the search's best pose lies on its window's edge (%d points); using the prediction", stamp, len(scan.points))
+            log.info("scan at %.6f: the search's best pose lies on its window's edge (%d points); using the prediction", stamp, len(matched.points))
         elif _outside(match.pose, prediction, *window):
             # The refinement only polishes the search's pose; one that slides out of the
             # searched window follows points too few or too wrong to pin it.
@@ -203,7 +212,7 @@ class Slam:
         if step is not None:
             steps.append(step)
         if self._new_view(steps, stamp - self.keyframes[last].stamp):
-            return self._add_keyframe(scan, pose, odom, previous, match if trusted else None)
+            return self._add_keyframe(scan, pose, odom, previous, match if trusted else None, moved)
         self._append_path(stamp, pose, previous)
         return ScanResult(stamp, "tracked", pose, match_response=match.response)
 
@@ -275,7 +284,8 @@ class Slam:
         if previous is not None:
             self._last_motion = between(previous, pose)
 
-    def _add_keyframe(self, scan: Scan, pose, odom, previous, match: MatchResult | None) -> ScanResult:
+    def _add_keyframe(self, scan: Scan, pose, odom, previous, match: MatchResult | None, moved=None) -> ScanResult:
+        """moved: which of the scan's returns the local map saw through (None: none)."""
         cfg = self.config
         j = self.graph.add_node(pose)
         travel = 0.0
@@ -293,7 +303,10 @@ class Slam:
                 sig = np.array([cfg.search_linear_window, cfg.search_linear_window, cfg.search_angular_window])
                 self.graph.add_between(ODOMETRY, i, j, between(self.graph.poses[i], pose), np.diag(sig**2))
         self.keyframes.append(scan)
-        self._surfaces.append(self._surface(scan))
+        self._moved.append(np.zeros(len(scan.points), dtype=bool) if moved is None else moved)
+        self._static.append(self._keeping(scan, ~self._moved[j]))
+        self._rays.append(rays(scan))
+        self._surfaces.append(self._surface(self._static[j]))
         self._keyframe_odom.append(odom)
         self._keyframe_travel.append(travel)
         full = self._evidence(j) >= 1.0
@@ -308,6 +321,7 @@ class Slam:
         if closures:
             self._odometry.break_chain()
         info = self.graph.update(cfg.loop_closure_optimizer_iterations if closures else 0)
+        self._drop_moved(j)
         self._local = {}
         self._append_path(scan.stamp, self.graph.poses[j], previous)
         self._map_scans.append(scan)
@@ -391,13 +405,63 @@ class Slam:
         """Keyframe k's points as a fraction of a full scan's (match_independent_points)."""
         return min(1.0, len(self.keyframes[k].points) / self.config.match_independent_points)
 
+    def _drop_moved(self, j: int) -> None:
+        """Leave out of matching the returns of the local map's keyframes that keyframe j sees
+        through, as j's own that they saw through were (people walking by): left in, they pull
+        the matches along with them, and a corridor has little else to pin the motion along it.
+        The keyframes keep every return: what was seen through is still where a beam ended."""
+        members = [m for m in self._local_members()[:-1] if self._evidence(m) >= 1.0]
+        if not members or self._evidence(j) < 1.0:
+            return
+        old = [self.keyframes[m] for m in members]
+        owner = np.repeat(np.arange(len(members)), [len(k.points) for k in old])
+        at = between(self.graph.poses[j], self.graph.poses[members])[owner]  # in j's frame
+        points = transform_points(at, np.vstack([k.points for k in old]))
+        normals = transform_points(at * (0.0, 0.0, 1.0), np.vstack([k.normals for k in old]))
+        seen = self._seen_through(points, normals, self.graph.poses[j], [j])
+        for i in np.unique(owner[seen]):
+            self._mark_moved(members[i], seen[owner == i])
+
+    def _seen_through(self, points: np.ndarray, normals: np.ndarray, pose: np.ndarray, seers: list[int]) -> np.ndarray:
+        """Which of `points` (robot frame at `pose`, with their normals) one of the full
+        keyframes among `seers` saw through. Only full scans (match_independent_points returns)
+        take part, as seers or seen: a sparse one's few, noisy returns (a predicted scan) cannot
+        tell what moved from what its noise and gaps hide."""
+        margin = self.config.seen_through_margin
+        seers = [k for k in seers if self._evidence(k) >= 1.0]
+        if not np.isfinite(margin) or not seers or len(points) < self.config.match_independent_points:
+            return np.zeros(len(points), dtype=bool)
+        rel = between(self.graph.poses[seers], pose).reshape(-1, 3)
+        c, s = np.cos(rel[:, 2]), np.sin(rel[:, 2])
+        x, y = points[:, 0], points[:, 1]
+        in_seers = np.stack([c[:, None] * x - s[:, None] * y + rel[:, :1], s[:, None] * x + c[:, None] * y + rel[:, 1:2]], axis=-1)
+        nx, ny = normals[:, 0], normals[:, 1]
+        turned = np.stack([c[:, None] * nx - s[:, None] * ny, s[:, None] * nx + c[:, None] * ny], axis=-1)
+        seer_of_point = np.repeat(np.arange(len(seers)), len(points))
+        looks = Seers([self._rays[k] for k in seers], [self.keyframes[k].origin for k in seers])
+        seen = seen_through(in_seers.reshape(-1, 2), turned.reshape(-1, 2), seer_of_point, looks, margin)
+        return seen.reshape(len(seers), len(points)).any(axis=0)
+
+    def _keeping(self, scan: Scan, keep: np.ndarray) -> Scan:
+        if keep.all():
+            return scan
+        points = scan.points[keep]
+        return Scan(scan.stamp, points, surface_normals(points, self.config.surface_max_point_gap), scan.free_ends, scan.origin)
+
+    def _mark_moved(self, k: int, moved: np.ndarray) -> None:
+        if not (moved & ~self._moved[k]).any():
+            return
+        self._moved[k] = self._moved[k] | moved
+        self._static[k] = self._keeping(self.keyframes[k], ~self._moved[k])
+        self._surfaces[k] = self._surface(self._static[k])
+
     def _surface(self, scan: Scan) -> np.ndarray:
         return densify(scan.points, self.config.surface_max_point_gap, self.config.search_resolution / 2)
 
     def _matcher(self, members: list[int], poses, linear_window: float) -> ScanMatcher:
         """A matcher for the points of `members` drawn at `poses` (in whatever frame those are)."""
         poses = np.asarray(poses, dtype=np.float64)
-        scans = [self.keyframes[k] for k in members]
+        scans = [self._static[k] for k in members]
         at_points = np.repeat(poses, [len(s.points) for s in scans], axis=0)  # each point's keyframe pose
         points = transform_points(at_points, np.vstack([s.points for s in scans]))
         normals = transform_points(at_points * (0.0, 0.0, 1.0), np.vstack([s.normals for s in scans]))
@@ -526,6 +590,7 @@ class Slam:
             "unmapped_path_index": np.array([i for i, _ in self._sparse], dtype=np.int64),
             "kf_odom": np.array([nan3 if o is None else o for o in self._keyframe_odom]).reshape(-1, 3),
             "kf_travel": np.array(self._keyframe_travel, dtype=np.float64),
+            "kf_moved": np.concatenate(self._moved) if self._moved else np.zeros(0, dtype=bool),
             "path_stamp": np.array(self._path_stamp, dtype=np.float64),
             "path_ref": np.array(self._path_ref, dtype=np.int64),
             "path_rel": np.array(self._path_rel, dtype=np.float64).reshape(-1, 3),
@@ -568,7 +633,12 @@ class Slam:
                      kf_n_origins=np.ones(n_kf, dtype=np.int64))
         slam = cls(from_dict(SlamConfig, json.loads(str(a["config_json"])), source=str(path)))
         slam.keyframes = _scans_from_arrays(a, "kf")
-        slam._surfaces = [slam._surface(k) for k in slam.keyframes]
+        counts = [len(k.points) for k in slam.keyframes]
+        moved = a.get("kf_moved", np.zeros(sum(counts), dtype=bool))  # none before seen_through_margin
+        slam._moved = np.split(moved, np.cumsum(counts)[:-1]) if counts else []
+        slam._static = [slam._keeping(k, ~m) for k, m in zip(slam.keyframes, slam._moved)]
+        slam._rays = [rays(k) for k in slam.keyframes]
+        slam._surfaces = [slam._surface(k) for k in slam._static]
         sparse = iter(_scans_from_arrays(a, "sparse"))
         slam._map_scans = [slam.keyframes[k] if k >= 0 else next(sparse) for k in a["map_keyframe"]]
         slam._map_path_index = a["map_path_index"].tolist()
