@@ -114,6 +114,7 @@ def densify(points: np.ndarray, max_gap: float, spacing: float) -> np.ndarray:
 
 
 SEEN_THROUGH_MAX_BEAM_GAP = np.radians(2.0)  # wider gaps between returns (dropped beams) say nothing
+SEEN_THROUGH_MAX_WINDOW = np.radians(10.0)  # the widest bearing window checked on either side
 _LANE = 8.0  # bearings of different seers are kept apart by this much (rad) in one sorted array
 
 
@@ -152,10 +153,18 @@ def seen_through(points: np.ndarray, normals: np.ndarray, seer_of_point: np.ndar
     left = right - 1
     bearing, reach, ends = seers.bearing, seers.reach, seers.ends
 
-    def off_line(i):
-        return np.abs(np.einsum("ij,ij->i", ends[i] - points, normals))
+    def past(i):  # the seer's return i lies beyond the point and off its surface line
+        return (reach[i] > q_range + margin) & (np.abs(np.einsum("ij,ij->i", ends[i] - points, normals)) > margin)
 
-    return ((bearing[left] <= q_bearing) & (q_bearing - bearing[left] <= SEEN_THROUGH_MAX_BEAM_GAP)
+    seen = ((bearing[left] <= q_bearing) & (q_bearing - bearing[left] <= SEEN_THROUGH_MAX_BEAM_GAP)
             & (q_bearing <= bearing[right]) & (bearing[right] - q_bearing <= SEEN_THROUGH_MAX_BEAM_GAP)
-            & (np.minimum(reach[left], reach[right]) > q_range + margin)
-            & (np.minimum(off_line(left), off_line(right)) > margin))
+            & past(left) & past(right))
+    # With `margin` to spare on either side too: the end of a wall beside a doorway, a beam's
+    # width from where the seer's beams pass it, is not what moved.
+    half = np.minimum(np.arctan2(margin, q_range), SEEN_THROUGH_MAX_WINDOW)
+    lo = np.searchsorted(bearing, q_bearing - half)
+    hi = np.searchsorted(bearing, q_bearing + half, side="right")
+    for step in range(int((hi - lo)[seen].max(initial=0))):
+        i = np.minimum(lo + step, len(bearing) - 1)
+        seen &= (lo + step >= hi) | past(i)
+    return seen
