@@ -2,7 +2,8 @@
 
     python tools/sim_carmen_log.py SEED OUT_PREFIX [W H ROBOTLASER PEOPLE]
 
-office building the project never saw: a corridor ring with offices off both sides."""
+Writes OUT_PREFIX.clf (the log), .relations (consecutive scans and 300 revisits, t1 t2 x y z
+roll pitch yaw) and .gt (stamp x y theta, true poses)."""
 import math, sys
 import numpy as np
 from s2l_slam.sim.world import World
