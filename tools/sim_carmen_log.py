@@ -1,6 +1,6 @@
 """Development tool (branch exp/moving-objects): a simulated CARMEN log (FLASER or ROBOTLASER1, SICK-like) with ground-truth relations and poses, in an office building the project never saw: a corridor ring with offices off both sides, and people walking two lanes of the south corridor.
 
-    python tools/sim_carmen_log.py SEED OUT_PREFIX [W H ROBOTLASER PEOPLE]
+    python tools/sim_carmen_log.py SEED OUT_PREFIX [W H ROBOTLASER PEOPLE LAPS]
 
 Writes OUT_PREFIX.clf (the log), .relations (consecutive scans and 300 revisits, t1 t2 x y z
 roll pitch yaw) and .gt (stamp x y theta, true poses)."""
@@ -11,7 +11,7 @@ from s2l_slam.sim.robot import Robot, RobotConfig
 from s2l_slam.sim.geometry import ray_cast
 from s2l_slam.slam.pose import between
 
-def building(rng, W, H, c=2.4, depth=4.0):
+def building(rng, W, H, laps=2, c=2.4, depth=4.0):
     segs = []
     def wall_with_doors(p, q, doors):
         # wall p->q with door gaps (centre fraction, width 0.9)
@@ -51,7 +51,7 @@ def building(rng, W, H, c=2.4, depth=4.0):
         segs += [[x - s, y - s, x + s, y - s], [x + s, y - s, x + s, y + s], [x + s, y + s, x - s, y + s], [x - s, y + s, x - s, y - s]]
     h = c / 2
     wp = np.array([[W - h, h], [W - h, H - h], [h, H - h], [h, h]])
-    return World("simlog", np.array(segs), (h + 1.0, h, 0.0), wp, laps=2)
+    return World("simlog", np.array(segs), (h + 1.0, h, 0.0), wp, laps=int(laps))
 
 def legs(x, y, r=0.06):
     out = []
@@ -59,9 +59,9 @@ def legs(x, y, r=0.06):
         out += [[x - r, cy - r, x + r, cy - r], [x + r, cy - r, x + r, cy + r], [x + r, cy + r, x - r, cy + r], [x - r, cy + r, x - r, cy - r]]
     return out
 
-def main(seed, out, W=40.0, H=24.0, robotlaser=0, people=0):
+def main(seed, out, W=40.0, H=24.0, robotlaser=0, people=0, laps=2):
     rng = np.random.default_rng(seed)
-    world = building(rng, W, H)
+    world = building(rng, W, H, laps)
     cfg = RobotConfig(distance_scale_error=0.02, heading_bias=0.01, heading_noise=0.01, turn_noise=0.03)
     robot = Robot(world, cfg, rng)
     n = 361 if robotlaser else 180
