@@ -114,8 +114,29 @@ def densify(points: np.ndarray, max_gap: float, spacing: float) -> np.ndarray:
 
 
 SEEN_THROUGH_MAX_BEAM_GAP = np.radians(2.0)  # wider gaps between returns (dropped beams) say nothing
-SEEN_THROUGH_MAX_WINDOW = np.radians(10.0)  # the widest bearing window checked on either side
 _LANE = 8.0  # bearings of different seers are kept apart by this much (rad) in one sorted array
+
+
+BREAKPOINT_INCIDENCE = np.radians(10.0)  # surfaces seen more glancingly than this break into pieces
+BREAKPOINT_NOISE = 0.05  # m added to the breakpoint distance (range noise)
+
+
+def small_objects(scan: Scan, max_extent: float) -> np.ndarray:
+    """Which of the scan's returns belong to objects at most `max_extent` across (first to last
+    return): runs of returns in beam order split where neighbours lie farther apart than a
+    surface seen at BREAKPOINT_INCIDENCE would put them (the adaptive breakpoint detector of
+    Borges and Aldon 2004), so a wall stays one run at any range."""
+    p = scan.points
+    if len(p) < 2:
+        return np.ones(len(p), dtype=bool)
+    r = p - scan.origin
+    step = np.abs(np.arctan2(r[:-1, 0] * r[1:, 1] - r[:-1, 1] * r[1:, 0], np.einsum("ij,ij->i", r[:-1], r[1:])))
+    reach = np.hypot(r[:-1, 0], r[:-1, 1]) * np.sin(step) / np.sin(np.maximum(BREAKPOINT_INCIDENCE - step, 1e-3))
+    breaks = np.linalg.norm(np.diff(p, axis=0), axis=1) > reach + BREAKPOINT_NOISE
+    starts = np.r_[0, np.nonzero(breaks)[0] + 1]
+    ends = np.r_[starts[1:] - 1, len(p) - 1]
+    extent = np.linalg.norm(p[ends] - p[starts], axis=1)
+    return np.repeat(extent <= max_extent, ends - starts + 1)
 
 
 def rays(scan: Scan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -153,18 +174,10 @@ def seen_through(points: np.ndarray, normals: np.ndarray, seer_of_point: np.ndar
     left = right - 1
     bearing, reach, ends = seers.bearing, seers.reach, seers.ends
 
-    def past(i):  # the seer's return i lies beyond the point and off its surface line
-        return (reach[i] > q_range + margin) & (np.abs(np.einsum("ij,ij->i", ends[i] - points, normals)) > margin)
+    def off_line(i):
+        return np.abs(np.einsum("ij,ij->i", ends[i] - points, normals))
 
-    seen = ((bearing[left] <= q_bearing) & (q_bearing - bearing[left] <= SEEN_THROUGH_MAX_BEAM_GAP)
+    return ((bearing[left] <= q_bearing) & (q_bearing - bearing[left] <= SEEN_THROUGH_MAX_BEAM_GAP)
             & (q_bearing <= bearing[right]) & (bearing[right] - q_bearing <= SEEN_THROUGH_MAX_BEAM_GAP)
-            & past(left) & past(right))
-    # With `margin` to spare on either side too: the end of a wall beside a doorway, a beam's
-    # width from where the seer's beams pass it, is not what moved.
-    half = np.minimum(np.arctan2(margin, q_range), SEEN_THROUGH_MAX_WINDOW)
-    lo = np.searchsorted(bearing, q_bearing - half)
-    hi = np.searchsorted(bearing, q_bearing + half, side="right")
-    for step in range(int((hi - lo)[seen].max(initial=0))):
-        i = np.minimum(lo + step, len(bearing) - 1)
-        seen &= (lo + step >= hi) | past(i)
-    return seen
+            & (np.minimum(reach[left], reach[right]) > q_range + margin)
+            & (np.minimum(off_line(left), off_line(right)) > margin))

@@ -25,12 +25,14 @@ from s2l_slam.slam.grid import GridBuilder, OccupancyGrid
 from s2l_slam.slam.matcher import MatchResult, ScanMatcher
 from s2l_slam.slam.odometry import CalibratedOdometry
 from s2l_slam.slam.pose import between, compose, inverse, transform_points, wrap_angle
-from s2l_slam.slam.scan import Scan, Seers, beam_angles, densify, make_scan, rays, seen_through, surface_normals
+from s2l_slam.slam.scan import Scan, Seers, beam_angles, densify, make_scan, rays, seen_through, small_objects, surface_normals
 
 log = logging.getLogger(__name__)
 
 STATE_FORMAT = 2  # 2: with runs of sparse scans in the map; format 1 (keyframes only) still loads
 NO_KEYFRAME = -1  # a path entry before the first keyframe holds an absolute pose
+SEEN_THROUGH_MAX_EXTENT = 0.8  # m: what is wider (a wall) does not walk away
+SEEN_THROUGH_REMATCH_POINTS = 3
 SUBMAP_CACHE_SIZE = 32  # loop-closure submaps kept (a few MB each); others are rebuilt on demand
 
 
@@ -90,6 +92,7 @@ class Slam:
         self._moved: list[np.ndarray] = []  # per keyframe: which of its returns a later look saw through
         self._static: list[Scan] = []  # per keyframe: the scan without them, which matching uses
         self._rays: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # per keyframe: its rays()
+        self._movable: list[np.ndarray] = []  # per keyframe: its _movable_normals()
         self._keyframe_odom: list[np.ndarray | None] = []
         self._keyframe_travel: list[float] = []
         self._path_stamp: list[float] = []
@@ -167,9 +170,10 @@ class Slam:
         matched = scan
         match = matcher.match(scan.points, prediction, *window, **search, search_points=scan.surface_points)
         # What the local map's keyframes saw through, where the match put it, has moved (people
-        # walking by); the match may have followed it, so it is matched again without it.
-        moved = self._seen_through(scan.points, scan.normals, match.pose, self._local_members())
-        if moved.any():
+        # walking by); the match may have followed it, so it is matched again without it (a
+        # return or two cannot drag a full scan's match, and another match costs as much again).
+        moved = self._seen_through(scan.points, self._movable_normals(scan), match.pose, self._local_members())
+        if moved.sum() >= SEEN_THROUGH_REMATCH_POINTS:
             matched = self._keeping(scan, ~moved)
             match = matcher.match(matched.points, prediction, *window, **search, search_points=matched.surface_points)
         trusted = match.response >= cfg.minimum_match_response
@@ -306,6 +310,7 @@ class Slam:
         self._moved.append(np.zeros(len(scan.points), dtype=bool) if moved is None else moved)
         self._static.append(self._keeping(scan, ~self._moved[j]))
         self._rays.append(rays(scan))
+        self._movable.append(self._movable_normals(scan))
         self._surfaces.append(self._surface(self._static[j]))
         self._keyframe_odom.append(odom)
         self._keyframe_travel.append(travel)
@@ -417,7 +422,7 @@ class Slam:
         owner = np.repeat(np.arange(len(members)), [len(k.points) for k in old])
         at = between(self.graph.poses[j], self.graph.poses[members])[owner]  # in j's frame
         points = transform_points(at, np.vstack([k.points for k in old]))
-        normals = transform_points(at * (0.0, 0.0, 1.0), np.vstack([k.normals for k in old]))
+        normals = transform_points(at * (0.0, 0.0, 1.0), np.vstack([self._movable[m] for m in members]))
         seen = self._seen_through(points, normals, self.graph.poses[j], [j])
         for i in np.unique(owner[seen]):
             self._mark_moved(members[i], seen[owner == i])
@@ -429,18 +434,30 @@ class Slam:
         tell what moved from what its noise and gaps hide."""
         margin = self.config.seen_through_margin
         seers = [k for k in seers if self._evidence(k) >= 1.0]
+        seen = np.zeros(len(points), dtype=bool)
         if not np.isfinite(margin) or not seers or len(points) < self.config.match_independent_points:
-            return np.zeros(len(points), dtype=bool)
+            return seen
+        candidates = np.flatnonzero(normals.any(axis=1))  # a point without a normal is never seen through
+        if not len(candidates):
+            return seen
         rel = between(self.graph.poses[seers], pose).reshape(-1, 3)
         c, s = np.cos(rel[:, 2]), np.sin(rel[:, 2])
-        x, y = points[:, 0], points[:, 1]
+        x, y = points[candidates, 0], points[candidates, 1]
         in_seers = np.stack([c[:, None] * x - s[:, None] * y + rel[:, :1], s[:, None] * x + c[:, None] * y + rel[:, 1:2]], axis=-1)
-        nx, ny = normals[:, 0], normals[:, 1]
+        nx, ny = normals[candidates, 0], normals[candidates, 1]
         turned = np.stack([c[:, None] * nx - s[:, None] * ny, s[:, None] * nx + c[:, None] * ny], axis=-1)
-        seer_of_point = np.repeat(np.arange(len(seers)), len(points))
+        seer_of_point = np.repeat(np.arange(len(seers)), len(candidates))
         looks = Seers([self._rays[k] for k in seers], [self.keyframes[k].origin for k in seers])
-        seen = seen_through(in_seers.reshape(-1, 2), turned.reshape(-1, 2), seer_of_point, looks, margin)
-        return seen.reshape(len(seers), len(points)).any(axis=0)
+        looked = seen_through(in_seers.reshape(-1, 2), turned.reshape(-1, 2), seer_of_point, looks, margin)
+        seen[candidates] = looked.reshape(len(seers), len(candidates)).any(axis=0)
+        return seen
+
+    def _movable_normals(self, scan: Scan) -> np.ndarray:
+        """The scan's normals, zero (never seen through) but on objects at most
+        SEEN_THROUGH_MAX_EXTENT across: people, not the ends of walls, which a few centimetres
+        of disagreement along a wall seen at a glancing angle may put between two beams that
+        pass through the doorway beside them."""
+        return scan.normals * small_objects(scan, SEEN_THROUGH_MAX_EXTENT)[:, None]
 
     def _keeping(self, scan: Scan, keep: np.ndarray) -> Scan:
         if keep.all():
@@ -638,6 +655,7 @@ class Slam:
         slam._moved = np.split(moved, np.cumsum(counts)[:-1]) if counts else []
         slam._static = [slam._keeping(k, ~m) for k, m in zip(slam.keyframes, slam._moved)]
         slam._rays = [rays(k) for k in slam.keyframes]
+        slam._movable = [slam._movable_normals(k) for k in slam.keyframes]
         slam._surfaces = [slam._surface(k) for k in slam._static]
         sparse = iter(_scans_from_arrays(a, "sparse"))
         slam._map_scans = [slam.keyframes[k] if k >= 0 else next(sparse) for k in a["map_keyframe"]]
