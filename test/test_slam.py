@@ -16,7 +16,7 @@ from s2l_slam.slam.graph import LOOP
 from s2l_slam.slam.grid import log_odds
 from s2l_slam.slam.matcher import GAUSSIAN_TRUNCATE, LikelihoodField, MatchResult, ScanMatcher
 from s2l_slam.slam.pose import between, compose, wrap_angle
-from s2l_slam.slam.scan import Seers, make_scan, rays, seen_through
+from s2l_slam.slam.scan import Seers, make_scan, rays, seen_through, small_objects
 from s2l_slam.slam.slam import Slam, _PendingClosure
 
 LIDAR_RANGE = 10.0  # the simulated LiDAR of the project
@@ -212,6 +212,21 @@ def test_seen_through_flags_what_a_view_looked_past_and_nothing_on_its_surfaces(
 def legs(x, y) -> list:
     """A person at a 2D LiDAR's height: two legs 12 cm across."""
     return box(x - 0.06, y - 0.19, x + 0.06, y - 0.07) + box(x - 0.06, y + 0.07, x + 0.06, y + 0.19)
+
+
+def test_small_objects_are_people_and_boxes_not_walls_seen_at_any_angle():
+    # A corridor wall 1 m to the side, seen up to 10 m along it (at a glancing 6 deg), a person
+    # 2 m ahead and a 1.2 m wide cabinet face 5 m ahead.
+    walls = [((-1, 1), (20, 1))] + legs(2.0, 0.0) + [((5, -1.0), (5, -2.2))]
+    scan = make_scan(0.0, ray_cast(walls, np.zeros(3)), azimuths(), range_max=LIDAR_RANGE, max_laser_range=LIDAR_RANGE)
+    small = small_objects(scan, max_extent=0.8)
+    # where beams hit the wall over 10 deg from along it (beyond 5.8 m); farther, they hit it too
+    # far apart (over 0.5 m) to give a normal, and a return without one is never seen through
+    on_wall = (np.abs(scan.points[:, 1] - 1.0) < 0.01) & scan.normals.any(axis=1)
+    on_person = (np.abs(scan.points[:, 0] - 2.0) < 0.1) & (np.abs(scan.points[:, 1]) < 0.3)
+    assert on_wall.sum() > 50 and not small[on_wall].any()
+    assert on_person.sum() >= 4 and small[on_person].all()
+    assert not small[np.abs(scan.points[:, 0] - 5.0) < 0.01].any()
 
 
 def test_people_walking_along_a_corridor_do_not_drag_the_estimate_with_them():

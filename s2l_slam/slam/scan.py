@@ -110,13 +110,8 @@ def densify(points: np.ndarray, max_gap: float, spacing: float) -> np.ndarray:
     return np.vstack([points, points[seg] + gap[seg] * t])
 
 
-
-
-
 SEEN_THROUGH_MAX_BEAM_GAP = np.radians(2.0)  # wider gaps between returns (dropped beams) say nothing
 _LANE = 8.0  # bearings of different seers are kept apart by this much (rad) in one sorted array
-
-
 BREAKPOINT_INCIDENCE = np.radians(10.0)  # surfaces seen more glancingly than this break into pieces
 BREAKPOINT_NOISE = 0.05  # m added to the breakpoint distance (range noise)
 
@@ -125,14 +120,16 @@ def small_objects(scan: Scan, max_extent: float) -> np.ndarray:
     """Which of the scan's returns belong to objects at most `max_extent` across (first to last
     return): runs of returns in beam order split where neighbours lie farther apart than a
     surface seen at BREAKPOINT_INCIDENCE would put them (the adaptive breakpoint detector of
-    Borges and Aldon 2004), so a wall stays one run at any range."""
+    Borges and Aldon 2004), so a wall stays one run at any range, and where beams without a
+    return lie between them (nothing says a surface goes on there)."""
     p = scan.points
     if len(p) < 2:
         return np.ones(len(p), dtype=bool)
     r = p - scan.origin
     step = np.abs(np.arctan2(r[:-1, 0] * r[1:, 1] - r[:-1, 1] * r[1:, 0], np.einsum("ij,ij->i", r[:-1], r[1:])))
-    reach = np.hypot(r[:-1, 0], r[:-1, 1]) * np.sin(step) / np.sin(np.maximum(BREAKPOINT_INCIDENCE - step, 1e-3))
-    breaks = np.linalg.norm(np.diff(p, axis=0), axis=1) > reach + BREAKPOINT_NOISE
+    beam = max(float(np.median(step)), 1e-6)  # the beams' spacing
+    reach = np.hypot(r[:-1, 0], r[:-1, 1]) * np.sin(beam) / np.sin(max(BREAKPOINT_INCIDENCE - beam, 1e-3))
+    breaks = (np.linalg.norm(np.diff(p, axis=0), axis=1) > reach + BREAKPOINT_NOISE) | (step > 1.5 * beam)
     starts = np.r_[0, np.nonzero(breaks)[0] + 1]
     ends = np.r_[starts[1:] - 1, len(p) - 1]
     extent = np.linalg.norm(p[ends] - p[starts], axis=1)
