@@ -56,8 +56,9 @@ class SlamConfig:
     seen_through_margin: float = 0.2
     """A return that a keyframe of the local map saw through (its returns on both sides of the
     bearing lie more than this (m) beyond it, and as far off its surface line) has moved: it is
-    left out of scan matching, the scan is matched again without it, and keyframes leave out
-    what later ones see through. Walls stay; people walking by go. Full scans only. .inf: off."""
+    left out of scan matching (the scan is matched again without 3 or more such), and keyframes
+    leave out what later ones see through. Only returns on objects at most 0.8 m across (people,
+    not walls) and of full scans take part. .inf: off."""
     search_resolution: float = 0.1
     """Cell size of the likelihood field searched by the correlative matcher (m)."""
     correlation_search_space_smear_deviation: float = 0.1

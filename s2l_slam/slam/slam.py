@@ -32,7 +32,7 @@ log = logging.getLogger(__name__)
 STATE_FORMAT = 2  # 2: with runs of sparse scans in the map; format 1 (keyframes only) still loads
 NO_KEYFRAME = -1  # a path entry before the first keyframe holds an absolute pose
 SEEN_THROUGH_MAX_EXTENT = 0.8  # m: what is wider (a wall) does not walk away
-SEEN_THROUGH_REMATCH_POINTS = 3
+SEEN_THROUGH_REMATCH_POINTS = 3  # fewer returns seen through cannot drag a full scan's match
 SUBMAP_CACHE_SIZE = 32  # loop-closure submaps kept (a few MB each); others are rebuilt on demand
 
 
