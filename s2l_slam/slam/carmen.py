@@ -51,6 +51,18 @@ def _no_return_to_inf(ranges: np.ndarray, limit: float) -> np.ndarray:
     return np.where(ranges >= limit, np.inf, ranges)
 
 
+def _laser_readings(tok: list[str]) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """(ranges, angles, maximum range, index of the first token after them) of a ROBOTLASER1 or
+    RAWLASER1 line: laser_type start_angle field_of_view angular_resolution maximum_range
+    accuracy remission_mode num_readings [ranges] num_remissions [remissions] ..."""
+    start, _fov, step, max_range = map(float, tok[2:6])
+    n = int(tok[8])
+    ranges = np.array(tok[9 : 9 + n], dtype=np.float64)
+    k = 9 + n
+    k += 1 + int(tok[k])  # remissions
+    return _no_return_to_inf(ranges, max_range), start + step * np.arange(n), max_range, k
+
+
 def _saturated_to_inf(scans: list[LaserReading]) -> list[LaserReading]:
     """+inf for the log's largest finite reading where it makes up SATURATED_FRACTION of all
     readings (and SATURATED_COUNT of them): a laser in a shorter range mode (a SICK's 8 m mode
@@ -98,24 +110,14 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
                     scans.append(LaserReading(stamp, _no_return_to_inf(ranges, no_return_range), flaser_angles(n),
                                               no_return_range, robot, between(robot, laser)))
                 elif tok[0] == "ROBOTLASER1":
-                    start, _fov, step, max_range = map(float, tok[2:6])
-                    n = int(tok[8])
-                    ranges = np.array(tok[9 : 9 + n], dtype=np.float64)
-                    k = 9 + n
-                    k += 1 + int(tok[k])  # remissions
+                    ranges, angles, max_range, k = _laser_readings(tok)
                     laser = np.array(tok[k : k + 3], dtype=np.float64)
                     robot = np.array(tok[k + 3 : k + 6], dtype=np.float64)
                     stamp = float(tok[k + 11])
-                    scans.append(LaserReading(stamp, _no_return_to_inf(ranges, max_range), start + step * np.arange(n),
-                                              max_range, robot, between(robot, laser)))
+                    scans.append(LaserReading(stamp, ranges, angles, max_range, robot, between(robot, laser)))
                 elif tok[0] == "RAWLASER1":
-                    start, _fov, step, max_range = map(float, tok[2:6])
-                    n = int(tok[8])
-                    ranges = np.array(tok[9 : 9 + n], dtype=np.float64)
-                    k = 9 + n
-                    k += 1 + int(tok[k])  # remissions
-                    angles = start + step * np.arange(n)
-                    raw.append((float(tok[k]), _no_return_to_inf(ranges, max_range), angles, max_range))
+                    ranges, angles, max_range, k = _laser_readings(tok)
+                    raw.append((float(tok[k]), ranges, angles, max_range))
                 elif tok[0] == "ODOM":
                     odom_poses.append([float(t) for t in tok[1:4]])
                     odom_stamps.append(float(tok[7]))
