@@ -172,7 +172,8 @@ class Slam:
         # What the local map's keyframes saw through, where the match put it, has moved (people
         # walking by); the match may have followed it, so it is matched again without it (a
         # return or two cannot drag a full scan's match, and another match costs as much again).
-        moved = self._seen_through(scan.points, self._movable_normals(scan), match.pose, self._local_members())
+        movable = self._movable_normals(scan)
+        moved = self._seen_through(scan.points, movable, match.pose, self._local_members())
         if moved.sum() >= SEEN_THROUGH_REMATCH_POINTS:
             matched = self._keeping(scan, ~moved)
             match = matcher.match(matched.points, prediction, *window, **search, search_points=matched.surface_points)
@@ -216,7 +217,7 @@ class Slam:
         if step is not None:
             steps.append(step)
         if self._new_view(steps, stamp - self.keyframes[last].stamp):
-            return self._add_keyframe(scan, pose, odom, previous, match if trusted else None, moved)
+            return self._add_keyframe(scan, pose, odom, previous, match if trusted else None, moved, movable)
         self._append_path(stamp, pose, previous)
         return ScanResult(stamp, "tracked", pose, match_response=match.response)
 
@@ -288,8 +289,10 @@ class Slam:
         if previous is not None:
             self._last_motion = between(previous, pose)
 
-    def _add_keyframe(self, scan: Scan, pose, odom, previous, match: MatchResult | None, moved=None) -> ScanResult:
-        """moved: which of the scan's returns the local map saw through (None: none)."""
+    def _add_keyframe(self, scan: Scan, pose, odom, previous, match: MatchResult | None, moved=None,
+                      movable=None) -> ScanResult:
+        """moved: which of the scan's returns the local map saw through (None: none); movable: its
+        _movable_normals(), where add_scan has them already."""
         cfg = self.config
         j = self.graph.add_node(pose)
         travel = 0.0
@@ -310,7 +313,7 @@ class Slam:
         self._moved.append(np.zeros(len(scan.points), dtype=bool) if moved is None else moved)
         self._static.append(self._keeping(scan, ~self._moved[j]))
         self._rays.append(rays(scan))
-        self._movable.append(self._movable_normals(scan))
+        self._movable.append(self._movable_normals(scan) if movable is None else movable)
         self._surfaces.append(self._surface(self._static[j]))
         self._keyframe_odom.append(odom)
         self._keyframe_travel.append(travel)
@@ -440,15 +443,12 @@ class Slam:
         candidates = np.flatnonzero(normals.any(axis=1))  # a point without a normal is never seen through
         if not len(candidates):
             return seen
-        rel = between(self.graph.poses[seers], pose).reshape(-1, 3)
-        c, s = np.cos(rel[:, 2]), np.sin(rel[:, 2])
-        x, y = points[candidates, 0], points[candidates, 1]
-        in_seers = np.stack([c[:, None] * x - s[:, None] * y + rel[:, :1], s[:, None] * x + c[:, None] * y + rel[:, 1:2]], axis=-1)
-        nx, ny = normals[candidates, 0], normals[candidates, 1]
-        turned = np.stack([c[:, None] * nx - s[:, None] * ny, s[:, None] * nx + c[:, None] * ny], axis=-1)
+        at = np.repeat(between(self.graph.poses[seers], pose).reshape(-1, 3), len(candidates), axis=0)  # seer by seer
+        in_seers = transform_points(at, np.tile(points[candidates], (len(seers), 1)))
+        turned = transform_points(at * (0.0, 0.0, 1.0), np.tile(normals[candidates], (len(seers), 1)))
         seer_of_point = np.repeat(np.arange(len(seers)), len(candidates))
         looks = Seers([self._rays[k] for k in seers], [self.keyframes[k].origin for k in seers])
-        looked = seen_through(in_seers.reshape(-1, 2), turned.reshape(-1, 2), seer_of_point, looks, margin)
+        looked = seen_through(in_seers, turned, seer_of_point, looks, margin)
         seen[candidates] = looked.reshape(len(seers), len(candidates)).any(axis=0)
         return seen
 
