@@ -67,7 +67,7 @@ slam_node:
     base_frame: base_link
     scan_topic: scan
     odom_topic: odom
-    sensor_x: 0.0
+    sensor_x: 0.0                  # LiDAR mounting while /tf_static has no chain base_frame -> scan frame
     sensor_y: 0.0
     sensor_yaw: 0.0
     odom_max_age_s: 0.5

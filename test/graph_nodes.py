@@ -39,8 +39,8 @@ def corridor_scan(ranges, stamp, **kwargs) -> LaserScan:
 class CorridorDriver(S2LNode):
     """Drives along CORRIDOR (y = 2 m) at 0.5 m/s, one tick of 0.1 s per step, with odometry 5 %
     short and a 181-beam LiDAR `mount` ahead of base_link (on /tf_static unless it is zero).
-    Subclasses add messages with `before_odometry` / `before_scan`, or change the scan, or
-    publish no odometry."""
+    Subclasses add messages with `before_odometry` / `before_scan`, or change the scan or the
+    static transforms, or publish no odometry."""
 
     ticks = 80
     mount = (0.0, 0.0, 0.0)
@@ -61,9 +61,8 @@ class CorridorDriver(S2LNode):
         stamp = seconds_to_stamp(0.1 * (k + 1))
         x = 1.0 + 0.05 * k
         self.clock.publish(Clock(clock=stamp))
-        if k == 0 and any(self.mount):
-            self.tf_static.publish(TFMessage(transforms=[
-                pose_to_transform(self.mount, stamp, conventions.FRAME_BASE, conventions.FRAME_LIDAR)]))
+        if k == 0 and (transforms := self.static_transforms(stamp)):
+            self.tf_static.publish(TFMessage(transforms=transforms))
         self.before_odometry(k, stamp)
         if self.odometry:
             self.odom.publish(pose_to_odometry((0.95 * (x - 1.0), 0.0, 0.0), stamp, conventions.FRAME_ODOM, conventions.FRAME_BASE))
@@ -72,6 +71,10 @@ class CorridorDriver(S2LNode):
         self.scan.publish(self.scan_message(k, ranges, stamp))
         self.k += 1
         return True
+
+    def static_transforms(self, stamp) -> list:
+        """The LiDAR's mounting, unless it is zero."""
+        return [pose_to_transform(self.mount, stamp, conventions.FRAME_BASE, conventions.FRAME_LIDAR)] if any(self.mount) else []
 
     def before_odometry(self, k: int, stamp) -> None:
         pass

@@ -340,7 +340,7 @@ def test_slam_node_drops_malformed_scans_odometry_and_mountings_and_maps_from_th
     err = capfd.readouterr().err
     assert "dropped a scan: LaserScan has 90 ranges, but its angles say 181" in err  # the first one; then throttled
     assert "dropped an odometry message at 1.100 s: non-finite pose" in err
-    assert "ignored a non-finite mounting of lidar_link" in err
+    assert "ignored a static transform: base_link -> lidar_link: non-finite" in err
     # The all-NaN scan draws nothing: its pose comes from odometry, between its neighbours'.
     i = int(np.flatnonzero(np.isclose(stamps, 0.1 * (NAN_SCAN_TICK + 1) - 0.05))[0])
     assert poses[i - 1][0] < poses[i][0] < poses[i + 1][0]

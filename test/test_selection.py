@@ -10,6 +10,7 @@ import pytest
 
 from s2l_slam import conventions
 from s2l_slam.config import as_dict, load_ros_yaml
+from s2l_slam.frames import Mounting
 from s2l_slam.selection.policy import Hysteresis
 from s2l_slam.selection.quality import QualityConfig, measure
 from s2l_slam.selection.reprojection import AngleGrid, reproject
@@ -162,7 +163,7 @@ def test_reprojection_onto_the_lidar_grid_is_exact():
     ranges[180] = 1.0  # to the sonar's left
     ranges[0] = 0.05  # to its right, close: behind the LiDAR's field of view
     values = np.arange(N, dtype=float)
-    out, kept = reproject(ranges, grid, (0.3, 0.0, 0.0), (0.1, 0.0, 0.0), grid, values)
+    out, kept = reproject(ranges, grid, Mounting((0.3, 0.0, 0.0)), Mounting((0.1, 0.0, 0.0)), grid, values)
     # ahead: (1.3, 0) in base_link is (1.2, 0) from the LiDAR
     assert out[90] == pytest.approx(1.2) and kept[90] == 90
     # left: (0.3, 1.0) in base_link is (0.2, 1.0) from the LiDAR: 78.69 deg -> beam 79 deg
@@ -174,15 +175,34 @@ def test_reprojection_onto_the_lidar_grid_is_exact():
     assert np.isinf(np.delete(out, [90, 169, 76, 180, 0])).all() and (np.delete(kept, [90, 169, 76]) == 0).all()
 
 
+def test_reprojection_mirrors_for_an_upside_down_sensor():
+    grid = DEFAULT_GRID
+    ranges = np.random.default_rng(3).choice([0.7, 2.5, np.inf, np.nan], N)
+    upright, flipped = Mounting((0.0, 0.0, 0.0)), Mounting((0.0, 0.0, 0.0), upside_down=True)
+    # at the same place an upside-down LiDAR's beam i looks where the sonar's beam N - 1 - i does:
+    # returns, no-returns and unknown beams alike
+    out, _ = reproject(ranges, grid, upright, flipped, grid)
+    np.testing.assert_allclose(out, ranges[::-1], rtol=1e-12)
+    out, _ = reproject(ranges, grid, flipped, flipped, grid)
+    np.testing.assert_allclose(out, ranges, rtol=1e-12)
+    # the first test's sonar 0.2 m ahead of an upside-down LiDAR: its left return, at 78.69 deg
+    # in base_link from the LiDAR, is the LiDAR's own -78.69 deg, beam 11
+    ranges = np.full(N, np.inf)
+    ranges[90], ranges[180] = 1.0, 1.0
+    out, _ = reproject(ranges, grid, Mounting((0.3, 0.0, 0.0)), Mounting((0.1, 0.0, 0.0), upside_down=True), grid)
+    assert out[90] == pytest.approx(1.2) and out[90 - 79] == pytest.approx(math.hypot(0.2, 1.0))
+    assert np.isnan(out[0]) and np.isinf(np.delete(out, [0, 11, 90])).all()
+
+
 def test_reprojection_keeps_the_nearest_return_and_turns_with_yaw():
     grid = AngleGrid(-math.pi / 2, math.pi / 180, N)
     ranges = np.full(N, np.inf)
     ranges[90], ranges[89] = 2.0, 1.0  # both land in one coarse beam
     coarse = AngleGrid(-math.pi / 2, math.pi / 18, 19)  # 10 deg beams
-    out, _ = reproject(ranges, grid, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), coarse)
+    out, _ = reproject(ranges, grid, Mounting((0.0, 0.0, 0.0)), Mounting((0.0, 0.0, 0.0)), coarse)
     assert out[9] == 1.0 and np.isinf(np.delete(out, 9)).all()
     # a sonar turned 90 deg left sees its "ahead" on the LiDAR's left
-    out, _ = reproject(ranges, grid, (0.0, 0.0, math.pi / 2), (0.0, 0.0, 0.0), grid)
+    out, _ = reproject(ranges, grid, Mounting((0.0, 0.0, math.pi / 2)), Mounting((0.0, 0.0, 0.0)), grid)
     assert out[180] == pytest.approx(2.0) and out[179] == pytest.approx(1.0)
     # its field of view covers the LiDAR's left half only: the right half is unknown, not free
     assert np.isnan(out[:90]).all() and np.isinf(out[90:179]).all()
@@ -193,14 +213,14 @@ def test_reprojection_keeps_no_valid_reading_apart_from_no_return():
     ranges = np.full(N, np.inf)
     ranges[:60] = np.nan  # the model could place nothing on the right ...
     ranges[60] = 2.0  # ... one return in between
-    out, _ = reproject(ranges, grid, (0.1, -0.08, 0.0), (0.1, 0.0, 0.0), grid)
+    out, _ = reproject(ranges, grid, Mounting((0.1, -0.08, 0.0)), Mounting((0.1, 0.0, 0.0)), grid)
     # the return lands two beams to the right (the sonar sits 8 cm right of the LiDAR); beams in
     # the unknown directions stay unknown (nothing to clear there), and so does the one towards
     # the return (the wall is there, its point landed next to it); the rest have no return
     assert np.flatnonzero(np.isfinite(out)).tolist() == [58]
     assert np.isnan(np.delete(out[:61], 58)).all() and np.isinf(out[61:]).all()
     # for training labels the beam towards the return takes its range instead
-    filled, _ = reproject(ranges, grid, (0.1, -0.08, 0.0), (0.1, 0.0, 0.0), grid, fill_gaps=True)
+    filled, _ = reproject(ranges, grid, Mounting((0.1, -0.08, 0.0)), Mounting((0.1, 0.0, 0.0)), grid, fill_gaps=True)
     assert filled[60] == pytest.approx(out[58]) and np.array_equal(np.isnan(filled), np.isnan(out) & (np.arange(N) != 60))
 
 
@@ -354,7 +374,7 @@ def test_lidar_stops_the_prediction_takes_over_within_the_timeout():
     assert switch.stamp_ns == 1000 * MS and switch.last_switch_delay == pytest.approx(0.5)
     assert switch.reason == "lidar silent (0.50 s)" and not switch.lidar_alive and switch.predicted_alive
     # predictions are moved into the LiDAR's frame and limited to what they can see from there
-    s.set_mount(conventions.FRAME_SONAR, (0.3, 0.0, 0.0))
+    s.set_mount(conventions.FRAME_SONAR, Mounting((0.3, 0.0, 0.0)))
     (d,) = s.predicted(predicted_scan(1200, CLEAN))
     assert d.scan.ranges[90] == pytest.approx(3.3) and d.scan.range_max == pytest.approx(4.7)
     # the LiDAR comes back: trusted again once it has looked clean for the dwell time

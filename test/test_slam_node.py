@@ -1,15 +1,17 @@
 """slam_node in the harness: scans and odometry in; /map (transient_local), /path, /pose and
-map->odom out; malformed scans dropped; without odometry, scans alone."""
+map->odom out; malformed scans dropped; without odometry, scans alone; a LiDAR mounted upside
+down through a chain of static transforms."""
 
 import numpy as np
 from graph_nodes import CorridorDriver, corridor_scan
+from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
 from s2l_slam.harness import Harness
-from s2l_slam.nodes.messages import quaternion_to_yaw, stamp_to_seconds
+from s2l_slam.nodes.messages import pose_to_transform, quaternion_to_yaw, stamp_to_seconds
 from s2l_slam.nodes.slam_node import SlamNode
 
 
@@ -67,3 +69,42 @@ def test_slam_node_without_odometry_tracks_by_the_scans_alone():
     assert slam.rejected == 0 and paths
     final = paths[-1].poses[-1].pose.position
     assert abs((final.x + 1.0) - (1.0 + 0.05 * 79)) < 0.1  # the truth, in the start frame
+
+
+class UpsideDownCorridor(CorridorDriver):
+    """The corridor drive with the LiDAR 0.3 m ahead of base_link through two static transforms
+    (base_link -> lidar_mount -> lidar_link), upside down: its beam at angle a looks along -a."""
+
+    mount = (0.3, 0.0, 0.0)
+
+    def static_transforms(self, stamp):
+        laser = pose_to_transform((0.1, 0.0, 0.0), stamp, "lidar_mount", conventions.FRAME_LIDAR)
+        laser.transform.rotation = Quaternion(x=1.0, y=0.0, z=0.0, w=0.0)  # rolled over
+        return [pose_to_transform((0.2, 0.0, 0.0), stamp, conventions.FRAME_BASE, "lidar_mount"), laser]
+
+    def scan_message(self, k, ranges, stamp):
+        return corridor_scan(ranges[::-1], stamp)  # the beams' directions are symmetric about 0
+
+
+def occupied_at(grid_msg: OccupancyGrid, x: float, y: float) -> bool:
+    info = grid_msg.info
+    grid = np.asarray(grid_msg.data).reshape(info.height, info.width)
+    row, col = (int((v - o) / info.resolution) for v, o in ((y, info.origin.position.y), (x, info.origin.position.x)))
+    return bool((grid[row - 2: row + 3, col - 2: col + 3] >= 65).any())
+
+
+def test_slam_node_mirrors_an_upside_down_lidar_mounted_through_a_chain():
+    with Harness() as h:
+        h.add(UpsideDownCorridor)
+        slam = h.add(SlamNode, map_update_interval=1.0)
+        paths = h.collect(conventions.TOPIC_PATH, Path)
+        maps = h.collect(conventions.TOPIC_MAP, OccupancyGrid)
+        h.start()
+        h.run()
+        h.settle()
+    assert slam.rejected == 0 and paths and maps
+    final = paths[-1].poses[-1].pose.position
+    assert abs((final.x + 1.0) - (1.0 + 0.05 * 79)) < 0.1  # the truth, in the start frame
+    # the short wall stands on the robot's right (world x = 6 m, y 0 to 1.2 m; the map's origin
+    # is base_link's start at (1, 2)), not mirrored onto its left
+    assert occupied_at(maps[-1], 5.0, -1.4) and not occupied_at(maps[-1], 5.0, 1.4)

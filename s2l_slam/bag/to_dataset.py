@@ -1,8 +1,8 @@
 """Paired S2L-Net samples from a recorded bag: the route for users with a real sonar and LiDAR.
 
 Every energyscape is paired with the LiDAR scan of the nearest stamp (within max_dt). The scan
-is reprojected from the LiDAR's mounting into the sonar's (both from /tf_static, base_link ->
-lidar/sonar frame) on the shared azimuth grid, and clipped to the network's 5 m. Scans taken
+is reprojected from the LiDAR's mounting into the sonar's (both from the chains of /tf_static
+from base_link: s2l_slam.frames) on the shared azimuth grid, and clipped to the network's 5 m. Scans taken
 while /smoke_detected was true are skipped: a smoke-blinded LiDAR is no teacher. The samples
 are written in `s2l dataset`'s format, the whole bag counting as one "world" (its hash is the
 hash of its files), so training on several bags holds some out for validation.
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -23,9 +24,12 @@ from tf2_msgs.msg import TFMessage
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
 from s2l_slam.bag.io import mcap_files, read_bag
-from s2l_slam.nodes.messages import energyscape_arrays, scan_from_message, stamp_to_ns, transform_to_pose
+from s2l_slam.frames import StaticTransforms
+from s2l_slam.nodes.messages import add_static_transforms, energyscape_arrays, scan_from_message, stamp_to_ns
 from s2l_slam.selection.reprojection import AngleGrid, reproject
 from s2l_slam.sim.dataset import FORMAT, MANIFEST, shard_name
+
+log = logging.getLogger(__name__)
 
 SONAR_GRID = AngleGrid(conventions.AZIMUTH_MIN, conventions.AZIMUTH_INCREMENT, conventions.AZIMUTH_COUNT)
 
@@ -54,10 +58,10 @@ def dataset_from_bag(
         raise ValueError(f"{bag}: no LaserScan on {lidar_topic}")
     frame = next(iter(scans.values()))[2]
     base = conventions.FRAME_BASE
-    for child in (frame, conventions.FRAME_SONAR):
-        if (base, child) not in mounts:
-            raise ValueError(f"{bag}: /tf_static has no {base} -> {child} transform to pair the sensors with")
-    lidar_mount, sonar_mount = mounts[(base, frame)], mounts[(base, conventions.FRAME_SONAR)]
+    lidar_mount, sonar_mount = (mounts.mounting(base, child) for child in (frame, conventions.FRAME_SONAR))
+    for child, mount in ((frame, lidar_mount), (conventions.FRAME_SONAR, sonar_mount)):
+        if mount is None:
+            raise ValueError(f"{bag}: /tf_static has no chain {base} -> {child} to pair the sensors with")
     stamps = np.array(sorted(scans))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -112,15 +116,15 @@ def dataset_from_bag(
 
 def _scans_mounts_and_smoke(bag, lidar_topic):
     scans: dict[int, tuple] = {}
-    mounts: dict[tuple[str, str], np.ndarray] = {}
+    mounts = StaticTransforms()
     smoke: list[tuple[int, bool]] = []
     for msg in read_bag(bag):
         if msg.topic == lidar_topic:
             scan = scan_from_message(deserialize_message(msg.data, LaserScan))  # refuses a malformed scan
             scans[scan.stamp_ns] = (scan.ranges, scan.grid, scan.frame_id)
         elif msg.topic == conventions.TOPIC_TF_STATIC:
-            for t in deserialize_message(msg.data, TFMessage).transforms:
-                mounts[(t.header.frame_id, t.child_frame_id)] = transform_to_pose(t)
+            for refused in add_static_transforms(mounts, deserialize_message(msg.data, TFMessage)):
+                log.warning("%s: ignored a static transform: %s", bag, refused)
         elif msg.topic == "/" + conventions.TOPIC_SMOKE:
             smoke.append((msg.timestamp_ns, deserialize_message(msg.data, Bool).data))
     order = sorted(smoke)

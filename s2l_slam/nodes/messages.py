@@ -1,5 +1,5 @@
 """Messages <-> arrays, in one place for every node: LaserScan, Energyscape, planar poses as
-Odometry / TransformStamped / PoseStamped, and stamps."""
+Odometry / TransformStamped / PoseStamped, static transforms, and stamps."""
 
 from __future__ import annotations
 
@@ -13,10 +13,12 @@ from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import Pose, PoseStamped, Quaternion, TransformStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import LaserScan
+from tf2_msgs.msg import TFMessage
 
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
 from s2l_slam.conventions import EnergyscapeAxes
+from s2l_slam.frames import StaticTransforms
 from s2l_slam.selection.reprojection import AngleGrid
 from s2l_slam.selection.selector import Scan
 
@@ -74,6 +76,18 @@ def pose_to_transform(pose, stamp: TimeMsg, frame_id: str, child_frame_id: str) 
 def transform_to_pose(msg: TransformStamped) -> np.ndarray:
     t = msg.transform
     return np.array([t.translation.x, t.translation.y, quaternion_to_yaw(t.rotation)])
+
+
+def add_static_transforms(tree: StaticTransforms, msg: TFMessage) -> list[str]:
+    """Adds each of the message's transforms to the tree; returns why each refused one was."""
+    refused = []
+    for t in msg.transforms:
+        shift, q = t.transform.translation, t.transform.rotation
+        try:
+            tree.add(t.header.frame_id, t.child_frame_id, (shift.x, shift.y, shift.z), (q.x, q.y, q.z, q.w))
+        except ValueError as err:
+            refused.append(str(err))
+    return refused
 
 
 def pose_to_pose_stamped(pose, stamp: TimeMsg, frame_id: str) -> PoseStamped:

@@ -1,8 +1,8 @@
 """`selector`: the scan-source selector (s2l_slam.selection) on ROS topics.
 
 Subscribes /lidar/scan and /s2l/scan (sensor-data QoS), /smoke_detected (std_msgs/Bool) and the
-mountings on /tf_static (base_link -> lidar_link, base_link -> sonar_link; parameters until they
-arrive). Publishes /scan (always in the LiDAR's frame on the LiDAR's angle grid), /selector/state
+mountings on /tf_static (the chains base_link -> ... -> each scan's frame, either sensor upright
+or upside down: s2l_slam.frames; parameters until they arrive). Publishes /scan (always in the LiDAR's frame on the LiDAR's angle grid), /selector/state
 (s2l_interfaces/SelectorState) after every decision, and /diagnostics. Parameters:
 config/selector.yaml (SelectorConfig). Timeouts run on message stamps and the node's clock (sim
 time under /clock), so a lock-step run is deterministic; malformed messages are logged and
@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Bool
@@ -22,7 +21,8 @@ from tf2_msgs.msg import TFMessage
 from s2l_interfaces.msg import SelectorState
 from s2l_slam import conventions
 from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, LatencyMeter, S2LNode, run_node
-from s2l_slam.nodes.messages import make_scan, ns_to_stamp, scan_from_message, transform_to_pose
+from s2l_slam.frames import StaticTransforms
+from s2l_slam.nodes.messages import add_static_transforms, make_scan, ns_to_stamp, scan_from_message
 from s2l_slam.selection.selector import Decision, Selector, SelectorConfig
 
 DIAGNOSTICS_EVERY = 50  # decisions between two /diagnostics reports
@@ -33,6 +33,7 @@ class SelectorNode(S2LNode):
         super().__init__("selector", **kwargs)
         self.config: SelectorConfig = self.declare_config(SelectorConfig)
         self.selector = Selector(self.config)
+        self.static_transforms = StaticTransforms()
         self.latency = LatencyMeter()
         self.rejected = {"lidar": 0, "predicted": 0}
         self.decisions = 0
@@ -60,14 +61,8 @@ class SelectorNode(S2LNode):
         self.selector.smoke(self.get_clock().now().nanoseconds, bool(msg.data))
 
     def on_tf_static(self, msg: TFMessage) -> None:
-        for t in msg.transforms:
-            if t.header.frame_id != self.config.base_frame:
-                continue
-            mount = transform_to_pose(t)
-            if not np.isfinite(mount).all():
-                self.get_logger().warning(f"ignored a non-finite mounting of {t.child_frame_id}: {mount}")
-                continue
-            self.selector.set_mount(t.child_frame_id, mount)
+        for refused in add_static_transforms(self.static_transforms, msg):
+            self.get_logger().warning(f"ignored a static transform: {refused}")
 
     def on_clock(self, msg: ClockMsg) -> None:
         self._publish(self.selector.clock(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec))
@@ -76,6 +71,9 @@ class SelectorNode(S2LNode):
         self._publish(self.selector.clock(self.get_clock().now().nanoseconds))
 
     def _feed(self, msg: LaserScan, source: str, handler) -> None:
+        mounting = self.static_transforms.mounting(self.config.base_frame, msg.header.frame_id)
+        if mounting is not None:
+            self.selector.set_mount(msg.header.frame_id, mounting)
         try:
             with self.latency:
                 decisions = handler(scan_from_message(msg))

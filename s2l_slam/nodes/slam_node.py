@@ -1,7 +1,8 @@
 """`slam_node`: the SLAM core (s2l_slam.slam) on ROS topics.
 
 Subscribes /scan (sensor-data QoS) and odometry (/odom, or TF odom->base_link when no /odom
-arrives); the LiDAR's mounting comes from /tf_static (base_link->scan frame) or parameters.
+arrives); the LiDAR's mounting comes from /tf_static (the chain base_link -> ... -> the scan's
+frame; an upside-down LiDAR's scans are mirrored back, s2l_slam.frames) or parameters.
 Publishes /map and /map_metadata (reliable, transient_local), /path, /pose, map->odom on /tf
 and /diagnostics. While no scan comes (a silent LiDAR, a selector with nothing to send), the pose
 rides on odometry, corrected as the SLAM corrects it (its estimate of the odometry's systematic
@@ -30,8 +31,10 @@ from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
+from s2l_slam.frames import Mounting, StaticTransforms
 from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, LatencyMeter, S2LNode, run_node
 from s2l_slam.nodes.messages import (
+    add_static_transforms,
     odometry_to_pose,
     pose_to_pose_stamped,
     pose_to_transform,
@@ -46,6 +49,10 @@ from s2l_slam.slam.io import write_map_server, write_tum
 from s2l_slam.slam.pose import between, compose, inverse
 from s2l_slam.slam.slam import Slam
 
+# A LiDAR tilted further than this off the base plane is reported: its scans, used as if level,
+# read distances in the plane up to 1 - cos(10 deg) = 1.5 % long and may see the floor.
+MAX_TILT = math.radians(10.0)
+
 
 @dataclass
 class SlamNodeConfig:
@@ -55,7 +62,8 @@ class SlamNodeConfig:
     scan_topic: str = conventions.TOPIC_SCAN
     odom_topic: str = conventions.TOPIC_ODOM
     sensor_x: float = 0.0
-    """LiDAR mounting in base_frame (m, rad), used until /tf_static gives it."""
+    """LiDAR mounting in base_frame (m, rad), used while /tf_static gives none for the scan's
+    frame."""
     sensor_y: float = 0.0
     sensor_yaw: float = 0.0
     odom_max_age_s: float = 0.5
@@ -111,8 +119,9 @@ class SlamNode(S2LNode):
         self.slam = Slam.load_state(cfg.resume_state) if cfg.resume_state else Slam(self.slam_config)
         self.odometry = OdometryBuffer()
         self._odom_from_topic = False
-        self.sensor_pose = np.array([cfg.sensor_x, cfg.sensor_y, cfg.sensor_yaw])
-        self.static_transforms: dict[tuple[str, str], np.ndarray] = {}
+        self.default_mounting = Mounting((cfg.sensor_x, cfg.sensor_y, cfg.sensor_yaw))
+        self.static_transforms = StaticTransforms()
+        self._mounting_notes: set[str] = set()  # what has been said about the scans' mountings
         self.map_to_odom = np.zeros(3)
         # since the last scan: (the pose ridden to, the odometry's pose there)
         self._dead_reckoning: tuple[np.ndarray, np.ndarray] | None = None
@@ -173,16 +182,27 @@ class SlamNode(S2LNode):
             self._publish_pose(compose(self.map_to_odom, pose), stamp_msg)
 
     def on_tf_static(self, msg: TFMessage) -> None:
-        for t in msg.transforms:
-            mount = transform_to_pose(t)
-            if not np.isfinite(mount).all():
-                self.get_logger().warning(f"ignored a non-finite mounting of {t.child_frame_id}: {mount}")
-                continue
-            self.static_transforms[(t.header.frame_id, t.child_frame_id)] = mount
+        for refused in add_static_transforms(self.static_transforms, msg):
+            self.get_logger().warning(f"ignored a static transform: {refused}")
 
-    def _sensor_pose(self, frame_id: str) -> np.ndarray:
-        mounting = self.static_transforms.get((self.config.base_frame, frame_id))
-        return mounting if mounting is not None else self.sensor_pose
+    def _mounting(self, frame_id: str) -> Mounting:
+        """The scan frame's mounting in base_frame (the parameters' while /tf_static has none);
+        reports, once per frame, a fallback, an upside-down LiDAR or a tilted one."""
+        mounting = self.static_transforms.mounting(self.config.base_frame, frame_id)
+        note = None
+        if mounting is None:
+            mounting = self.default_mounting
+            note = (f"no /tf_static chain from {self.config.base_frame} to {frame_id!r}: "
+                    f"using sensor_x/y/yaw {mounting.pose}")
+        elif mounting.tilt > MAX_TILT:
+            note = (f"{frame_id} is tilted {math.degrees(mounting.tilt):.0f} deg off the "
+                    f"{self.config.base_frame} plane: its scans are used as if level")
+        elif mounting.upside_down:
+            note = f"{frame_id} is mounted upside down: its scans are mirrored back"
+        if note is not None and note not in self._mounting_notes:
+            self._mounting_notes.add(note)
+            self.get_logger().info(note)
+        return mounting
 
     def on_scan(self, msg: LaserScan) -> None:
         try:
@@ -193,15 +213,17 @@ class SlamNode(S2LNode):
             return
         stamp = scan.stamp_ns * 1e-9
         odom = self.odometry.at(stamp, self.config.odom_max_age_s)
+        mounting = self._mounting(scan.frame_id)
+        ranges, angles = mounting.upright(scan.ranges, scan.angles)
         with self.latency:
             result = self.slam.add_scan(
                 stamp,
-                scan.ranges,
-                scan.angles,
+                ranges,
+                angles,
                 odom_pose=odom,
                 range_min=scan.range_min,
                 range_max=scan.range_max,
-                sensor_pose=self._sensor_pose(scan.frame_id),
+                sensor_pose=mounting.pose,
             )
         if result.pose is None:
             self.rejected += 1

@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from s2l_slam import conventions
+from s2l_slam.frames import Mounting
 from s2l_slam.selection.selector import DEFAULT_GRID, Scan, Selector, SelectorConfig
 from s2l_slam.selection.simulate import StandInPredictor, lidar_message
 from s2l_slam.sim.scenario import Scenario, SimConfig
@@ -34,7 +35,7 @@ def run(quick: bool = False) -> dict[str, list[float]]:
     samples = []
     for mode in ("switch", "fusion"):
         selector = Selector(SelectorConfig(mode=mode))
-        selector.set_mount(conventions.FRAME_SONAR, predictor.mount)
+        selector.set_mount(conventions.FRAME_SONAR, Mounting(predictor.mount))
         for lidar, prediction in inputs:
             t0 = time.perf_counter()
             selector.lidar(lidar)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from s2l_slam.frames import Mounting
 from s2l_slam.slam.pose import compose, inverse, transform_points
 
 
@@ -41,15 +42,16 @@ class AngleGrid:
 def reproject(
     ranges: np.ndarray,
     source_grid: AngleGrid,
-    source_mount,
-    target_mount,
+    source_mount: Mounting,
+    target_mount: Mounting,
     target_grid: AngleGrid,
     values: np.ndarray | None = None,
     fill_gaps: bool = False,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Ranges of a scan taken at `source_mount`, as seen from `target_mount` on `target_grid`.
 
-    Mountings are (x, y, yaw) in base_link. Non-finite ranges carry no point. Returns (ranges
+    Mountings are in base_link (either sensor may be upside down). Non-finite ranges carry no
+    point. Returns (ranges
     on the target grid, +inf or NaN where no return lands (see the module's doc); the `values`
     (for example intensities) of the return each beam kept, 0 where none; None without `values`).
     fill_gaps: a beam beside the returns, whose source direction has a return that landed in a
@@ -59,16 +61,19 @@ def reproject(
     ranges = np.asarray(ranges, dtype=np.float64)
     angles = source_grid.angles()
     hit = np.isfinite(ranges) & (ranges > 0.0)
-    r, a = ranges[hit], angles[hit]
-    source_to_target = compose(inverse(np.asarray(target_mount, float)), np.asarray(source_mount, float))
+    # in each sensor's upright equivalent (the same place, z up) a beam's angle is
+    # handedness * its own
+    r, a = ranges[hit], source_mount.handedness * angles[hit]
+    source_to_target = compose(inverse(np.asarray(target_mount.pose)), np.asarray(source_mount.pose))
     points = transform_points(source_to_target, np.column_stack([r * np.cos(a), r * np.sin(a)]))
     hit_ranges = np.hypot(points[:, 0], points[:, 1])
-    beam = target_grid.beam_of(np.arctan2(points[:, 1], points[:, 0]))
+    beam = target_grid.beam_of(target_mount.handedness * np.arctan2(points[:, 1], points[:, 0]))
     inside = beam >= 0
     beam, target_ranges = beam[inside], hit_ranges[inside]
     out = np.full(target_grid.count, np.inf)
     np.minimum.at(out, beam, target_ranges)
-    source_beam = source_grid.beam_of(target_grid.angles() + target_mount[2] - source_mount[2])
+    in_base = target_mount.pose[2] + target_mount.handedness * target_grid.angles()
+    source_beam = source_grid.beam_of(source_mount.handedness * (in_base - source_mount.pose[2]))
     said_free = np.zeros(target_grid.count, bool)
     said_free[source_beam >= 0] = np.isposinf(ranges[source_beam[source_beam >= 0]])
     out[np.isinf(out) & ~said_free] = np.nan

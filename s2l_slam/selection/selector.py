@@ -38,6 +38,7 @@ import numpy as np
 from scipy.ndimage import binary_dilation
 
 from s2l_slam import conventions
+from s2l_slam.frames import Mounting
 from s2l_slam.selection.policy import Hysteresis
 from s2l_slam.selection.quality import LidarQuality, QualityConfig, agrees, contradicted, measure, weak_echoes
 from s2l_slam.selection.reprojection import AngleGrid, reproject
@@ -171,7 +172,7 @@ class Selector:
         self.config = config
         self.timeout_ns = round(config.source_timeout_s * 1e9)
         self.hysteresis = Hysteresis(config.degrade_below, config.recover_above, config.min_dwell_s)
-        self.mounts: dict[str, np.ndarray] = {}
+        self.mounts: dict[str, Mounting] = {}
         self._grid: AngleGrid | None = None  # the LiDAR's, from its first scan
         self._lidar_frame = config.lidar_frame
         self._lidar_range_min = 0.0
@@ -190,9 +191,9 @@ class Selector:
         self.degraded_published = 0
 
     # --- inputs ----------------------------------------------------------------------------------
-    def set_mount(self, frame_id: str, pose) -> None:
-        """A sensor frame's mounting (x, y, yaw) in base_frame, from /tf_static."""
-        self.mounts[frame_id] = np.asarray(pose, dtype=np.float64)
+    def set_mount(self, frame_id: str, mounting: Mounting) -> None:
+        """A sensor frame's mounting in base_frame, from /tf_static."""
+        self.mounts[frame_id] = mounting
 
     def smoke(self, time_ns: int, detected: bool) -> None:
         self._smoke = (bool(detected), time_ns)
@@ -283,13 +284,13 @@ class Selector:
         ranges, confidences = reproject(
             prediction.ranges, prediction.grid, sonar_mount, lidar_mount, self._grid or DEFAULT_GRID, values
         )
-        reach = prediction.range_max - float(np.hypot(*(sonar_mount[:2] - lidar_mount[:2])))
+        reach = prediction.range_max - math.dist(sonar_mount.pose[:2], lidar_mount.pose[:2])
         beyond = ranges > reach
         ranges[beyond], confidences[beyond] = np.inf, 0.0
         return ranges, confidences, reach
 
-    def _mount(self, frame_id: str, fallback) -> np.ndarray:
-        return self.mounts.get(frame_id, np.asarray(fallback, dtype=np.float64))
+    def _mount(self, frame_id: str, fallback: tuple[float, ...]) -> Mounting:
+        return self.mounts.get(frame_id) or Mounting(tuple(fallback))
 
     # --- deciding --------------------------------------------------------------------------------
     def _decide(self, pending: _PendingLidar) -> Decision:

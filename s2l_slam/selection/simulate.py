@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from s2l_slam import conventions
+from s2l_slam.frames import Mounting
 from s2l_slam.selection.selector import DEFAULT_GRID, Decision, Scan, Selector, SelectorConfig
 from s2l_slam.sim.geometry import compose, ray_cast
 from s2l_slam.sim.scenario import Scenario, SimFrame
@@ -110,9 +111,9 @@ def run_selection(
     """Drive `scenario` to its end (or `max_scans`) through a Selector; the LiDAR stops
     publishing after `lidar_until` s and the predictor after `predictor_until` s."""
     selector = Selector(config)
-    selector.set_mount(conventions.FRAME_LIDAR, scenario.config.lidar.mount)
+    selector.set_mount(conventions.FRAME_LIDAR, Mounting(tuple(scenario.config.lidar.mount)))
     if predictor is not None:
-        selector.set_mount(conventions.FRAME_SONAR, predictor.mount)
+        selector.set_mount(conventions.FRAME_SONAR, Mounting(predictor.mount))
     rng = np.random.default_rng(predictor.seed if predictor is not None else 0)
     rows, decisions, published = [], [], {}
     for frame in scenario.scans():
