@@ -70,6 +70,7 @@ slam_node:
     sensor_x: 0.0                  # LiDAR mounting while /tf_static has no chain base_frame -> scan frame
     sensor_y: 0.0
     sensor_yaw: 0.0
+    deskew: true                   # undo the motion during a sweep (scans with a time_increment)
     odom_max_age_s: 0.5
     scan_timeout_s: 0.5            # no scan this long: map->odom and /pose ride on odometry; 0 = off
     output_directory: out/slam

@@ -16,7 +16,7 @@ from s2l_slam.slam.graph import LOOP, MATCH, ODOMETRY, PoseGraph
 from s2l_slam.slam.grid import log_odds
 from s2l_slam.slam.matcher import GAUSSIAN_TRUNCATE, LikelihoodField, MatchResult, ScanMatcher
 from s2l_slam.slam.pose import between, compose, wrap_angle
-from s2l_slam.slam.scan import Seers, make_scan, rays, seen_through, small_objects
+from s2l_slam.slam.scan import Seers, deskewed, make_scan, rays, seen_through, small_objects
 from s2l_slam.slam.slam import Slam, _PendingClosure
 
 LIDAR_RANGE = 10.0  # the simulated LiDAR of the project
@@ -309,6 +309,25 @@ def test_no_return_clears_free_space_up_to_range_max_and_nan_does_not():
     assert seen[gap] and p[gap] < 0.5  # the +inf gap ahead is free
     assert p[cell(2.0 * np.cos(np.radians(-60)), 2.0 * np.sin(np.radians(-60)))] > 0.5  # a return
     assert not seen[cell(2.5 * np.cos(np.radians(-100)), 2.5 * np.sin(np.radians(-100)))]  # never looked
+
+
+def test_a_scan_swept_while_the_robot_moved_is_deskewed_onto_its_start_pose():
+    room, mount, start = box(-4, -3, 6, 5), np.array([0.2, 0.05, 0.1]), np.array([0.5, 0.3, 0.4])
+    angles = azimuths()
+    sweep = np.linspace(0.0, 0.1, len(angles))  # s: a 10 Hz LiDAR's half turn
+    motion = np.column_stack([1.0 * sweep, 0.1 * sweep, 1.0 * sweep])  # 1 m/s, turning 1 rad/s
+    sensor_at_beam = compose(compose(start, motion), mount)
+    ranges = np.array([ray_cast(room, p, np.array([a]))[0] for p, a in zip(sensor_at_beam, angles)])
+    ranges[[10, 11]] = np.nan, 0.0  # no point: kept as they are
+    fixed, turned = deskewed(ranges, angles, mount, motion, range_min=0.05)
+    # every return as the sensor at the start pose sees its wall point: the same range along
+    # the turned beam
+    truth = ray_cast(room, compose(start, mount), turned)
+    point = np.isfinite(ranges) & (ranges > 0.05)
+    np.testing.assert_allclose(fixed[point], truth[point], atol=1e-9)
+    as_if_still = ray_cast(room, compose(start, mount), angles)
+    assert np.abs(ranges[point] - as_if_still[point]).max() > 0.1  # as swept: 10 cm and 6 deg off
+    assert np.isnan(fixed[10]) and fixed[11] == 0.0 and np.all(np.diff(turned) > 0)
 
 
 def test_save_and_resume_continue_exactly_like_an_uninterrupted_run(tmp_path):

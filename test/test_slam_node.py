@@ -1,9 +1,9 @@
 """slam_node in the harness: scans and odometry in; /map (transient_local), /path, /pose and
 map->odom out; malformed scans dropped; without odometry, scans alone; a LiDAR mounted upside
-down through a chain of static transforms."""
+down through a chain of static transforms; a sweeping LiDAR deskewed."""
 
 import numpy as np
-from graph_nodes import CorridorDriver, corridor_scan
+from graph_nodes import CORRIDOR, CorridorDriver, corridor_scan
 from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -11,8 +11,9 @@ from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
 from s2l_slam.harness import Harness
-from s2l_slam.nodes.messages import pose_to_transform, quaternion_to_yaw, stamp_to_seconds
+from s2l_slam.nodes.messages import pose_to_odometry, pose_to_transform, quaternion_to_yaw, seconds_to_stamp, stamp_to_seconds
 from s2l_slam.nodes.slam_node import SlamNode
+from s2l_slam.sim.geometry import ray_cast
 
 
 class CorridorWithBadScans(CorridorDriver):
@@ -108,3 +109,44 @@ def test_slam_node_mirrors_an_upside_down_lidar_mounted_through_a_chain():
     # the short wall stands on the robot's right (world x = 6 m, y 0 to 1.2 m; the map's origin
     # is base_link's start at (1, 2)), not mirrored onto its left
     assert occupied_at(maps[-1], 5.0, -1.4) and not occupied_at(maps[-1], 5.0, 1.4)
+
+
+class SweepingCorridor(CorridorDriver):
+    """The corridor drive with a LiDAR that sweeps its 181 beams over one 0.1 s tick (stamped
+    with its first beam, as LaserScan says): each beam ray-cast from where the robot was then.
+    Odometry runs ahead to the end of the sweep, as a faster odometry stream would have."""
+
+    sweep_s = 0.1
+
+    def before_scan(self, k, stamp):
+        x = 0.05 * (k + 1)  # the next tick's odometry, 0.1 s on
+        self.odom.publish(pose_to_odometry((0.95 * x, 0.0, 0.0), seconds_to_stamp(0.1 * (k + 2)),
+                                           conventions.FRAME_ODOM, conventions.FRAME_BASE))
+
+    def scan_message(self, k, ranges, stamp):
+        angles = conventions.azimuths()
+        beam_x = 1.0 + 0.05 * k + 0.5 * self.sweep_s * np.linspace(0.0, 1.0, len(angles))
+        swept = np.array([ray_cast(CORRIDOR, np.array([x, 2.0]), np.array([a]), 10.0)[0][0]
+                          for x, a in zip(beam_x, angles)])
+        msg = corridor_scan(swept, stamp)
+        msg.time_increment = self.sweep_s / (len(angles) - 1)
+        return msg
+
+
+def sweeping_corridor_error(deskew: bool) -> float:
+    with Harness() as h:
+        h.add(SweepingCorridor)
+        slam = h.add(SlamNode, map_update_interval=1.0, deskew=deskew)
+        h.start()
+        h.run()
+        h.settle()
+    stamps, poses = slam.slam.path()
+    truth = 0.05 * (np.round(stamps / 0.1) - 1)  # x in the start frame at each scan's stamp
+    return float(np.abs(poses[:, 0] - truth).mean())
+
+
+def test_slam_node_deskews_a_sweeping_lidar():
+    # each scan stretched by the 5 cm driven during its sweep: the estimate lags along the
+    # corridor (measured: 2.0 mm on the mean), and deskewed it does not (0.4 mm)
+    deskewed, as_swept = sweeping_corridor_error(deskew=True), sweeping_corridor_error(deskew=False)
+    assert deskewed < 0.001 and as_swept > 0.0015

@@ -139,6 +139,9 @@ class ScanArrays:
     range_min: float
     range_max: float
     intensities: np.ndarray | None
+    time_increment: float = 0.0
+    """s between beams (the sweep of a spinning LiDAR); 0 where unknown (also for a non-finite
+    value: no consumer needs it to read the scan)."""
 
 
 def scan_arrays(msg: LaserScan) -> ScanArrays:
@@ -168,6 +171,7 @@ def scan_arrays(msg: LaserScan) -> ScanArrays:
         range_min=float(msg.range_min),
         range_max=float(msg.range_max),
         intensities=np.asarray(msg.intensities, dtype=np.float64) if len(msg.intensities) else None,
+        time_increment=float(msg.time_increment) if math.isfinite(msg.time_increment) else 0.0,
     )
 
 

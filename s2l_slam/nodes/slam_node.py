@@ -47,6 +47,7 @@ from s2l_slam.nodes.messages import (
 from s2l_slam.slam.config import SlamConfig
 from s2l_slam.slam.io import write_map_server, write_tum
 from s2l_slam.slam.pose import between, compose, inverse
+from s2l_slam.slam.scan import deskewed
 from s2l_slam.slam.slam import Slam
 
 # A LiDAR tilted further than this off the base plane is reported: its scans, used as if level,
@@ -66,6 +67,9 @@ class SlamNodeConfig:
     frame."""
     sensor_y: float = 0.0
     sensor_yaw: float = 0.0
+    deskew: bool = True
+    """Undo the motion during a scan's sweep (a LaserScan with a time_increment): each beam
+    moved, by odometry, to where the LiDAR was at the scan's stamp (its first beam's time)."""
     odom_max_age_s: float = 0.5
     """Odometry older than this (relative to a scan) is not used for it."""
     scan_timeout_s: float = 0.5
@@ -108,6 +112,17 @@ class OdometryBuffer:
             return compose(self.poses[i - 1], step * ((stamp - t0) / (t1 - t0)))
         nearest = 0 if i == 0 else len(self.stamps) - 1
         return self.poses[nearest] if abs(self.stamps[nearest] - stamp) <= max_age else None
+
+    def poses_at(self, times: np.ndarray) -> np.ndarray:
+        """Poses (N, 3) at each of `times` (a non-empty buffer), interpolated; outside the
+        buffer's stamps, its first or last pose."""
+        stamps, poses = np.asarray(self.stamps), np.asarray(self.poses)
+        if len(stamps) == 1:
+            return np.repeat(poses, len(times), axis=0)
+        t = np.clip(times, stamps[0], stamps[-1])
+        end = np.clip(np.searchsorted(stamps, t, side="right"), 1, len(stamps) - 1)
+        fraction = (t - stamps[end - 1]) / (stamps[end] - stamps[end - 1])
+        return compose(poses[end - 1], between(poses[end - 1], poses[end]) * fraction[:, None])
 
 
 class SlamNode(S2LNode):
@@ -216,6 +231,11 @@ class SlamNode(S2LNode):
         mounting = self._mounting(scan.frame_id)
         ranges, angles = mounting.upright(scan.ranges, scan.angles)
         with self.latency:
+            if self.config.deskew and scan.time_increment and odom is not None:
+                beams = np.arange(len(ranges))
+                times = stamp + scan.time_increment * (beams[::-1] if mounting.upside_down else beams)
+                motion = between(odom, self.odometry.poses_at(times))
+                ranges, angles = deskewed(ranges, angles, mounting.pose, motion, scan.range_min)
             result = self.slam.add_scan(
                 stamp,
                 ranges,
