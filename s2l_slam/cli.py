@@ -11,6 +11,7 @@ import sys
 COMMAND_MODULES = [
     "bench",
     "slam_log",
+    "slam_bag",
     "bag",
     "demo",
     "experiment",

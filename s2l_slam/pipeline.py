@@ -32,6 +32,7 @@ from s2l_slam.harness import Harness
 from s2l_slam.jsonio import numbers_from_json, to_json
 from s2l_slam.net.predict import resolved_precision
 from s2l_slam.net.weights import SHIPPED_WEIGHTS
+from s2l_slam.nodes.base import LatencyMeter
 from s2l_slam.nodes.messages import odometry_to_pose, stamp_to_seconds, transform_to_pose
 from s2l_slam.nodes.player_node import PlayerNode
 from s2l_slam.nodes.predictor_node import PredictorConfig, PredictorNode
@@ -177,6 +178,35 @@ def replay(
     return _execute(cfg, world_path, info.get("seed", 0), source, out_dir, False, None, progress, model)
 
 
+@dataclass
+class BagSlamResult:
+    slam: object  # the Slam core at the end of the bag
+    scans: int  # scans slam_node took
+    rejected: int  # scans it dropped (malformed, out of order)
+    latency: dict  # slam_node's time per scan (its /diagnostics summary)
+    wall_s: float
+
+
+def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> BagSlamResult:
+    """slam_node alone on a recorded robot's bag, lock-step and as fast as it goes: the bag's
+    scans (on `parameters`' scan_topic), odometry (odom_topic, or /tf odom -> base frame) and
+    static transforms played into it; a map -> odom of the recording's own SLAM is not."""
+    mcap_files(bag)  # a missing or non-MCAP bag is the error to report, before anything else
+    topics = [parameters.get("scan_topic", conventions.TOPIC_SCAN), parameters.get("odom_topic", conventions.TOPIC_ODOM),
+              conventions.TOPIC_TF, conventions.TOPIC_TF_STATIC]
+    t0 = time.perf_counter()
+    with Harness() as h:
+        h.add(PlayerNode, bag=str(bag), topics=topics,
+              exclude_transforms_from=[conventions.FRAME_MAP])
+        slam = h.add(SlamNode, **parameters)
+        slam.latency = LatencyMeter(window=None)  # every scan's time, for the report
+        bar = _progress("slam-bag", " timestamps") if progress else None
+        h.run(progress=bar.update_to if bar is not None else None)
+        if bar is not None:
+            bar.close()
+    return BagSlamResult(slam.slam, slam.latency.count, slam.rejected, slam.latency.summary(), time.perf_counter() - t0)
+
+
 def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, progress, model) -> RunResult:
     world = load_world(world_path)
     out = Path(out_dir) if out_dir else None
@@ -198,7 +228,7 @@ def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, prog
         odometry = h.collect(conventions.TOPIC_ODOM, Odometry)
         states = h.collect(conventions.TOPIC_SELECTOR_STATE, SelectorState)
         transforms = h.collect(conventions.TOPIC_TF, TFMessage)
-        bar = _progress(cfg.name, seed) if progress else None
+        bar = _progress(f"{cfg.name} seed {seed}", " scans") if progress else None
         h.run(steps=max_steps, progress=bar.update_to if bar is not None else None)
         if bar is not None:
             bar.close()
@@ -261,14 +291,14 @@ def online_estimate(odometry: list[Odometry], transforms: list[TFMessage]) -> tu
     return stamps, compose(map_to_odom, odom)
 
 
-def _progress(configuration: str, seed: int):
+def _progress(description: str, unit: str):
     from tqdm import tqdm
 
     class Bar(tqdm):
         def update_to(self, n: int) -> None:
             self.update(n - self.n)
 
-    return Bar(desc=f"{configuration} seed {seed}", unit=" scans", leave=False)
+    return Bar(desc=description, unit=unit, leave=False)
 
 
 def bench(quick: bool = False) -> dict:

@@ -6,6 +6,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
@@ -84,6 +85,21 @@ class CorridorDriver(S2LNode):
 
     def scan_message(self, k: int, ranges: np.ndarray, stamp) -> LaserScan:
         return corridor_scan(ranges, stamp)
+
+
+class UpsideDownCorridor(CorridorDriver):
+    """The corridor drive with the LiDAR 0.3 m ahead of base_link through two static transforms
+    (base_link -> lidar_mount -> lidar_link), upside down: its beam at angle a looks along -a."""
+
+    mount = (0.3, 0.0, 0.0)
+
+    def static_transforms(self, stamp):
+        laser = pose_to_transform((0.1, 0.0, 0.0), stamp, "lidar_mount", conventions.FRAME_LIDAR)
+        laser.transform.rotation = Quaternion(x=1.0, y=0.0, z=0.0, w=0.0)  # rolled over
+        return [pose_to_transform((0.2, 0.0, 0.0), stamp, conventions.FRAME_BASE, "lidar_mount"), laser]
+
+    def scan_message(self, k, ranges, stamp):
+        return corridor_scan(ranges[::-1], stamp)  # the beams' directions are symmetric about 0
 
 
 class TickerNode(S2LNode):

@@ -1,9 +1,10 @@
 """Trajectory and map metrics on hand-made cases with known answers."""
 
 import numpy as np
+import pytest
 
-from s2l_slam.evaluation.metrics import align_se2, map_metrics, match_by_stamp, trajectory_metrics
-from s2l_slam.slam.pose import compose
+from s2l_slam.evaluation.metrics import align_se2, ate_against_truth, map_metrics, match_by_stamp, trajectory_metrics
+from s2l_slam.slam.pose import between, compose
 
 
 def test_match_by_stamp_pairs_only_equal_stamps():
@@ -41,3 +42,16 @@ def test_map_metrics_precision_recall():
     m = map_metrics(np.vstack([half, clutter]), start, walls)
     assert np.isclose(m.map_precision, 11 / 13)
     assert np.isclose(m.map_recall, 12 / 21)  # wall points up to x = 0.55 are within 0.1 m of it
+
+
+def test_ate_against_a_truth_in_its_own_frame_matches_by_stamp_and_aligns():
+    t = np.arange(50) * 0.1
+    truth = np.column_stack([np.cos(t), np.sin(t), t + np.pi / 2])  # an arc
+    estimate = compose(np.array([3.0, -1.0, 0.7]), between(truth[0], truth))  # the same, elsewhere
+    m = ate_against_truth(t + 0.004, estimate, t, truth, max_dt=0.01)
+    assert m["truth_matched"] == 50 and m["ate_rmse_aligned_m"] < 1e-9 and m["ate_rmse_anchored_m"] < 1e-9
+    shifted = estimate + np.column_stack([np.full(50, 0.02), np.zeros(50), np.zeros(50)])
+    shifted[0] = estimate[0]  # all but the first pose 2 cm off
+    assert ate_against_truth(t, shifted, t, truth, 0.01)["ate_rmse_anchored_m"] > 0.019
+    with pytest.raises(ValueError, match="only 0 of its 50 stamps"):
+        ate_against_truth(t + 100.0, estimate, t, truth, 0.01)

@@ -3,15 +3,14 @@ map->odom out; malformed scans dropped; without odometry, scans alone; a LiDAR m
 down through a chain of static transforms; a sweeping LiDAR deskewed."""
 
 import numpy as np
-from graph_nodes import CORRIDOR, CorridorDriver, corridor_scan
-from geometry_msgs.msg import Quaternion
+from graph_nodes import CORRIDOR, CorridorDriver, UpsideDownCorridor, corridor_scan
 from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
 from s2l_slam.harness import Harness
-from s2l_slam.nodes.messages import pose_to_odometry, pose_to_transform, quaternion_to_yaw, seconds_to_stamp, stamp_to_seconds
+from s2l_slam.nodes.messages import pose_to_odometry, quaternion_to_yaw, seconds_to_stamp, stamp_to_seconds
 from s2l_slam.nodes.slam_node import SlamNode
 from s2l_slam.sim.geometry import ray_cast
 
@@ -70,21 +69,6 @@ def test_slam_node_without_odometry_tracks_by_the_scans_alone():
     assert slam.rejected == 0 and paths
     final = paths[-1].poses[-1].pose.position
     assert abs((final.x + 1.0) - (1.0 + 0.05 * 79)) < 0.1  # the truth, in the start frame
-
-
-class UpsideDownCorridor(CorridorDriver):
-    """The corridor drive with the LiDAR 0.3 m ahead of base_link through two static transforms
-    (base_link -> lidar_mount -> lidar_link), upside down: its beam at angle a looks along -a."""
-
-    mount = (0.3, 0.0, 0.0)
-
-    def static_transforms(self, stamp):
-        laser = pose_to_transform((0.1, 0.0, 0.0), stamp, "lidar_mount", conventions.FRAME_LIDAR)
-        laser.transform.rotation = Quaternion(x=1.0, y=0.0, z=0.0, w=0.0)  # rolled over
-        return [pose_to_transform((0.2, 0.0, 0.0), stamp, conventions.FRAME_BASE, "lidar_mount"), laser]
-
-    def scan_message(self, k, ranges, stamp):
-        return corridor_scan(ranges[::-1], stamp)  # the beams' directions are symmetric about 0
 
 
 def occupied_at(grid_msg: OccupancyGrid, x: float, y: float) -> bool:

@@ -13,6 +13,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from s2l_slam import conventions
+from s2l_slam.evaluation.relations import nearest_within
 from s2l_slam.sim.geometry import points_in_polygon, ray_cast
 from s2l_slam.slam.pose import between, compose
 
@@ -58,6 +59,25 @@ def align_se2(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
     yaw = np.arctan2(r[1, 0], r[0, 0])
     t = mq - r @ mp
     return compose(np.array([t[0], t[1], yaw]), estimate)
+
+
+def ate_against_truth(stamps, poses, truth_stamps, truth_poses, max_dt: float) -> dict[str, float]:
+    """Absolute trajectory error of an estimate against a ground-truth trajectory in frames of
+    their own (a recorded robot's: motion capture, a reference SLAM): each truth stamp takes the
+    estimate's pose nearest in time within max_dt. aligned: after the SE(2) fit of the estimate
+    to the truth (evo's APE with --align); anchored: both seen from their first matched pose."""
+    order = np.argsort(stamps)
+    stamps, poses = np.asarray(stamps, float)[order], np.asarray(poses, float)[order]
+    nearest = nearest_within(stamps, np.asarray(truth_stamps, float), max_dt) if len(stamps) else np.zeros(0, int)
+    matched = nearest >= 0
+    if matched.sum() < 2:
+        raise ValueError(f"ground truth: only {int(matched.sum())} of its {len(truth_stamps)} stamps have an "
+                         f"estimated pose within {max_dt} s (are the clocks the same?)")
+    estimate, truth = poses[nearest[matched]], np.asarray(truth_poses, float)[matched]
+    aligned = position_errors(align_se2(estimate, truth), truth)
+    anchored = position_errors(between(estimate[0], estimate), between(truth[0], truth))
+    return {"truth_matched": int(matched.sum()), "ate_rmse_aligned_m": rmse(aligned),
+            "ate_max_aligned_m": float(aligned.max()), "ate_rmse_anchored_m": rmse(anchored)}
 
 
 @dataclass(frozen=True)

@@ -156,7 +156,8 @@ class S2LNode(Node):
 class LatencyMeter:
     """Wall-clock latency of a node's work per message, for /diagnostics."""
 
-    def __init__(self, window: int = 200) -> None:
+    def __init__(self, window: int | None = 200) -> None:
+        """window: the latest messages summarised (None: all of them)."""
         self._samples: deque[float] = deque(maxlen=window)
         self.count = 0
 

@@ -1,0 +1,76 @@
+"""`s2l slam-bag BAG [--truth TUM] [--config YAML] [--out DIR] --json OUT`: slam_node on a
+recorded robot's rosbag2 (MCAP) bag, lock-step and as fast as it goes; writes the TUM
+trajectory, the map (PGM + YAML + PNG) and, against a ground-truth TUM trajectory, the ATE."""
+
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    p = sub.add_parser("slam-bag", help="run slam_node on a recorded robot's bag (scans, odometry, TF) and "
+                       "score it against a ground-truth trajectory")
+    p.add_argument("bag", metavar="BAG", help="rosbag2 bag with MCAP storage (folder or .mcap file); convert a "
+                   "ROS 1 bag or an sqlite3 one first with rosbags-convert")
+    p.add_argument("--scan-topic", default="/scan", help="LaserScan topic (default: /scan)")
+    p.add_argument("--odom-topic", default="/odom", help="Odometry topic; without it, /tf odom -> base frame")
+    p.add_argument("--base-frame", default="base_link", help="the robot's frame (default: base_link)")
+    p.add_argument("--odom-frame", default="odom", help="the odometry's frame (default: odom)")
+    p.add_argument("--config", metavar="YAML", help="slam_node's parameter file (default: config/slam.yaml's values)")
+    p.add_argument("--truth", metavar="TUM", help="ground-truth trajectory (TUM: stamp x y z qx qy qz qw)")
+    p.add_argument("--max-dt", type=float, default=0.05, help="largest stamp offset of a truth pose's match (s)")
+    p.add_argument("--out", metavar="DIR", default="out/slam_bag", help="output folder")
+    p.add_argument("--json", required=True, metavar="OUT", help="metrics JSON")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from s2l_slam.config import as_dict, load_ros_yaml
+    from s2l_slam.jsonio import to_json
+    from s2l_slam.nodes.slam_node import SlamNodeConfig
+    from s2l_slam.pipeline import slam_on_bag
+    from s2l_slam.slam.config import NODE_NAME, SlamConfig, load_slam_config
+    from s2l_slam.slam.io import read_tum, write_map_png, write_map_server, write_tum
+
+    parameters = {}
+    if args.config:
+        parameters.update(as_dict(load_slam_config(args.config, SlamNodeConfig)))
+        parameters.update(as_dict(load_ros_yaml(SlamNodeConfig, args.config, NODE_NAME, beside=SlamConfig)))
+    # absolute, as the bag names its topics
+    parameters.update(scan_topic="/" + args.scan_topic.lstrip("/"), odom_topic="/" + args.odom_topic.lstrip("/"),
+                      base_frame=args.base_frame, odom_frame=args.odom_frame)
+    truth = None
+    if args.truth:  # read before the run: a bad file is an error now, not after it
+        try:
+            truth = read_tum(args.truth)
+        except (OSError, ValueError, IndexError) as err:
+            raise ValueError(f"{args.truth}: not a TUM trajectory ({err})") from None
+
+    result = slam_on_bag(args.bag, parameters)
+    if result.scans == 0:
+        raise ValueError(f"{args.bag}: slam_node took no scan from {args.scan_topic} "
+                         f"({result.rejected} dropped; `s2l bag info` lists the bag's topics)")
+    out = Path(args.out)
+    stamps, poses = result.slam.path()
+    grid = result.slam.occupancy_grid()
+    write_tum(out / "trajectory.tum", stamps, poses)
+    write_map_server(grid, out / "map")
+    write_map_png(grid, out / "map.png")
+    report = {
+        "scans": result.scans,
+        "scans_dropped": result.rejected,
+        "path_poses": len(stamps),
+        "keyframes": len(result.slam.keyframes),
+        "wall_s": result.wall_s,
+        "ms_per_scan_p50": result.latency["latency_ms_p50"],
+        "ms_per_scan_p99": result.latency["latency_ms_p99"],
+    }
+    if truth is not None:
+        from s2l_slam.evaluation.metrics import ate_against_truth
+
+        report.update(ate_against_truth(stamps, poses, *truth, args.max_dt))
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(to_json(report, indent=2) + "\n")
+    print(to_json(report, indent=2))
+    print(f"wrote {out}/")
+    return 0

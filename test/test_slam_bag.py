@@ -1,0 +1,32 @@
+"""`s2l slam-bag`: slam_node on a recorded robot's bag, scored against its ground truth."""
+
+import json
+
+import numpy as np
+from graph_nodes import UpsideDownCorridor
+
+from s2l_slam.cli import main as s2l
+from s2l_slam.harness import Harness
+from s2l_slam.nodes.recorder_node import RecorderNode
+from s2l_slam.slam.io import read_tum, write_tum
+
+
+def test_slam_bag_maps_a_recorded_robot_and_scores_it_against_its_truth(tmp_path, capsys):
+    bag = tmp_path / "robot"
+    with Harness() as h:  # a robot's recording: /scan, /odom, /clock and a /tf_static chain
+        h.add(UpsideDownCorridor)
+        h.add(RecorderNode, output=str(bag))
+        h.run()
+    k = np.arange(UpsideDownCorridor.ticks)
+    truth = write_tum(tmp_path / "truth.tum", 0.1 * (k + 1), np.column_stack([0.05 * k, 0.0 * k, 0.0 * k]))
+    out, metrics = tmp_path / "out", tmp_path / "metrics.json"
+    assert s2l(["slam-bag", str(bag), "--truth", str(truth), "--out", str(out), "--json", str(metrics)]) == 0
+    m = json.loads(metrics.read_text())
+    assert m["scans"] == len(k) and m["scans_dropped"] == 0 and m["truth_matched"] == len(k)
+    assert m["ate_rmse_aligned_m"] < 0.02 and m["ate_rmse_anchored_m"] < 0.05
+    assert m["ms_per_scan_p50"] > 0 and (out / "map.pgm").is_file() and (out / "map.png").is_file()
+    stamps, _ = read_tum(out / "trajectory.tum")
+    assert len(stamps) == len(k)
+    # a topic the bag does not have is one clear error
+    assert s2l(["slam-bag", str(bag), "--scan-topic", "/nothing", "--json", str(metrics)]) == 2
+    assert "took no scan from /nothing" in capsys.readouterr().err
