@@ -4,6 +4,7 @@ down through a chain of static transforms; a sweeping LiDAR deskewed."""
 
 import numpy as np
 from graph_nodes import CORRIDOR, CorridorDriver, UpsideDownCorridor, corridor_scan
+from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from tf2_msgs.msg import TFMessage
@@ -134,3 +135,21 @@ def test_slam_node_deskews_a_sweeping_lidar():
     # corridor (measured: 2.0 mm on the mean), and deskewed it does not (0.4 mm)
     deskewed, as_swept = sweeping_corridor_error(deskew=True), sweeping_corridor_error(deskew=False)
     assert deskewed < 0.001 and as_swept > 0.0015
+
+
+class ShortCorridor(CorridorDriver):
+    ticks = 10
+
+
+def test_map_to_odom_is_stamped_ahead_by_the_transform_timeout():
+    with Harness() as h:
+        h.add(ShortCorridor)
+        h.add(SlamNode, transform_timeout=0.2)
+        tfs = h.collect(conventions.TOPIC_TF, TFMessage)
+        poses = h.collect(conventions.TOPIC_POSE, PoseWithCovarianceStamped)
+        h.start()
+        h.run()
+        h.settle()
+    stamps = [stamp_to_seconds(t.header.stamp) for m in tfs for t in m.transforms]
+    np.testing.assert_allclose(stamps, [stamp_to_seconds(p.header.stamp) + 0.2 for p in poses])
+    assert len(stamps) == ShortCorridor.ticks

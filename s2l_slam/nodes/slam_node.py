@@ -35,12 +35,14 @@ from s2l_slam.frames import Mounting, StaticTransforms
 from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, LatencyMeter, S2LNode, run_node
 from s2l_slam.nodes.messages import (
     add_static_transforms,
+    ns_to_stamp,
     odometry_to_pose,
     pose_to_pose_stamped,
     pose_to_transform,
     scan_arrays,
     seconds_to_stamp,
     set_pose,
+    stamp_to_ns,
     stamp_to_seconds,
     transform_to_pose,
 )
@@ -70,6 +72,10 @@ class SlamNodeConfig:
     deskew: bool = True
     """Undo the motion during a scan's sweep (a LaserScan with a time_increment): each beam
     moved, by odometry, to where the LiDAR was at the scan's stamp (its first beam's time)."""
+    transform_timeout: float = 0.0
+    """s added to the stamp of the map->odom transform (slam_toolbox's transform_timeout, AMCL's
+    transform_tolerance): tf2 then finds base_link in map up to this long after the last scan,
+    as nav2's costmaps ask (0.2 there); 0: stamped as its scan, as the evaluation reads it."""
     odom_max_age_s: float = 0.5
     """Odometry older than this (relative to a scan) is not used for it."""
     scan_timeout_s: float = 0.5
@@ -81,6 +87,10 @@ class SlamNodeConfig:
     """Where the save services write map.pgm/.yaml, trajectory.tum and state.npz."""
     resume_state: str = ""
     """A state file from ~/save_state to resume mapping from."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.transform_timeout) and self.transform_timeout >= 0.0):
+            raise ValueError(f"slam_node: transform_timeout must be >= 0 s, got {self.transform_timeout}")
 
 
 class OdometryBuffer:
@@ -265,9 +275,9 @@ class SlamNode(S2LNode):
 
     # --- outputs ---------------------------------------------------------------------------------
     def _publish_pose(self, pose: np.ndarray, stamp) -> None:
-        self.tf_pub.publish(
-            TFMessage(transforms=[pose_to_transform(self.map_to_odom, stamp, self.config.map_frame, self.config.odom_frame)])
-        )
+        valid_until = ns_to_stamp(stamp_to_ns(stamp) + round(self.config.transform_timeout * 1e9))
+        self.tf_pub.publish(TFMessage(transforms=[
+            pose_to_transform(self.map_to_odom, valid_until, self.config.map_frame, self.config.odom_frame)]))
         msg = PoseWithCovarianceStamped()
         msg.header.stamp, msg.header.frame_id = stamp, self.config.map_frame
         set_pose(msg.pose.pose, pose)
