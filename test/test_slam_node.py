@@ -11,7 +11,8 @@ from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
 from s2l_slam.harness import Harness
-from s2l_slam.nodes.messages import pose_to_odometry, quaternion_to_yaw, seconds_to_stamp, stamp_to_seconds
+from s2l_slam.nodes.base import RELIABLE_QOS
+from s2l_slam.nodes.messages import pose_to_odometry, pose_to_transform, quaternion_to_yaw, seconds_to_stamp, stamp_to_seconds
 from s2l_slam.nodes.slam_node import SlamNode
 from s2l_slam.sim.geometry import ray_cast
 
@@ -153,3 +154,32 @@ def test_map_to_odom_is_stamped_ahead_by_the_transform_timeout():
     stamps = [stamp_to_seconds(t.header.stamp) for m in tfs for t in m.transforms]
     np.testing.assert_allclose(stamps, [stamp_to_seconds(p.header.stamp) + 0.2 for p in poses])
     assert len(stamps) == ShortCorridor.ticks
+
+
+class FootprintCorridor(CorridorDriver):
+    """The corridor drive with its odometry on /tf only, for base_footprint, which sits 0.1 m
+    behind base_link (/tf_static base_footprint -> base_link)."""
+
+    odometry = False
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.tf = self.create_publisher(TFMessage, conventions.TOPIC_TF, RELIABLE_QOS)
+
+    def static_transforms(self, stamp):
+        return [pose_to_transform((0.1, 0.0, 0.0), stamp, "base_footprint", conventions.FRAME_BASE)]
+
+    def before_scan(self, k, stamp):
+        footprint = (0.95 * 0.05 * k - 0.1, 0.0, 0.0)
+        self.tf.publish(TFMessage(transforms=[pose_to_transform(footprint, stamp, conventions.FRAME_ODOM, "base_footprint")]))
+
+
+def test_odometry_of_a_frame_below_base_link_is_carried_up_the_static_tree():
+    with Harness() as h:
+        h.add(FootprintCorridor)
+        slam = h.add(SlamNode)
+        h.start()
+        h.run()
+        h.settle()
+    assert len(slam.odometry.stamps) == FootprintCorridor.ticks
+    np.testing.assert_allclose(np.array(slam.odometry.poses)[:, 0], 0.95 * 0.05 * np.arange(FootprintCorridor.ticks), atol=1e-12)

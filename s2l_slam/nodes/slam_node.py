@@ -1,7 +1,8 @@
 """`slam_node`: the SLAM core (s2l_slam.slam) on ROS topics.
 
 Subscribes /scan (sensor-data QoS) and odometry (/odom, or TF odom->base_link when no /odom
-arrives); the LiDAR's mounting comes from /tf_static (the chain base_link -> ... -> the scan's
+arrives; odometry of another frame, base_footprint say, is carried to base_link along
+/tf_static); the LiDAR's mounting comes from /tf_static (the chain base_link -> ... -> the scan's
 frame; an upside-down LiDAR's scans are mirrored back, s2l_slam.frames) or parameters.
 Publishes /map and /map_metadata (reliable, transient_local), /path, /pose, map->odom on /tf
 and /diagnostics. While no scan comes (a silent LiDAR, a selector with nothing to send), the pose
@@ -176,15 +177,28 @@ class SlamNode(S2LNode):
 
     # --- inputs ----------------------------------------------------------------------------------
     def on_odom(self, msg: Odometry) -> None:
-        self._add_odometry(msg.header.stamp, odometry_to_pose(msg), "odometry message")
+        pose = odometry_to_pose(msg)
+        in_base = self._base_pose(msg.child_frame_id or self.config.base_frame, pose)
+        self._add_odometry(msg.header.stamp, pose if in_base is None else in_base, "odometry message")
         self._odom_from_topic = True
 
     def on_tf(self, msg: TFMessage) -> None:
         if self._odom_from_topic:
             return
         for t in msg.transforms:
-            if t.header.frame_id == self.config.odom_frame and t.child_frame_id == self.config.base_frame:
-                self._add_odometry(t.header.stamp, transform_to_pose(t), "odometry transform")
+            if t.header.frame_id == self.config.odom_frame:
+                pose = self._base_pose(t.child_frame_id, transform_to_pose(t))
+                if pose is not None:
+                    self._add_odometry(t.header.stamp, pose, "odometry transform")
+
+    def _base_pose(self, frame_id: str, pose: np.ndarray) -> np.ndarray | None:
+        """base_frame's pose from the pose of `frame_id`, the frame odometry tracks
+        (base_footprint, say, with base_link above it on /tf_static); None where /tf_static does
+        not connect the two."""
+        if frame_id == self.config.base_frame:
+            return pose
+        mounting = self.static_transforms.mounting(frame_id, self.config.base_frame)
+        return None if mounting is None else compose(pose, mounting.pose)
 
     def _add_odometry(self, stamp_msg, pose: np.ndarray, what: str) -> None:
         stamp = stamp_to_seconds(stamp_msg)
