@@ -34,9 +34,16 @@ class Mounting:
         yaw + handedness * a in the base frame."""
         return -1.0 if self.upside_down else 1.0
 
+    def __post_init__(self) -> None:
+        pose = tuple(float(v) for v in self.pose)
+        if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
+            raise ValueError(f"a mounting is a finite (x, y, yaw), got {self.pose}")
+        object.__setattr__(self, "pose", pose)
+
     def upright(self, ranges: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A scan's (ranges, angles) as an upright sensor at `pose` would give them: an
-        upside-down sensor's beams mirrored, and reversed so that the angles still increase."""
+        upside-down sensor's beams mirrored, and reversed so that they run in the same sense as
+        before (reprojection.reproject applies the same rule through `handedness`)."""
         if not self.upside_down:
             return ranges, angles
         return ranges[::-1], -angles[::-1]
@@ -44,7 +51,8 @@ class Mounting:
 
 class StaticTransforms:
     """The static transform tree: for each child frame, its transform from its parent (the last
-    one given wins, as in tf2)."""
+    one given wins, as in tf2). Frame names are taken without a leading "/" (ROS 1's style,
+    which tf2 refuses), so a converted ROS 1 bag's tree still connects."""
 
     def __init__(self) -> None:
         self._parents: dict[str, tuple[str, Rotation, np.ndarray]] = {}
@@ -54,6 +62,7 @@ class StaticTransforms:
         """One transform parent -> child; raises ValueError (and keeps the tree as it was) for a
         non-finite one, a quaternion of zero length or a frame that would become its own
         ancestor."""
+        parent, child = parent.lstrip("/"), child.lstrip("/")
         translation = np.asarray(translation, dtype=np.float64)
         quaternion = np.asarray(quaternion_xyzw, dtype=np.float64)
         if translation.shape != (3,) or quaternion.shape != (4,):
@@ -69,6 +78,7 @@ class StaticTransforms:
 
     def mounting(self, base: str, frame: str) -> Mounting | None:
         """`frame`'s mounting in `base`; None when the tree does not connect them."""
+        base, frame = base.lstrip("/"), frame.lstrip("/")
         if (base, frame) not in self._mountings:
             self._mountings[base, frame] = self._mounting(base, frame)
         return self._mountings[base, frame]

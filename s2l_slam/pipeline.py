@@ -181,7 +181,7 @@ def replay(
 @dataclass
 class BagSlamResult:
     slam: object  # the Slam core at the end of the bag
-    scans: int  # scans slam_node took
+    scans: int  # scans slam_node gave a pose
     rejected: int  # scans it dropped (malformed, out of order)
     latency: dict  # slam_node's time per scan (its /diagnostics summary)
     wall_s: float
@@ -189,22 +189,23 @@ class BagSlamResult:
 
 def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> BagSlamResult:
     """slam_node alone on a recorded robot's bag, lock-step and as fast as it goes: the bag's
-    scans (on `parameters`' scan_topic), odometry (odom_topic, or /tf odom -> base frame) and
-    static transforms played into it; a map -> odom of the recording's own SLAM is not."""
+    scans, odometry (or /tf odom -> base frame) and static transforms played into it; a map ->
+    odom of the recording's own SLAM is not. `parameters`: slam_node's, with its scan_topic and
+    odom_topic absolute, as the bag names them."""
     mcap_files(bag)  # a missing or non-MCAP bag is the error to report, before anything else
-    topics = [parameters.get("scan_topic", conventions.TOPIC_SCAN), parameters.get("odom_topic", conventions.TOPIC_ODOM),
-              conventions.TOPIC_TF, conventions.TOPIC_TF_STATIC]
+    topics = [parameters["scan_topic"], parameters["odom_topic"], conventions.TOPIC_TF, conventions.TOPIC_TF_STATIC]
     t0 = time.perf_counter()
     with Harness() as h:
         h.add(PlayerNode, bag=str(bag), topics=topics,
-              exclude_transforms_from=[conventions.FRAME_MAP])
+              exclude_transforms_from=[parameters.get("map_frame", conventions.FRAME_MAP)])
         slam = h.add(SlamNode, **parameters)
         slam.latency = LatencyMeter(window=None)  # every scan's time, for the report
         bar = _progress("slam-bag", " timestamps") if progress else None
         h.run(progress=bar.update_to if bar is not None else None)
         if bar is not None:
             bar.close()
-    return BagSlamResult(slam.slam, slam.latency.count, slam.rejected, slam.latency.summary(), time.perf_counter() - t0)
+    scans = len(slam.slam.path()[0])
+    return BagSlamResult(slam.slam, scans, slam.rejected, slam.latency.summary(), time.perf_counter() - t0)
 
 
 def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, progress, model) -> RunResult:

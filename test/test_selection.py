@@ -252,6 +252,16 @@ def test_lidar_scan_waits_for_the_prediction_of_its_stamp():
     assert published(s.lidar(lidar_scan(600, CLEAN))) == [(200, "lidar"), (600, "lidar")]
 
 
+def test_the_lidar_s_sweep_time_goes_out_with_its_own_scans_only():
+    s = Selector(SelectorConfig(min_dwell_s=0.0))
+    sweep = dataclasses.replace(lidar_scan(100, CLEAN), time_increment=1e-4)
+    (d,) = s.lidar(sweep) + s.predicted(predicted_scan(100, CLEAN))
+    assert d.state.source == "lidar" and d.scan.time_increment == 1e-4  # for slam_node's deskewing
+    # while the LiDAR is silent the prediction goes out: its beams are not a sweep
+    (d,) = [d for d in s.clock(700 * MS) + s.predicted(predicted_scan(700, CLEAN)) if d.scan is not None]
+    assert d.state.source == "predicted" and d.scan.time_increment == 0.0
+
+
 def run_arrivals(order: str, mode: str = "switch"):
     s = Selector(SelectorConfig(mode=mode, min_dwell_s=0.3))
     out = []

@@ -1,5 +1,6 @@
 """The selector node in the lock-step harness, fed by a small driver: clean air, smoke, the
-predictor falling silent, then both sources; malformed messages on every input."""
+predictor falling silent, then both sources; malformed messages on every input; mountings from
+a /tf_static tree."""
 
 import math
 
@@ -121,3 +122,37 @@ def test_without_sim_time_silence_is_judged_on_a_timer_of_the_node_clock():
         node.selector.lidar(scan_from_message(make_scan(np.full(181, 3.0), ns_to_stamp(now - 300_000_000), "lidar_link", range_min=0.05, range_max=10.0)))
         node.on_timer()
     assert node.selector.source == "none" and node.selector.reason.startswith("lidar and predictor silent")
+
+
+class MountedRobot(S2LNode):
+    """Publishes, once, a robot's /tf_static tree: the LiDAR 0.3 m ahead of base_link through
+    a mount, the sonar 0.2 m ahead and upside down."""
+
+    def __init__(self, **kwargs):
+        super().__init__("mounted_robot", **kwargs)
+        self.tf_static = self.create_publisher(TFMessage, conventions.TOPIC_TF_STATIC, LATCHED_QOS)
+        self.sent = False
+
+    def step(self):
+        if self.sent:
+            return False
+        stamp = seconds_to_stamp(0.1)
+        sonar = pose_to_transform((0.2, 0.0, 0.0), stamp, conventions.FRAME_BASE, conventions.FRAME_SONAR)
+        sonar.transform.rotation.x, sonar.transform.rotation.w = 1.0, 0.0  # rolled over
+        self.tf_static.publish(TFMessage(transforms=[
+            pose_to_transform((0.2, 0.0, 0.0), stamp, conventions.FRAME_BASE, "lidar_mount"),
+            pose_to_transform((0.1, 0.0, 0.0), stamp, "lidar_mount", conventions.FRAME_LIDAR), sonar]))
+        self.sent = True
+        return True
+
+
+def test_the_selector_takes_mountings_from_the_static_tree_before_any_scan():
+    with Harness() as h:
+        h.add(MountedRobot)
+        node = h.add(SelectorNode)
+        h.run()
+    lidar = node.selector.mounts[conventions.FRAME_LIDAR]  # needed even while the LiDAR is silent
+    np.testing.assert_allclose(lidar.pose, (0.3, 0.0, 0.0), atol=1e-12)
+    assert not lidar.upside_down
+    # the sonar's is looked up as its predictions come
+    assert node.static_transforms.mounting(conventions.FRAME_BASE, conventions.FRAME_SONAR).upside_down

@@ -22,7 +22,7 @@ def test_slam_bag_maps_a_recorded_robot_and_scores_it_against_its_truth(tmp_path
     out, metrics = tmp_path / "out", tmp_path / "metrics.json"
     assert s2l(["slam-bag", str(bag), "--truth", str(truth), "--out", str(out), "--json", str(metrics)]) == 0
     m = json.loads(metrics.read_text())
-    assert m["scans"] == len(k) and m["scans_dropped"] == 0 and m["truth_matched"] == len(k)
+    assert m["scans"] == len(k) and m["scans_dropped"] == 0 and m["poses_paired"] == len(k)
     assert m["ate_rmse_aligned_m"] < 0.02 and m["ate_rmse_anchored_m"] < 0.05
     assert m["ms_per_scan_p50"] > 0 and (out / "map.pgm").is_file() and (out / "map.png").is_file()
     stamps, _ = read_tum(out / "trajectory.tum")

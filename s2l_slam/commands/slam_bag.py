@@ -10,10 +10,11 @@ def register(sub) -> None:
                        "score it against a ground-truth trajectory")
     p.add_argument("bag", metavar="BAG", help="rosbag2 bag with MCAP storage (folder or .mcap file); convert a "
                    "ROS 1 bag or an sqlite3 one first with rosbags-convert")
-    p.add_argument("--scan-topic", default="/scan", help="LaserScan topic (default: /scan)")
-    p.add_argument("--odom-topic", default="/odom", help="Odometry topic; without it, /tf odom -> base frame")
-    p.add_argument("--base-frame", default="base_link", help="the robot's frame (default: base_link)")
-    p.add_argument("--odom-frame", default="odom", help="the odometry's frame (default: odom)")
+    # each of these four, given, overrides --config; else --config's or slam_node's default
+    p.add_argument("--scan-topic", help="LaserScan topic (default: /scan)")
+    p.add_argument("--odom-topic", help="Odometry topic (default: /odom); where the bag has none, /tf odom -> base frame")
+    p.add_argument("--base-frame", help="the robot's frame (default: base_link)")
+    p.add_argument("--odom-frame", help="the odometry's frame (default: odom)")
     p.add_argument("--config", metavar="YAML", help="slam_node's parameter file (default: config/slam.yaml's values)")
     p.add_argument("--truth", metavar="TUM", help="ground-truth trajectory (TUM: stamp x y z qx qy qz qw)")
     p.add_argument("--max-dt", type=float, default=0.05, help="largest stamp offset of a truth pose's match (s)")
@@ -32,13 +33,15 @@ def run(args) -> int:
     from s2l_slam.slam.config import NODE_NAME, SlamConfig, load_slam_config
     from s2l_slam.slam.io import read_tum, write_map_png, write_map_server, write_tum
 
-    parameters = {}
+    slam, node = SlamConfig(), SlamNodeConfig()
     if args.config:
-        parameters.update(as_dict(load_slam_config(args.config, SlamNodeConfig)))
-        parameters.update(as_dict(load_ros_yaml(SlamNodeConfig, args.config, NODE_NAME, beside=SlamConfig)))
-    # absolute, as the bag names its topics
-    parameters.update(scan_topic="/" + args.scan_topic.lstrip("/"), odom_topic="/" + args.odom_topic.lstrip("/"),
-                      base_frame=args.base_frame, odom_frame=args.odom_frame)
+        slam = load_slam_config(args.config, SlamNodeConfig)
+        node = load_ros_yaml(SlamNodeConfig, args.config, NODE_NAME, beside=SlamConfig)
+    given = {"scan_topic": args.scan_topic, "odom_topic": args.odom_topic, "base_frame": args.base_frame,
+             "odom_frame": args.odom_frame}
+    parameters = {**as_dict(slam), **as_dict(node), **{k: v for k, v in given.items() if v is not None}}
+    for topic in ("scan_topic", "odom_topic"):  # absolute, as the bag names its topics
+        parameters[topic] = "/" + parameters[topic].lstrip("/")
     truth = None
     if args.truth:  # read before the run: a bad file is an error now, not after it
         try:
@@ -48,7 +51,7 @@ def run(args) -> int:
 
     result = slam_on_bag(args.bag, parameters)
     if result.scans == 0:
-        raise ValueError(f"{args.bag}: slam_node took no scan from {args.scan_topic} "
+        raise ValueError(f"{args.bag}: slam_node took no scan from {parameters['scan_topic']} "
                          f"({result.rejected} dropped; `s2l bag info` lists the bag's topics)")
     out = Path(args.out)
     stamps, poses = result.slam.path()
@@ -59,7 +62,6 @@ def run(args) -> int:
     report = {
         "scans": result.scans,
         "scans_dropped": result.rejected,
-        "path_poses": len(stamps),
         "keyframes": len(result.slam.keyframes),
         "wall_s": result.wall_s,
         "ms_per_scan_p50": result.latency["latency_ms_p50"],

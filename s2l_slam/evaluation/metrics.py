@@ -63,20 +63,21 @@ def align_se2(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
 
 def ate_against_truth(stamps, poses, truth_stamps, truth_poses, max_dt: float) -> dict[str, float]:
     """Absolute trajectory error of an estimate against a ground-truth trajectory in frames of
-    their own (a recorded robot's: motion capture, a reference SLAM): each truth stamp takes the
-    estimate's pose nearest in time within max_dt. aligned: after the SE(2) fit of the estimate
-    to the truth (evo's APE with --align); anchored: both seen from their first matched pose."""
-    order = np.argsort(stamps)
-    stamps, poses = np.asarray(stamps, float)[order], np.asarray(poses, float)[order]
-    nearest = nearest_within(stamps, np.asarray(truth_stamps, float), max_dt) if len(stamps) else np.zeros(0, int)
-    matched = nearest >= 0
-    if matched.sum() < 2:
-        raise ValueError(f"ground truth: only {int(matched.sum())} of its {len(truth_stamps)} stamps have an "
-                         f"estimated pose within {max_dt} s (are the clocks the same?)")
-    estimate, truth = poses[nearest[matched]], np.asarray(truth_poses, float)[matched]
+    their own (a recorded robot's: motion capture, a reference SLAM): each estimated pose is
+    paired with the truth pose nearest in time, within max_dt (as evo associates them: one pair
+    per estimated pose, however dense the truth). aligned: after the SE(2) fit of the estimate
+    to the truth; anchored: both seen from their first paired pose."""
+    order = np.argsort(truth_stamps)
+    truth_stamps, truth_poses = np.asarray(truth_stamps, float)[order], np.asarray(truth_poses, float)[order]
+    nearest = nearest_within(truth_stamps, np.asarray(stamps, float), max_dt)
+    paired = nearest >= 0
+    if paired.sum() < 2:
+        raise ValueError(f"ground truth: only {int(paired.sum())} of the {len(paired)} estimated poses have a "
+                         f"truth pose within {max_dt} s (are the clocks the same?)")
+    estimate, truth = np.asarray(poses, float)[paired], truth_poses[nearest[paired]]
     aligned = position_errors(align_se2(estimate, truth), truth)
     anchored = position_errors(between(estimate[0], estimate), between(truth[0], truth))
-    return {"truth_matched": int(matched.sum()), "ate_rmse_aligned_m": rmse(aligned),
+    return {"poses_paired": int(paired.sum()), "ate_rmse_aligned_m": rmse(aligned),
             "ate_max_aligned_m": float(aligned.max()), "ate_rmse_anchored_m": rmse(anchored)}
 
 

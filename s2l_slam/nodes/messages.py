@@ -116,6 +116,7 @@ def make_scan(
     angle_min: float = conventions.AZIMUTH_MIN,
     angle_increment: float = conventions.AZIMUTH_INCREMENT,
     scan_time: float = 0.0,
+    time_increment: float = 0.0,
 ) -> LaserScan:
     """A LaserScan on the shared grid by default; +inf = no return (REP-117)."""
     msg = LaserScan()
@@ -123,7 +124,7 @@ def make_scan(
     msg.angle_min, msg.angle_increment = float(angle_min), float(angle_increment)
     msg.angle_max = float(angle_min + (len(ranges) - 1) * angle_increment)
     msg.range_min, msg.range_max = float(range_min), float(range_max)
-    msg.scan_time = float(scan_time)
+    msg.scan_time, msg.time_increment = float(scan_time), float(time_increment)
     msg.ranges = np.asarray(ranges, dtype=np.float32)
     if intensities is not None:
         msg.intensities = np.asarray(intensities, dtype=np.float32)
@@ -140,8 +141,8 @@ class ScanArrays:
     range_max: float
     intensities: np.ndarray | None
     time_increment: float = 0.0
-    """s between beams (the sweep of a spinning LiDAR); 0 where unknown (also for a non-finite
-    value: no consumer needs it to read the scan)."""
+    """s between beams (the sweep of a spinning LiDAR, for slam_node's deskewing); 0 where
+    unknown, also for a non-finite value (the scan is still readable without it)."""
 
 
 def scan_arrays(msg: LaserScan) -> ScanArrays:
@@ -184,7 +185,8 @@ def scan_from_message(msg: LaserScan) -> Scan:
     """The selector's view of a LaserScan; ValueError if its fields do not fit together."""
     arrays = scan_arrays(msg)
     grid = AngleGrid(float(msg.angle_min), float(msg.angle_increment), len(arrays.ranges))
-    return Scan(arrays.stamp_ns, arrays.frame_id, arrays.ranges, grid, arrays.range_min, arrays.range_max, arrays.intensities)
+    return Scan(arrays.stamp_ns, arrays.frame_id, arrays.ranges, grid, arrays.range_min, arrays.range_max,
+                arrays.intensities, arrays.time_increment)
 
 
 # --- Energyscape ---------------------------------------------------------------------------------

@@ -63,6 +63,15 @@ class SelectorNode(S2LNode):
     def on_tf_static(self, msg: TFMessage) -> None:
         for refused in add_static_transforms(self.static_transforms, msg):
             self.get_logger().warning(f"ignored a static transform: {refused}")
+        # the LiDAR's mounting is needed before its first scan: a silent LiDAR's frame still
+        # takes the predictions
+        for frame_id in {self.config.lidar_frame, *self.selector.mounts}:
+            self._update_mount(frame_id)
+
+    def _update_mount(self, frame_id: str) -> None:
+        mounting = self.static_transforms.mounting(self.config.base_frame, frame_id)
+        if mounting is not None:
+            self.selector.set_mount(frame_id, mounting)
 
     def on_clock(self, msg: ClockMsg) -> None:
         self._publish(self.selector.clock(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec))
@@ -71,9 +80,7 @@ class SelectorNode(S2LNode):
         self._publish(self.selector.clock(self.get_clock().now().nanoseconds))
 
     def _feed(self, msg: LaserScan, source: str, handler) -> None:
-        mounting = self.static_transforms.mounting(self.config.base_frame, msg.header.frame_id)
-        if mounting is not None:
-            self.selector.set_mount(msg.header.frame_id, mounting)
+        self._update_mount(msg.header.frame_id)
         try:
             with self.latency:
                 decisions = handler(scan_from_message(msg))
@@ -98,6 +105,7 @@ class SelectorNode(S2LNode):
                         intensities=s.intensities,
                         angle_min=s.grid.angle_min,
                         angle_increment=s.grid.angle_increment,
+                        time_increment=s.time_increment,
                     )
                 )
             self.state_pub.publish(state_message(decision))

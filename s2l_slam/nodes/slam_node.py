@@ -13,7 +13,7 @@ and on each scan too sparse to match, whose pose comes from odometry. Parameters
 config/slam.yaml (the SlamConfig fields, slam_toolbox-like names, plus SlamNodeConfig).
 Services (std_srvs/Trigger) ~/save_map, ~/save_trajectory and ~/save_state write into
 `output_directory`. Malformed inputs (a scan whose fields do not fit together, a non-finite
-odometry pose or mounting) are logged, counted and dropped; NaN ranges are invalid beams
+odometry pose or static transform) are logged and dropped, and scans and odometry counted; NaN ranges are invalid beams
 (REP-117), and only those beams are left out.
 """
 
@@ -56,6 +56,9 @@ from s2l_slam.slam.slam import Slam
 # A LiDAR tilted further than this off the base plane is reported: its scans, used as if level,
 # read distances in the plane up to 1 - cos(10 deg) = 1.5 % long and may see the floor.
 MAX_TILT = math.radians(10.0)
+# A scan whose time_increment says its sweep took longer than this is no 2-D LiDAR's (the
+# slowest spin at 5 Hz or so): the field is wrong, and deskewing by it would smear the scan.
+MAX_SWEEP_S = 1.0
 
 
 @dataclass
@@ -66,8 +69,8 @@ class SlamNodeConfig:
     scan_topic: str = conventions.TOPIC_SCAN
     odom_topic: str = conventions.TOPIC_ODOM
     sensor_x: float = 0.0
-    """LiDAR mounting in base_frame (m, rad), used while /tf_static gives none for the scan's
-    frame."""
+    """LiDAR mounting in base_frame (m, rad), used while /tf_static has no chain to the scan's
+    frame (a scan in base_frame itself needs none)."""
     sensor_y: float = 0.0
     sensor_yaw: float = 0.0
     deskew: bool = True
@@ -125,8 +128,8 @@ class OdometryBuffer:
         return self.poses[nearest] if abs(self.stamps[nearest] - stamp) <= max_age else None
 
     def poses_at(self, times: np.ndarray) -> np.ndarray:
-        """Poses (N, 3) at each of `times` (a non-empty buffer), interpolated; outside the
-        buffer's stamps, its first or last pose."""
+        """Poses (N, 3) at each of `times` (a non-empty buffer), interpolated as `at` does, for
+        a scan's beams at once; outside the buffer's stamps, its first or last pose."""
         stamps, poses = np.asarray(self.stamps), np.asarray(self.poses)
         if len(stamps) == 1:
             return np.repeat(poses, len(times), axis=0)
@@ -147,7 +150,7 @@ class SlamNode(S2LNode):
         self._odom_from_topic = False
         self.default_mounting = Mounting((cfg.sensor_x, cfg.sensor_y, cfg.sensor_yaw))
         self.static_transforms = StaticTransforms()
-        self._mounting_notes: set[str] = set()  # what has been said about the scans' mountings
+        self._notes: set[str] = set()  # what has been said about the input
         self.map_to_odom = np.zeros(3)
         # since the last scan: (the pose ridden to, the odometry's pose there)
         self._dead_reckoning: tuple[np.ndarray, np.ndarray] | None = None
@@ -238,10 +241,24 @@ class SlamNode(S2LNode):
                     f"{self.config.base_frame} plane: its scans are used as if level")
         elif mounting.upside_down:
             note = f"{frame_id} is mounted upside down: its scans are mirrored back"
-        if note is not None and note not in self._mounting_notes:
-            self._mounting_notes.add(note)
-            self.get_logger().info(note)
+        if note is not None:
+            self._note(note)
         return mounting
+
+    def _note(self, note: str) -> None:
+        """Log a remark about the input, once."""
+        if note not in self._notes:
+            self._notes.add(note)
+            self.get_logger().info(note)
+
+    def _sweep_plausible(self, scan) -> bool:
+        """Whether the scan's time_increment describes a LiDAR's sweep (says once if not)."""
+        sweep = abs(scan.time_increment) * (len(scan.ranges) - 1)
+        if sweep <= MAX_SWEEP_S:
+            return True
+        self._note(f"{scan.frame_id}: a time_increment of {scan.time_increment} s over {len(scan.ranges)} "
+                   f"beams is a {sweep:.1f} s sweep: its scans are not deskewed")
+        return False
 
     def on_scan(self, msg: LaserScan) -> None:
         try:
@@ -255,11 +272,11 @@ class SlamNode(S2LNode):
         mounting = self._mounting(scan.frame_id)
         ranges, angles = mounting.upright(scan.ranges, scan.angles)
         with self.latency:
-            if self.config.deskew and scan.time_increment and odom is not None:
+            if self.config.deskew and scan.time_increment and odom is not None and self._sweep_plausible(scan):
                 beams = np.arange(len(ranges))
                 times = stamp + scan.time_increment * (beams[::-1] if mounting.upside_down else beams)
                 motion = between(odom, self.odometry.poses_at(times))
-                ranges, angles = deskewed(ranges, angles, mounting.pose, motion, scan.range_min)
+                ranges, angles = deskewed(ranges, angles, mounting.pose, motion, scan.range_min, scan.range_max)
             result = self.slam.add_scan(
                 stamp,
                 ranges,

@@ -101,8 +101,10 @@ class SelectorConfig:
         if not self.smoke_shadow_deg >= 0.0:
             raise ValueError(f"selector.smoke_shadow_deg must be >= 0, got {self.smoke_shadow_deg}")
         for name in ("lidar_mount", "sonar_mount"):
-            if len(getattr(self, name)) != 3:
-                raise ValueError(f"selector.{name} must be (x, y, yaw), got {getattr(self, name)}")
+            try:
+                Mounting(getattr(self, name))
+            except (TypeError, ValueError):
+                raise ValueError(f"selector.{name} must be a finite (x, y, yaw), got {getattr(self, name)}") from None
 
 
 @dataclass(frozen=True)
@@ -116,6 +118,9 @@ class Scan:
     range_min: float
     range_max: float
     intensities: np.ndarray | None = None
+    time_increment: float = 0.0
+    """s between beams (a spinning LiDAR's sweep, for the SLAM's deskewing); the selector's own
+    predicted and fused scans have 0: their beams are not a sweep."""
 
 
 @dataclass(frozen=True)
@@ -290,7 +295,7 @@ class Selector:
         return ranges, confidences, reach
 
     def _mount(self, frame_id: str, fallback: tuple[float, ...]) -> Mounting:
-        return self.mounts.get(frame_id) or Mounting(tuple(fallback))
+        return self.mounts.get(frame_id) or Mounting(fallback)
 
     # --- deciding --------------------------------------------------------------------------------
     def _decide(self, pending: _PendingLidar) -> Decision:

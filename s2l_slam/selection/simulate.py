@@ -111,7 +111,7 @@ def run_selection(
     """Drive `scenario` to its end (or `max_scans`) through a Selector; the LiDAR stops
     publishing after `lidar_until` s and the predictor after `predictor_until` s."""
     selector = Selector(config)
-    selector.set_mount(conventions.FRAME_LIDAR, Mounting(tuple(scenario.config.lidar.mount)))
+    selector.set_mount(conventions.FRAME_LIDAR, Mounting(scenario.config.lidar.mount))
     if predictor is not None:
         selector.set_mount(conventions.FRAME_SONAR, Mounting(predictor.mount))
     rng = np.random.default_rng(predictor.seed if predictor is not None else 0)

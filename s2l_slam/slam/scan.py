@@ -45,22 +45,24 @@ def beam_angles(count: int, angles=None, angle_min=None, angle_increment=None) -
 
 
 def deskewed(ranges: np.ndarray, angles: np.ndarray, sensor_pose, motion: np.ndarray,
-             range_min: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+             range_min: float = 0.0, range_max: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
     """A scan swept while the robot moved, as its sensor would have seen every beam from where
     it was at the scan's time: beam i was taken with the base at motion[i] (N, 3), its pose
     relative to the base at the scan's time. Returns (ranges, angles); a reading that is no
-    point (+inf, NaN, at most range_min) keeps its value and turns with the sensor."""
+    point (+inf, NaN, not above range_min, above range_max) keeps its value and turns with the
+    sensor, and a point stays within (range_min, range_max], so no reading changes kind."""
     ranges, angles = np.asarray(ranges, dtype=np.float64), np.asarray(angles, dtype=np.float64)
     sensor = np.asarray(sensor_pose, dtype=np.float64)
     # where the sensor was at each beam, in the sensor's frame at the scan's time
     at_beam = compose(inverse(sensor), compose(motion, sensor))
     with np.errstate(invalid="ignore"):
-        point = np.isfinite(ranges) & (ranges > range_min)
+        point = np.isfinite(ranges) & (ranges > range_min) & (ranges <= range_max)
     r = np.where(point, ranges, 0.0)
     seen = transform_points(at_beam, np.column_stack([r * np.cos(angles), r * np.sin(angles)]))
     # each angle kept next to its beam's, so the beams' order (and a scan's seam) stays
     turned = angles + wrap_angle(np.where(point, np.arctan2(seen[:, 1], seen[:, 0]) - angles, at_beam[:, 2]))
-    return np.where(point, np.hypot(seen[:, 0], seen[:, 1]), ranges), turned
+    moved = np.clip(np.hypot(seen[:, 0], seen[:, 1]), np.nextafter(range_min, np.inf), range_max)
+    return np.where(point, moved, ranges), turned
 
 
 def make_scan(
