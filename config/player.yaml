@@ -9,3 +9,4 @@ player:
     publish_clock: true
     exclude_transforms_from: []
     start_delay_s: 0.5
+    static_first: false              # every /tf_static message before anything else

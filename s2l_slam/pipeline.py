@@ -196,7 +196,7 @@ def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> Bag
     topics = [parameters["scan_topic"], parameters["odom_topic"], conventions.TOPIC_TF, conventions.TOPIC_TF_STATIC]
     t0 = time.perf_counter()
     with Harness() as h:
-        h.add(PlayerNode, bag=str(bag), topics=topics,
+        h.add(PlayerNode, bag=str(bag), topics=topics, static_first=True,
               exclude_transforms_from=[parameters.get("map_frame", conventions.FRAME_MAP)])
         slam = h.add(SlamNode, **parameters)
         slam.latency = LatencyMeter(window=None)  # every scan's time, for the report

@@ -1,13 +1,18 @@
-"""`s2l slam-bag`: slam_node on a recorded robot's bag, scored against its ground truth."""
+"""`s2l slam-bag`: slam_node on a recorded robot's bag, scored against its ground truth; a
+static tree recorded late is played first."""
 
 import json
 
 import numpy as np
+import pytest
 from graph_nodes import UpsideDownCorridor
+from tf2_msgs.msg import TFMessage
 
 from s2l_slam.cli import main as s2l
 from s2l_slam.harness import Harness
+from s2l_slam.nodes.player_node import PlayerNode
 from s2l_slam.nodes.recorder_node import RecorderNode
+from s2l_slam.nodes.slam_node import SlamNode
 from s2l_slam.slam.io import read_tum, write_tum
 
 
@@ -30,3 +35,30 @@ def test_slam_bag_maps_a_recorded_robot_and_scores_it_against_its_truth(tmp_path
     # a topic the bag does not have is one clear error
     assert s2l(["slam-bag", str(bag), "--scan-topic", "/nothing", "--json", str(metrics)]) == 2
     assert "took no scan from /nothing" in capsys.readouterr().err
+
+
+class LateTreeCorridor(UpsideDownCorridor):
+    """The upside-down corridor drive whose /tf_static comes a tick late, after its first scan
+    (as a recorder started before robot_state_publisher, or a converted ROS 1 bag, has it)."""
+
+    def static_transforms(self, stamp):
+        return []
+
+    def before_odometry(self, k, stamp):
+        if k == 1:
+            self.tf_static.publish(TFMessage(transforms=super().static_transforms(stamp)))
+
+
+@pytest.mark.parametrize("static_first", [True, False])
+def test_a_late_static_tree_is_played_first_for_every_scan(tmp_path, static_first):
+    bag = tmp_path / "late"
+    with Harness() as h:
+        h.add(LateTreeCorridor)
+        h.add(RecorderNode, output=str(bag))
+        h.run()
+    with Harness() as h:
+        h.add(PlayerNode, bag=str(bag), topics=["/scan", "/odom", "/tf_static"], static_first=static_first)
+        slam = h.add(SlamNode)
+        h.run()
+    fallback = [note for note in slam._notes if note.startswith("no /tf_static chain")]
+    assert bool(fallback) != static_first  # without it the first scan took the parameters' mounting

@@ -9,7 +9,7 @@ def register(sub) -> None:
     p = sub.add_parser("slam-bag", help="run slam_node on a recorded robot's bag (scans, odometry, TF) and "
                        "score it against a ground-truth trajectory")
     p.add_argument("bag", metavar="BAG", help="rosbag2 bag with MCAP storage (folder or .mcap file); convert a "
-                   "ROS 1 bag or an sqlite3 one first with rosbags-convert")
+                   "ROS 1 bag or an sqlite3 one first: rosbags-convert --src IN --dst OUT --dst-storage mcap")
     # each of these four, given, overrides --config; else --config's or slam_node's default
     p.add_argument("--scan-topic", help="LaserScan topic (default: /scan)")
     p.add_argument("--odom-topic", help="Odometry topic (default: /odom); where the bag has none, /tf odom -> base frame")

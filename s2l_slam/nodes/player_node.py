@@ -47,6 +47,10 @@ class PlayerConfig:
     map->odom), keeping the rest (odom->base_link)."""
     start_delay_s: float = 0.5
     """Wall-clock wait before the first message, so that subscribers can match."""
+    static_first: bool = False
+    """Publish every /tf_static message of the bag before anything else (a static transform
+    holds for the whole recording; a bag converted from ROS 1 may hold it after the first
+    scans of its stamp)."""
 
 
 class PlayerNode(S2LNode):
@@ -72,6 +76,9 @@ class PlayerNode(S2LNode):
         self._first_stamp: int | None = None
         self._wall_start: float | None = None
         self._last_clock: int | None = None
+        # static_first: the bag's /tf_static messages, until they are sent
+        self._statics = ([m for m in read_bag(self.config.bag) if m.topic == conventions.TOPIC_TF_STATIC]
+                         if self.config.static_first else None)
         self._peek()
         # Create every publisher now, so that subscribers can match before playback starts.
         for topic in list(self.contents.topics):
@@ -108,6 +115,14 @@ class PlayerNode(S2LNode):
             self.get_logger().info(f"finished: {self.published} messages published")
 
     def _publish(self, msg: BagMessage) -> None:
+        if self._statics is not None:
+            statics, self._statics = self._statics, None
+            for static in statics:
+                self._send(static)
+        if not (self.config.static_first and msg.topic == conventions.TOPIC_TF_STATIC):
+            self._send(msg)
+
+    def _send(self, msg: BagMessage) -> None:
         pub = self._publisher_for(msg.topic)
         if pub is None:
             return
