@@ -3,7 +3,14 @@
 import numpy as np
 import pytest
 
-from s2l_slam.evaluation.metrics import align_se2, ate_against_truth, map_metrics, match_by_stamp, trajectory_metrics
+from s2l_slam.evaluation.metrics import (
+    align_se2,
+    ate_against_truth,
+    map_metrics,
+    match_by_stamp,
+    paired_with_truth,
+    trajectory_metrics,
+)
 from s2l_slam.slam.pose import between, compose
 
 
@@ -48,15 +55,15 @@ def test_ate_against_a_truth_in_its_own_frame_matches_by_stamp_and_aligns():
     t = np.arange(50) * 0.1
     truth = np.column_stack([np.cos(t), np.sin(t), t + np.pi / 2])  # an arc
     estimate = compose(np.array([3.0, -1.0, 0.7]), between(truth[0], truth))  # the same, elsewhere
-    m = ate_against_truth(t + 0.004, estimate, t, truth, max_dt=0.01)
+    m = ate_against_truth(*paired_with_truth(t + 0.004, estimate, t, truth, max_dt=0.01))
     assert m["poses_paired"] == 50 and m["ate_rmse_aligned_m"] < 1e-9 and m["ate_rmse_anchored_m"] < 1e-9
     # a truth ten times as dense pairs each estimated pose once, with the truth at its stamp
     dense = np.arange(500) * 0.01
     dense_truth = np.column_stack([np.cos(dense), np.sin(dense), dense + np.pi / 2])
-    m = ate_against_truth(t, estimate, dense, dense_truth, max_dt=0.05)
+    m = ate_against_truth(*paired_with_truth(t, estimate, dense, dense_truth, max_dt=0.05))
     assert m["poses_paired"] == 50 and m["ate_rmse_aligned_m"] < 1e-9
     shifted = estimate + np.column_stack([np.full(50, 0.02), np.zeros(50), np.zeros(50)])
     shifted[0] = estimate[0]  # all but the first pose 2 cm off
-    assert ate_against_truth(t, shifted, t, truth, 0.01)["ate_rmse_anchored_m"] > 0.019
+    assert ate_against_truth(*paired_with_truth(t, shifted, t, truth, 0.01))["ate_rmse_anchored_m"] > 0.019
     with pytest.raises(ValueError, match="only 0 of the 50 estimated poses"):
-        ate_against_truth(t + 100.0, estimate, t, truth, 0.01)
+        paired_with_truth(t + 100.0, estimate, t, truth, 0.01)

@@ -29,7 +29,7 @@ def test_slam_bag_maps_a_recorded_robot_and_scores_it_against_its_truth(tmp_path
     m = json.loads(metrics.read_text())
     assert m["scans"] == len(k) and m["scans_dropped"] == 0 and m["poses_paired"] == len(k)
     assert m["ate_rmse_aligned_m"] < 0.02 and m["ate_rmse_anchored_m"] < 0.05
-    assert m["ms_per_scan_p50"] > 0 and (out / "map.pgm").is_file() and (out / "map.png").is_file()
+    assert m["ms_per_scan_p50"] > 0 and all((out / f).is_file() for f in ("map.pgm", "map.png", "map_path.png"))
     stamps, _ = read_tum(out / "trajectory.tum")
     assert len(stamps) == len(k)
     # a topic the bag does not have is one clear error

@@ -135,7 +135,7 @@ def test_slam_log_writes_trajectory_map_and_relations_metrics(tmp_path):
     assert metrics["scans"] == metrics["path_poses"] == 25 and metrics["odometry"] is False
     assert metrics["n_relations"] == 25 and metrics["abs_trans_err_mean_m"] < 0.02 and metrics["abs_rot_err_mean_deg"] < 0.5
     assert len(read_tum(out / "trajectory.tum")[0]) == 25
-    assert all((out / name).exists() for name in ("map.pgm", "map.yaml", "map.png"))
+    assert all((out / name).exists() for name in ("map.pgm", "map.yaml", "map.png", "map_path.png"))
 
 
 def test_map_server_files_and_png(tmp_path):

@@ -27,6 +27,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from s2l_slam.config import as_dict, load_ros_yaml
+    from s2l_slam.evaluation.figures import plot_path_on_map
     from s2l_slam.jsonio import to_json
     from s2l_slam.nodes.slam_node import SlamNodeConfig
     from s2l_slam.pipeline import slam_on_bag
@@ -67,10 +68,14 @@ def run(args) -> int:
         "ms_per_scan_p50": result.latency["latency_ms_p50"],
         "ms_per_scan_p99": result.latency["latency_ms_p99"],
     }
+    fitted_truth = None
     if truth is not None:
-        from s2l_slam.evaluation.metrics import ate_against_truth
+        from s2l_slam.evaluation.metrics import align_se2, ate_against_truth, paired_with_truth
 
-        report.update(ate_against_truth(stamps, poses, *truth, args.max_dt))
+        estimate, paired_truth = paired_with_truth(stamps, poses, *truth, args.max_dt)
+        report.update(ate_against_truth(estimate, paired_truth))
+        fitted_truth = align_se2(paired_truth, estimate)  # drawn in the map frame
+    plot_path_on_map(grid, poses, out / "map_path.png", fitted_truth, title=Path(args.bag).name)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(to_json(report, indent=2) + "\n")
     print(to_json(report, indent=2))

@@ -22,6 +22,7 @@ def run(args) -> int:
     import numpy as np
     from tqdm import tqdm
 
+    from s2l_slam.evaluation.figures import plot_path_on_map
     from s2l_slam.jsonio import to_json
     from s2l_slam.slam.carmen import read_carmen
     from s2l_slam.slam.config import SlamConfig, load_slam_config
@@ -59,6 +60,7 @@ def run(args) -> int:
     write_tum(out / "trajectory.tum", stamps, poses)
     write_map_server(grid, out / "map")
     write_map_png(grid, out / "map.png")
+    plot_path_on_map(grid, poses, out / "map_path.png", title=Path(args.log).name)
     report = {
         "scans": len(log.scans),
         "odometry": any(reading.odom_pose is not None for reading in log.scans),  # false: scan matching alone

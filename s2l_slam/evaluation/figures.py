@@ -1,5 +1,6 @@
 """Figures of runs: the paper's Fig. 3 layout, one panel per configuration with the occupancy
-map, the estimated and true paths and the smoke region."""
+map, the estimated and true paths and the smoke region; and a real log's or bag's path over
+its map."""
 
 from __future__ import annotations
 
@@ -69,3 +70,45 @@ def plot_runs(results, world, path: str | Path, title: str = "") -> Path:
     plt.close(fig)
     return path
 
+
+
+def plot_path_on_map(grid, poses: np.ndarray, path: str | Path, truth: np.ndarray | None = None,
+                     title: str = "") -> Path:
+    """A real log's or bag's run: the occupancy grid, the SLAM path (red) and, where given, the
+    ground truth (green: positions already in the map frame, e.g. fitted to the path)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    from s2l_slam.slam.io import OCCUPIED_THRESHOLD, PNG_CROP_MARGIN
+
+    extent = (grid.origin[0], grid.origin[0] + grid.log_odds.shape[1] * grid.resolution,
+              grid.origin[1], grid.origin[1] + grid.log_odds.shape[0] * grid.resolution)
+    # framed on the walls and the path (long beams through windows clear far beyond them)
+    rows, cols = np.nonzero(grid.observed & (grid.probabilities() >= OCCUPIED_THRESHOLD))
+    walls = np.asarray(grid.origin) + (np.column_stack([cols, rows]) + 0.5) * grid.resolution
+    seen = np.vstack([walls, np.asarray(poses)[:, :2]] + ([] if truth is None else [np.asarray(truth)[:, :2]]))
+    low, high = seen.min(axis=0) - PNG_CROP_MARGIN, seen.max(axis=0) + PNG_CROP_MARGIN
+    width, height = high - low
+    scale = 9.0 / max(width, height)
+    fig, ax = plt.subplots(figsize=(max(width * scale, 3.0) + 1.2, max(height * scale, 3.0) + 1.0))
+    shade = np.where(grid.observed, 1.0 - grid.probabilities(), UNKNOWN_SHADE)
+    ax.imshow(shade, origin="lower", extent=extent, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
+    if truth is not None:
+        ax.plot(truth[:, 0], truth[:, 1], color="tab:green", lw=0.8, label="ground truth")
+    ax.plot(poses[:, 0], poses[:, 1], color="tab:red", lw=0.8, label="SLAM path")
+    ax.set_xlim(low[0], high[0])
+    ax.set_ylim(low[1], high[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(loc="upper right", fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

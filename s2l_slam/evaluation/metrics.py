@@ -61,12 +61,10 @@ def align_se2(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return compose(np.array([t[0], t[1], yaw]), estimate)
 
 
-def ate_against_truth(stamps, poses, truth_stamps, truth_poses, max_dt: float) -> dict[str, float]:
-    """Absolute trajectory error of an estimate against a ground-truth trajectory in frames of
-    their own (a recorded robot's: motion capture, a reference SLAM): each estimated pose is
-    paired with the truth pose nearest in time, within max_dt (as evo associates them: one pair
-    per estimated pose, however dense the truth). aligned: after the SE(2) fit of the estimate
-    to the truth; anchored: both seen from their first paired pose."""
+def paired_with_truth(stamps, poses, truth_stamps, truth_poses, max_dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(estimated poses, truth poses) paired in time: each estimated pose with the truth pose
+    nearest to it within max_dt (as evo associates them: one pair per estimated pose, however
+    dense the truth); ValueError where fewer than two pair up."""
     order = np.argsort(truth_stamps)
     truth_stamps, truth_poses = np.asarray(truth_stamps, float)[order], np.asarray(truth_poses, float)[order]
     nearest = nearest_within(truth_stamps, np.asarray(stamps, float), max_dt)
@@ -74,10 +72,17 @@ def ate_against_truth(stamps, poses, truth_stamps, truth_poses, max_dt: float) -
     if paired.sum() < 2:
         raise ValueError(f"ground truth: only {int(paired.sum())} of the {len(paired)} estimated poses have a "
                          f"truth pose within {max_dt} s (are the clocks the same?)")
-    estimate, truth = np.asarray(poses, float)[paired], truth_poses[nearest[paired]]
+    return np.asarray(poses, float)[paired], truth_poses[nearest[paired]]
+
+
+def ate_against_truth(estimate: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    """Absolute trajectory error of an estimate against a ground-truth trajectory in frames of
+    their own (a recorded robot's: motion capture, a reference SLAM), paired pose by pose
+    (paired_with_truth). aligned: after the SE(2) fit of the estimate to the truth; anchored:
+    both seen from their first pose."""
     aligned = position_errors(align_se2(estimate, truth), truth)
     anchored = position_errors(between(estimate[0], estimate), between(truth[0], truth))
-    return {"poses_paired": int(paired.sum()), "ate_rmse_aligned_m": rmse(aligned),
+    return {"poses_paired": len(estimate), "ate_rmse_aligned_m": rmse(aligned),
             "ate_max_aligned_m": float(aligned.max()), "ate_rmse_anchored_m": rmse(anchored)}
 
 
