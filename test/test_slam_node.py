@@ -24,6 +24,19 @@ class CorridorWithBadScans(CorridorDriver):
         return corridor_scan(ranges, stamp, angle_increment=0.0 if k % 7 == 3 else conventions.AZIMUTH_INCREMENT)
 
 
+def drive(driver, *topics, **parameters):
+    """slam_node (with `parameters`) fed by `driver` to its end, lock-step: (the node, the
+    messages on each of `topics`, (name, type) pairs)."""
+    with Harness() as h:
+        h.add(driver)
+        slam = h.add(SlamNode, **parameters)
+        collected = [h.collect(name, msg_type) for name, msg_type in topics]
+        h.start()
+        h.run()
+        h.settle()
+    return slam, *collected
+
+
 def test_slam_node_maps_and_tracks_in_the_harness():
     with Harness() as h:
         h.add(CorridorWithBadScans)
@@ -61,13 +74,7 @@ class CorridorWithoutOdometry(CorridorDriver):
 
 
 def test_slam_node_without_odometry_tracks_by_the_scans_alone():
-    with Harness() as h:
-        h.add(CorridorWithoutOdometry)
-        slam = h.add(SlamNode, map_update_interval=1.0)
-        paths = h.collect(conventions.TOPIC_PATH, Path)
-        h.start()
-        h.run()
-        h.settle()
+    slam, paths = drive(CorridorWithoutOdometry, (conventions.TOPIC_PATH, Path), map_update_interval=1.0)
     assert slam.rejected == 0 and paths
     final = paths[-1].poses[-1].pose.position
     assert abs((final.x + 1.0) - (1.0 + 0.05 * 79)) < 0.1  # the truth, in the start frame
@@ -81,14 +88,8 @@ def occupied_at(grid_msg: OccupancyGrid, x: float, y: float) -> bool:
 
 
 def test_slam_node_mirrors_an_upside_down_lidar_mounted_through_a_chain():
-    with Harness() as h:
-        h.add(UpsideDownCorridor)
-        slam = h.add(SlamNode, map_update_interval=1.0)
-        paths = h.collect(conventions.TOPIC_PATH, Path)
-        maps = h.collect(conventions.TOPIC_MAP, OccupancyGrid)
-        h.start()
-        h.run()
-        h.settle()
+    slam, paths, maps = drive(UpsideDownCorridor, (conventions.TOPIC_PATH, Path), (conventions.TOPIC_MAP, OccupancyGrid),
+                              map_update_interval=1.0)
     assert slam.rejected == 0 and paths and maps
     final = paths[-1].poses[-1].pose.position
     assert abs((final.x + 1.0) - (1.0 + 0.05 * 79)) < 0.1  # the truth, in the start frame
@@ -120,12 +121,7 @@ class SweepingCorridor(CorridorDriver):
 
 
 def sweeping_corridor_error(deskew: bool) -> float:
-    with Harness() as h:
-        h.add(SweepingCorridor)
-        slam = h.add(SlamNode, map_update_interval=1.0, deskew=deskew)
-        h.start()
-        h.run()
-        h.settle()
+    (slam,) = drive(SweepingCorridor, map_update_interval=1.0, deskew=deskew)
     stamps, poses = slam.slam.path()
     truth = 0.05 * (np.round(stamps / 0.1) - 1)  # x in the start frame at each scan's stamp
     return float(np.abs(poses[:, 0] - truth).mean())
@@ -143,14 +139,8 @@ class ShortCorridor(CorridorDriver):
 
 
 def test_map_to_odom_is_stamped_ahead_by_the_transform_timeout():
-    with Harness() as h:
-        h.add(ShortCorridor)
-        h.add(SlamNode, transform_timeout=0.2)
-        tfs = h.collect(conventions.TOPIC_TF, TFMessage)
-        poses = h.collect(conventions.TOPIC_POSE, PoseWithCovarianceStamped)
-        h.start()
-        h.run()
-        h.settle()
+    _, tfs, poses = drive(ShortCorridor, (conventions.TOPIC_TF, TFMessage),
+                          (conventions.TOPIC_POSE, PoseWithCovarianceStamped), transform_timeout=0.2)
     stamps = [stamp_to_seconds(t.header.stamp) for m in tfs for t in m.transforms]
     np.testing.assert_allclose(stamps, [stamp_to_seconds(p.header.stamp) + 0.2 for p in poses])
     assert len(stamps) == ShortCorridor.ticks
@@ -175,12 +165,7 @@ class FootprintCorridor(CorridorDriver):
 
 
 def test_odometry_of_a_frame_below_base_link_is_carried_up_the_static_tree():
-    with Harness() as h:
-        h.add(FootprintCorridor)
-        slam = h.add(SlamNode)
-        h.start()
-        h.run()
-        h.settle()
+    (slam,) = drive(FootprintCorridor)
     assert len(slam.odometry.stamps) == FootprintCorridor.ticks
     np.testing.assert_allclose(np.array(slam.odometry.poses)[:, 0], 0.95 * 0.05 * np.arange(FootprintCorridor.ticks), atol=1e-12)
 
