@@ -28,17 +28,17 @@ class Mounting:
     tilt: float = 0.0
     """Angle (rad) between the sensor's scan plane and the base frame's plane, after any flip."""
 
-    @property
-    def handedness(self) -> float:
-        """+1 upright, -1 upside down: a beam at angle a in the sensor looks along
-        yaw + handedness * a in the base frame."""
-        return -1.0 if self.upside_down else 1.0
-
     def __post_init__(self) -> None:
         pose = tuple(float(v) for v in self.pose)
         if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
             raise ValueError(f"a mounting is a finite (x, y, yaw), got {self.pose}")
         object.__setattr__(self, "pose", pose)
+
+    @property
+    def handedness(self) -> float:
+        """+1 upright, -1 upside down: a beam at angle a in the sensor looks along
+        yaw + handedness * a in the base frame."""
+        return -1.0 if self.upside_down else 1.0
 
     def upright(self, ranges: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A scan's (ranges, angles) as an upright sensor at `pose` would give them: an
