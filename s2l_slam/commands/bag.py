@@ -24,6 +24,8 @@ def register(sub) -> None:
     play.add_argument("--topics", nargs="*", default=[], help="publish only these topics")
     play.add_argument("--exclude", nargs="*", default=[], help="never publish these topics")
     play.add_argument("--no-clock", action="store_true", help="do not publish the bag's time on /clock")
+    play.add_argument("--static-first", action="store_true",
+                      help="publish every /tf_static message before the rest (a tree recorded late)")
     play.set_defaults(func=run_play)
 
 
@@ -79,6 +81,7 @@ def run_play(args) -> int:
         "topics": list(args.topics),
         "exclude": list(args.exclude),
         "publish_clock": not args.no_clock,
+        "static_first": args.static_first,
     }
     overrides = {k: v for k, v in params.items() if v != []}
     node = run_node(PlayerNode, [], until=lambda n: n.finished, parameter_overrides=overrides)
