@@ -29,6 +29,7 @@ from s2l_slam.net.weights import SHIPPED_WEIGHTS, load_weights
 from s2l_slam.nodes.base import SENSOR_QOS, S2LNode
 from s2l_slam.nodes.messages import (
     make_energyscape,
+    make_scan,
     odometry_to_pose,
     pose_to_odometry,
     pose_to_transform,
@@ -323,8 +324,10 @@ def _map_slam(driver):
         (lambda stamp: corridor_scan(np.ones(181), stamp, intensities=np.ones(10)), "181 ranges but 10 intensities"),
         (_nan_angle_min, "angle_min is nan"),
         (lambda stamp: corridor_scan(np.ones(0), stamp), "no ranges"),
+        (lambda stamp: make_scan(np.ones(181), stamp, "lidar_link", range_min=0.0, range_max=0.0),
+         "range_max 0.0 is not above range_min 0.0"),
     ],
-    ids=["wrong length", "zero increment", "intensities", "NaN angle_min", "empty"],
+    ids=["wrong length", "zero increment", "intensities", "NaN angle_min", "empty", "no range_max"],
 )
 def test_every_scan_consumer_rejects_a_scan_whose_fields_do_not_fit(make, problem):
     msg = make(seconds_to_stamp(1.0))

@@ -161,6 +161,9 @@ def scan_arrays(msg: LaserScan) -> ScanArrays:
             f"LaserScan has {n} ranges, but its angles say "
             f"{_beams_between(msg.angle_min, msg.angle_max, msg.angle_increment)}"
         )
+    # a driver that leaves range_max at 0 would have every reading dropped as beyond it
+    if not msg.range_max > max(msg.range_min, 0.0):
+        raise ValueError(f"LaserScan range_max {msg.range_max} is not above range_min {msg.range_min}")
     if len(msg.intensities) not in (0, n):
         raise ValueError(f"LaserScan has {n} ranges but {len(msg.intensities)} intensities")
     ranges = np.asarray(msg.ranges, dtype=np.float64)
