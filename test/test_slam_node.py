@@ -178,3 +178,20 @@ def test_the_odometry_buffer_interpolates_and_holds_its_ends():
     got = buffer.poses_at(np.array([0.0, 1.5, 2.0, 9.0]))
     np.testing.assert_allclose(got[[0, 2, 3]], [[0, 0, 0], [1.0, 0.0, 0.5], [1.0, 0.0, 0.5]])
     np.testing.assert_allclose(got[1], buffer.at(1.5, max_age=0.0))  # as the single lookup
+
+
+class SkewedClockCorridor(CorridorDriver):
+    """The corridor drive with its odometry stamped on another clock, 100 s ahead."""
+
+    odometry = False
+
+    def before_scan(self, k, stamp):
+        self.odom.publish(pose_to_odometry((0.95 * 0.05 * k, 0.0, 0.0), seconds_to_stamp(100.0 + 0.1 * (k + 1)),
+                                           conventions.FRAME_ODOM, conventions.FRAME_BASE))
+
+
+def test_odometry_on_another_clock_is_said_once_and_the_scans_carry_on_alone():
+    slam, paths = drive(SkewedClockCorridor, (conventions.TOPIC_PATH, Path))
+    assert "scan without odometry" in slam._notes
+    final = paths[-1].poses[-1].pose.position
+    assert abs((final.x + 1.0) - (1.0 + 0.05 * 79)) < 0.1  # the truth, in the start frame

@@ -245,10 +245,10 @@ class SlamNode(S2LNode):
             self._note(note)
         return mounting
 
-    def _note(self, note: str) -> None:
-        """Log a remark about the input, once."""
-        if note not in self._notes:
-            self._notes.add(note)
+    def _note(self, note: str, kind: str | None = None) -> None:
+        """Log a remark about the input, once (once of each `kind`, where given)."""
+        if (kind or note) not in self._notes:
+            self._notes.add(kind or note)
             self.get_logger().info(note)
 
     def _sweep_plausible(self, scan) -> bool:
@@ -269,6 +269,10 @@ class SlamNode(S2LNode):
             return
         stamp = scan.stamp_ns * 1e-9
         odom = self.odometry.at(stamp, self.config.odom_max_age_s)
+        if odom is None and self.odometry.stamps:
+            self._note(f"a scan at {stamp:.3f} s has no odometry within odom_max_age_s of it (odometry "
+                       f"{self.odometry.stamps[0]:.3f} to {self.odometry.stamps[-1]:.3f} s): do the clocks "
+                       "differ? It is matched without odometry", kind="scan without odometry")
         mounting = self._mounting(scan.frame_id)
         ranges, angles = mounting.upright(scan.ranges, scan.angles)
         with self.latency:
