@@ -2,11 +2,11 @@
 
 Subscribes /lidar/scan and /s2l/scan (sensor-data QoS), /smoke_detected (std_msgs/Bool) and the
 mountings on /tf_static (the chains base_link -> ... -> each scan's frame, either sensor upright
-or upside down: s2l_slam.frames; parameters until they arrive). Publishes /scan (always in the LiDAR's frame on the LiDAR's angle grid), /selector/state
-(s2l_interfaces/SelectorState) after every decision, and /diagnostics. Parameters:
-config/selector.yaml (SelectorConfig). Timeouts run on message stamps and the node's clock (sim
-time under /clock), so a lock-step run is deterministic; malformed messages are logged and
-dropped.
+or upside down: s2l_slam.frames; parameters until they arrive). Publishes /scan (always in the
+LiDAR's frame on the LiDAR's angle grid), /selector/state (s2l_interfaces/SelectorState) after
+every decision, and /diagnostics. Parameters: config/selector.yaml (SelectorConfig). Timeouts
+run on message stamps and the node's clock (sim time under /clock), so a lock-step run is
+deterministic; malformed messages are logged and dropped.
 """
 
 from __future__ import annotations

@@ -13,8 +13,8 @@ and on each scan too sparse to match, whose pose comes from odometry. Parameters
 config/slam.yaml (the SlamConfig fields, slam_toolbox-like names, plus SlamNodeConfig).
 Services (std_srvs/Trigger) ~/save_map, ~/save_trajectory and ~/save_state write into
 `output_directory`. Malformed inputs (a scan whose fields do not fit together, a non-finite
-odometry pose or static transform) are logged and dropped, and scans and odometry counted; NaN ranges are invalid beams
-(REP-117), and only those beams are left out.
+odometry pose or static transform) are logged and dropped, the scans and odometry counted; NaN
+ranges are invalid beams (REP-117), and only those beams are left out.
 """
 
 from __future__ import annotations

@@ -51,9 +51,9 @@ def reproject(
     """Ranges of a scan taken at `source_mount`, as seen from `target_mount` on `target_grid`.
 
     Mountings are in base_link (either sensor may be upside down). Non-finite ranges carry no
-    point. Returns (ranges
-    on the target grid, +inf or NaN where no return lands (see the module's doc); the `values`
-    (for example intensities) of the return each beam kept, 0 where none; None without `values`).
+    point. Returns (ranges on the target grid, +inf or NaN where no return lands (see the
+    module's doc); the `values` (for example intensities) of the return each beam kept, 0 where
+    none; None without `values`).
     fill_gaps: a beam beside the returns, whose source direction has a return that landed in a
     neighbouring beam, takes that return's range (a beam or so off its direction: for training
     labels nearer the truth than no reading; a SLAM is better served by the NaN).
