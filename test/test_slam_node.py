@@ -14,6 +14,7 @@ from s2l_slam.harness import Harness
 from s2l_slam.nodes.base import RELIABLE_QOS
 from s2l_slam.nodes.messages import pose_to_odometry, pose_to_transform, quaternion_to_yaw, seconds_to_stamp, stamp_to_seconds
 from s2l_slam.nodes.slam_node import OdometryBuffer, SlamNode
+from s2l_slam.slam.pose import compose
 from s2l_slam.sim.geometry import ray_cast
 
 
@@ -175,9 +176,12 @@ def test_the_odometry_buffer_interpolates_and_holds_its_ends():
     buffer.add(1.0, np.array([0.0, 0.0, 0.0]))
     np.testing.assert_allclose(buffer.poses_at(np.array([0.5, 1.0, 3.0])), np.zeros((3, 3)))  # one sample
     buffer.add(2.0, np.array([1.0, 0.0, 0.5]))
-    got = buffer.poses_at(np.array([0.0, 1.5, 2.0, 9.0]))
-    np.testing.assert_allclose(got[[0, 2, 3]], [[0, 0, 0], [1.0, 0.0, 0.5], [1.0, 0.0, 0.5]])
+    got = buffer.poses_at(np.array([0.0, 1.5, 2.0, 2.5, 9.0]))
+    np.testing.assert_allclose(got[[0, 2]], [[0, 0, 0], [1.0, 0.0, 0.5]])
     np.testing.assert_allclose(got[1], buffer.at(1.5, max_age=0.0))  # as the single lookup
+    # past the newest pose the last step carries on for one step's time, then holds
+    np.testing.assert_allclose(got[3], compose(buffer.poses[0], np.array([1.0, 0.0, 0.5]) * 1.5))
+    np.testing.assert_allclose(got[4], compose(buffer.poses[0], np.array([1.0, 0.0, 0.5]) * 2.0))
 
 
 class SkewedClockCorridor(CorridorDriver):

@@ -129,11 +129,13 @@ class OdometryBuffer:
 
     def poses_at(self, times: np.ndarray) -> np.ndarray:
         """Poses (N, 3) at each of `times` (a non-empty buffer), interpolated as `at` does, for
-        a scan's beams at once; outside the buffer's stamps, its first or last pose."""
+        a scan's beams at once. Past the newest pose its last step carries on for one more step's
+        time (a scan's last beams come before the odometry of their time has), then holds;
+        before the oldest, the oldest pose."""
         stamps, poses = np.asarray(self.stamps), np.asarray(self.poses)
         if len(stamps) == 1:
             return np.repeat(poses, len(times), axis=0)
-        t = np.clip(times, stamps[0], stamps[-1])
+        t = np.clip(times, stamps[0], 2 * stamps[-1] - stamps[-2])
         end = np.clip(np.searchsorted(stamps, t, side="right"), 1, len(stamps) - 1)
         fraction = (t - stamps[end - 1]) / (stamps[end] - stamps[end - 1])
         return compose(poses[end - 1], between(poses[end - 1], poses[end]) * fraction[:, None])
