@@ -3,6 +3,7 @@ map->odom out; malformed scans dropped; without odometry, scans alone; a LiDAR m
 down through a chain of static transforms; a sweeping LiDAR deskewed."""
 
 import numpy as np
+import pytest
 from graph_nodes import CORRIDOR, CorridorDriver, UpsideDownCorridor, corridor_scan
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid, Path
@@ -14,7 +15,7 @@ from s2l_slam.harness import Harness
 from s2l_slam.nodes.base import RELIABLE_QOS
 from s2l_slam.nodes.messages import pose_to_odometry, pose_to_transform, quaternion_to_yaw, seconds_to_stamp, stamp_to_seconds
 from s2l_slam.nodes.slam_node import OdometryBuffer, SlamNode
-from s2l_slam.slam.pose import compose
+from s2l_slam.slam.pose import compose, inverse
 from s2l_slam.sim.geometry import ray_cast
 
 
@@ -121,18 +122,33 @@ class SweepingCorridor(CorridorDriver):
         return msg
 
 
-def sweeping_corridor_error(deskew: bool) -> float:
-    (slam,) = drive(SweepingCorridor, map_update_interval=1.0, deskew=deskew)
+class LaggingOdometryCorridor(SweepingCorridor):
+    """The sweeping LiDAR with odometry that lags: its newest pose is 50 ms older than each
+    scan's stamp."""
+
+    odometry = False
+
+    def before_scan(self, k, stamp):
+        self.odom.publish(pose_to_odometry((0.95 * (0.05 * k - 0.025), 0.0, 0.0), seconds_to_stamp(0.1 * (k + 1) - 0.05),
+                                           conventions.FRAME_ODOM, conventions.FRAME_BASE))
+
+
+def sweeping_corridor_error(driver, deskew: bool) -> float:
+    (slam,) = drive(driver, map_update_interval=1.0, deskew=deskew)
     stamps, poses = slam.slam.path()
     truth = 0.05 * (np.round(stamps / 0.1) - 1)  # x in the start frame at each scan's stamp
-    return float(np.abs(poses[:, 0] - truth).mean())
+    return float(np.abs((poses[:, 0] - poses[0, 0]) - truth).mean())  # the drive since the first scan
 
 
 def test_slam_node_deskews_a_sweeping_lidar():
     # each scan stretched by the 5 cm driven during its sweep: the estimate lags along the
     # corridor (measured: 2.0 mm on the mean), and deskewed it does not (0.4 mm)
-    deskewed, as_swept = sweeping_corridor_error(deskew=True), sweeping_corridor_error(deskew=False)
+    deskewed, as_swept = (sweeping_corridor_error(SweepingCorridor, deskew) for deskew in (True, False))
     assert deskewed < 0.001 and as_swept > 0.0015
+    # odometry 50 ms behind the scans: no beam is moved past the odometry's newest pose, so the
+    # scans are as swept, not worse
+    lagging = (sweeping_corridor_error(LaggingOdometryCorridor, deskew) for deskew in (True, False))
+    assert next(lagging) == pytest.approx(next(lagging), abs=1e-4)
 
 
 class ShortCorridor(CorridorDriver):
@@ -148,8 +164,10 @@ def test_map_to_odom_is_stamped_ahead_by_the_transform_timeout():
 
 
 class FootprintCorridor(CorridorDriver):
-    """The corridor drive with its odometry on /tf only, for base_footprint, which sits 0.1 m
-    behind base_link (/tf_static base_footprint -> base_link)."""
+    """The corridor drive with its odometry on /tf only, for base_footprint, which sits behind
+    and beside base_link, turned (/tf_static base_footprint -> base_link)."""
+
+    offset = (0.1, 0.05, 0.3)  # base_link in base_footprint
 
     odometry = False
 
@@ -158,17 +176,18 @@ class FootprintCorridor(CorridorDriver):
         self.tf = self.create_publisher(TFMessage, conventions.TOPIC_TF, RELIABLE_QOS)
 
     def static_transforms(self, stamp):
-        return [pose_to_transform((0.1, 0.0, 0.0), stamp, "base_footprint", conventions.FRAME_BASE)]
+        return [pose_to_transform(self.offset, stamp, "base_footprint", conventions.FRAME_BASE)]
 
     def before_scan(self, k, stamp):
-        footprint = (0.95 * 0.05 * k - 0.1, 0.0, 0.0)
+        footprint = compose((0.95 * 0.05 * k, 0.0, 0.0), inverse(self.offset))
         self.tf.publish(TFMessage(transforms=[pose_to_transform(footprint, stamp, conventions.FRAME_ODOM, "base_footprint")]))
 
 
 def test_odometry_of_a_frame_below_base_link_is_carried_up_the_static_tree():
     (slam,) = drive(FootprintCorridor)
     assert len(slam.odometry.stamps) == FootprintCorridor.ticks
-    np.testing.assert_allclose(np.array(slam.odometry.poses)[:, 0], 0.95 * 0.05 * np.arange(FootprintCorridor.ticks), atol=1e-12)
+    truth = np.column_stack([0.95 * 0.05 * np.arange(FootprintCorridor.ticks), np.zeros((FootprintCorridor.ticks, 2))])
+    np.testing.assert_allclose(np.array(slam.odometry.poses), truth, atol=1e-12)
 
 
 def test_the_odometry_buffer_interpolates_and_holds_its_ends():
@@ -176,12 +195,9 @@ def test_the_odometry_buffer_interpolates_and_holds_its_ends():
     buffer.add(1.0, np.array([0.0, 0.0, 0.0]))
     np.testing.assert_allclose(buffer.poses_at(np.array([0.5, 1.0, 3.0])), np.zeros((3, 3)))  # one sample
     buffer.add(2.0, np.array([1.0, 0.0, 0.5]))
-    got = buffer.poses_at(np.array([0.0, 1.5, 2.0, 2.5, 9.0]))
-    np.testing.assert_allclose(got[[0, 2]], [[0, 0, 0], [1.0, 0.0, 0.5]])
+    got = buffer.poses_at(np.array([0.0, 1.5, 2.0, 9.0]))
+    np.testing.assert_allclose(got[[0, 2, 3]], [[0, 0, 0], [1.0, 0.0, 0.5], [1.0, 0.0, 0.5]])
     np.testing.assert_allclose(got[1], buffer.at(1.5, max_age=0.0))  # as the single lookup
-    # past the newest pose the last step carries on for one step's time, then holds
-    np.testing.assert_allclose(got[3], compose(buffer.poses[0], np.array([1.0, 0.0, 0.5]) * 1.5))
-    np.testing.assert_allclose(got[4], compose(buffer.poses[0], np.array([1.0, 0.0, 0.5]) * 2.0))
 
 
 class SkewedClockCorridor(CorridorDriver):

@@ -12,7 +12,8 @@ def register(sub) -> None:
                    "ROS 1 bag or an sqlite3 one first: rosbags-convert --src IN --dst OUT --dst-storage mcap")
     # each of these four, given, overrides --config; else --config's or slam_node's default
     p.add_argument("--scan-topic", help="LaserScan topic (default: /scan)")
-    p.add_argument("--odom-topic", help="Odometry topic (default: /odom); where the bag has none, /tf odom -> base frame")
+    p.add_argument("--odom-topic", help="Odometry topic (default: /odom); where the bag has none, /tf odom -> the "
+                   "base frame (or a frame /tf_static connects to it)")
     p.add_argument("--base-frame", help="the robot's frame (default: base_link)")
     p.add_argument("--odom-frame", help="the odometry's frame (default: odom)")
     p.add_argument("--config", metavar="YAML", help="slam_node's parameter file (default: config/slam.yaml's values)")

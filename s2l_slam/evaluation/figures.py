@@ -88,14 +88,19 @@ def plot_path_on_map(grid, poses: np.ndarray, path: str | Path, truth: np.ndarra
     extent = (grid.origin[0], grid.origin[0] + grid.log_odds.shape[1] * grid.resolution,
               grid.origin[1], grid.origin[1] + grid.log_odds.shape[0] * grid.resolution)
     # framed on the walls and the path (long beams through windows clear far beyond them)
-    rows, cols = np.nonzero(grid.observed & (grid.probabilities() >= OCCUPIED_THRESHOLD))
+    probabilities = grid.probabilities()
+    rows, cols = np.nonzero(grid.observed & (probabilities >= OCCUPIED_THRESHOLD))
     walls = np.asarray(grid.origin) + (np.column_stack([cols, rows]) + 0.5) * grid.resolution
-    seen = np.vstack([walls, np.asarray(poses)[:, :2]] + ([] if truth is None else [np.asarray(truth)[:, :2]]))
-    low, high = seen.min(axis=0) - PNG_CROP_MARGIN, seen.max(axis=0) + PNG_CROP_MARGIN
+    seen = np.vstack([walls, np.asarray(poses).reshape(-1, 3)[:, :2]]
+                     + ([] if truth is None else [np.asarray(truth)[:, :2]]))
+    if len(seen):
+        low, high = seen.min(axis=0) - PNG_CROP_MARGIN, seen.max(axis=0) + PNG_CROP_MARGIN
+    else:  # nothing mapped, no path: the whole grid
+        low, high = np.array(extent[0::2]), np.array(extent[1::2])
     width, height = high - low
     scale = 9.0 / max(width, height)
     fig, ax = plt.subplots(figsize=(max(width * scale, 3.0) + 1.2, max(height * scale, 3.0) + 1.0))
-    shade = np.where(grid.observed, 1.0 - grid.probabilities(), UNKNOWN_SHADE)
+    shade = np.where(grid.observed, 1.0 - probabilities, UNKNOWN_SHADE)
     ax.imshow(shade, origin="lower", extent=extent, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
     if truth is not None:
         ax.plot(truth[:, 0], truth[:, 1], color="tab:green", lw=0.8, label="ground truth")

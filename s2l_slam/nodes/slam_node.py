@@ -79,7 +79,8 @@ class SlamNodeConfig:
     transform_timeout: float = 0.0
     """s added to the stamp of the map->odom transform (slam_toolbox's transform_timeout, AMCL's
     transform_tolerance): tf2 then finds base_link in map up to this long after the last scan,
-    as nav2's costmaps ask (0.2 there); 0: stamped as its scan, as the evaluation reads it."""
+    as navigation stacks ask (slam_toolbox's default is 0.2); 0: stamped as its scan, as the
+    evaluation reads it."""
     odom_max_age_s: float = 0.5
     """Odometry older than this (relative to a scan) is not used for it."""
     scan_timeout_s: float = 0.5
@@ -129,13 +130,12 @@ class OdometryBuffer:
 
     def poses_at(self, times: np.ndarray) -> np.ndarray:
         """Poses (N, 3) at each of `times` (a non-empty buffer), interpolated as `at` does, for
-        a scan's beams at once. Past the newest pose its last step carries on for one more step's
-        time (a scan's last beams come before the odometry of their time has), then holds;
-        before the oldest, the oldest pose."""
+        a scan's beams at once; outside the buffer's stamps, its first or last pose (as `at`
+        holds the last one for a scan past it, so a beam past the odometry is not moved)."""
         stamps, poses = np.asarray(self.stamps), np.asarray(self.poses)
         if len(stamps) == 1:
             return np.repeat(poses, len(times), axis=0)
-        t = np.clip(times, stamps[0], 2 * stamps[-1] - stamps[-2])
+        t = np.clip(times, stamps[0], stamps[-1])
         end = np.clip(np.searchsorted(stamps, t, side="right"), 1, len(stamps) - 1)
         fraction = (t - stamps[end - 1]) / (stamps[end] - stamps[end - 1])
         return compose(poses[end - 1], between(poses[end - 1], poses[end]) * fraction[:, None])
@@ -183,7 +183,11 @@ class SlamNode(S2LNode):
     # --- inputs ----------------------------------------------------------------------------------
     def on_odom(self, msg: Odometry) -> None:
         pose = odometry_to_pose(msg)
-        in_base = self._base_pose(msg.child_frame_id or self.config.base_frame, pose)
+        child = msg.child_frame_id or self.config.base_frame
+        in_base = self._base_pose(child, pose)
+        if in_base is None:
+            self._note(f"odometry of {child!r} has no /tf_static chain to {self.config.base_frame} (yet): "
+                       f"used as {self.config.base_frame}'s", kind=f"odometry of {child}")
         self._add_odometry(msg.header.stamp, pose if in_base is None else in_base, "odometry message")
         self._odom_from_topic = True
 
@@ -191,7 +195,7 @@ class SlamNode(S2LNode):
         if self._odom_from_topic:
             return
         for t in msg.transforms:
-            if t.header.frame_id == self.config.odom_frame:
+            if t.header.frame_id.lstrip("/") == self.config.odom_frame.lstrip("/"):
                 pose = self._base_pose(t.child_frame_id, transform_to_pose(t))
                 if pose is not None:
                     self._add_odometry(t.header.stamp, pose, "odometry transform")
@@ -200,7 +204,7 @@ class SlamNode(S2LNode):
         """base_frame's pose from the pose of `frame_id`, the frame odometry tracks
         (base_footprint, say, with base_link above it on /tf_static); None where /tf_static does
         not connect the two."""
-        if frame_id == self.config.base_frame:
+        if frame_id.lstrip("/") == self.config.base_frame.lstrip("/"):
             return pose
         mounting = self.static_transforms.mounting(frame_id, self.config.base_frame)
         return None if mounting is None else compose(pose, mounting.pose)
@@ -273,8 +277,9 @@ class SlamNode(S2LNode):
         odom = self.odometry.at(stamp, self.config.odom_max_age_s)
         if odom is None and self.odometry.stamps:
             self._note(f"a scan at {stamp:.3f} s has no odometry within odom_max_age_s of it (odometry "
-                       f"{self.odometry.stamps[0]:.3f} to {self.odometry.stamps[-1]:.3f} s): do the clocks "
-                       "differ? It is matched without odometry", kind="scan without odometry")
+                       f"{self.odometry.stamps[0]:.3f} to {self.odometry.stamps[-1]:.3f} s): has the odometry "
+                       "stopped, or is it on another clock? Such scans are matched without odometry",
+                       kind="scan without odometry")
         mounting = self._mounting(scan.frame_id)
         ranges, angles = mounting.upright(scan.ranges, scan.angles)
         with self.latency:
