@@ -142,7 +142,7 @@ def sweeping_corridor_error(driver, deskew: bool) -> float:
 
 def test_slam_node_deskews_a_sweeping_lidar():
     # each scan stretched by the 5 cm driven during its sweep: the estimate lags along the
-    # corridor (measured: 2.0 mm on the mean), and deskewed it does not (0.4 mm)
+    # corridor (measured: 2.0 mm on the mean, from the first scan on), and deskewed it does not (0.8 mm)
     deskewed, as_swept = (sweeping_corridor_error(SweepingCorridor, deskew) for deskew in (True, False))
     assert deskewed < 0.001 and as_swept > 0.0015
     # odometry 50 ms behind the scans: no beam is moved past the odometry's newest pose, so the
