@@ -200,10 +200,7 @@ def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> Bag
               exclude_transforms_from=[parameters.get("map_frame", conventions.FRAME_MAP)])
         slam = h.add(SlamNode, **parameters)
         slam.latency = LatencyMeter(window=None)  # every scan's time, for the report
-        bar = _progress("slam-bag", " timestamps") if progress else None
-        h.run(progress=bar.update_to if bar is not None else None)
-        if bar is not None:
-            bar.close()
+        _run(h, "slam-bag", " timestamps", progress)
     scans = len(slam.slam.path()[0])
     return BagSlamResult(slam.slam, scans, slam.rejected, slam.latency.summary(), time.perf_counter() - t0)
 
@@ -229,10 +226,7 @@ def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, prog
         odometry = h.collect(conventions.TOPIC_ODOM, Odometry)
         states = h.collect(conventions.TOPIC_SELECTOR_STATE, SelectorState)
         transforms = h.collect(conventions.TOPIC_TF, TFMessage)
-        bar = _progress(f"{cfg.name} seed {seed}", " scans") if progress else None
-        h.run(steps=max_steps, progress=bar.update_to if bar is not None else None)
-        if bar is not None:
-            bar.close()
+        _run(h, f"{cfg.name} seed {seed}", " scans", progress, max_steps)
         final_stamps, final_poses = slam.slam.path()
         grid = slam.slam.occupancy_grid()
     wall_s = time.perf_counter() - t0
@@ -292,14 +286,15 @@ def online_estimate(odometry: list[Odometry], transforms: list[TFMessage]) -> tu
     return stamps, compose(map_to_odom, odom)
 
 
-def _progress(description: str, unit: str):
+def _run(h: Harness, description: str, unit: str, progress: bool, steps: int | None = None) -> None:
+    """Run the harness's drivers to their end (or `steps` ticks), with a progress bar."""
+    if not progress:
+        h.run(steps=steps)
+        return
     from tqdm import tqdm
 
-    class Bar(tqdm):
-        def update_to(self, n: int) -> None:
-            self.update(n - self.n)
-
-    return Bar(desc=description, unit=unit, leave=False)
+    with tqdm(desc=description, unit=unit, leave=False) as bar:
+        h.run(steps=steps, progress=lambda n: bar.update(n - bar.n))
 
 
 def bench(quick: bool = False) -> dict:

@@ -154,6 +154,21 @@ def read_bag(path: str | Path, contents: BagContents | None = None) -> Iterator[
             log.warning(problem)
 
 
+def read_topic(path: str | Path, topic: str) -> list[BagMessage]:
+    """One topic's messages, file by file: through a file's MCAP index where it has one (only
+    the chunks holding the topic are read), else by reading the file through (read_bag)."""
+    messages = []
+    for file in mcap_files(path):
+        try:
+            with file.open("rb") as stream:
+                found = [BagMessage(channel.topic, schema.name if schema else "", message.log_time, message.data)
+                         for schema, channel, message in make_reader(stream).iter_messages(topics=[topic])]
+        except (McapError, ValueError, EOFError, OSError):
+            found = [m for m in read_bag(file) if m.topic == topic]
+        messages += found
+    return messages
+
+
 def bag_topics(path: str | Path) -> dict[str, TopicInfo]:
     """Every topic of a bag, from the MCAP summaries, or by reading a damaged file through."""
     contents = BagContents(files=[])

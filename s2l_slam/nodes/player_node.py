@@ -22,7 +22,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
-from s2l_slam.bag.io import BagContents, BagMessage, bag_topics, read_bag
+from s2l_slam.bag.io import BagContents, BagMessage, bag_topics, read_bag, read_topic
 from s2l_slam.bag.types import import_message_class
 from s2l_slam.nodes.base import RELIABLE_QOS, S2LNode, run_node
 from s2l_slam.nodes.qos import from_bag_qos
@@ -77,8 +77,7 @@ class PlayerNode(S2LNode):
         self._wall_start: float | None = None
         self._last_clock: int | None = None
         # static_first: the bag's /tf_static messages, until they are sent
-        self._statics = ([m for m in read_bag(self.config.bag) if m.topic == conventions.TOPIC_TF_STATIC]
-                         if self.config.static_first else None)
+        self._statics = read_topic(self.config.bag, conventions.TOPIC_TF_STATIC) if self.config.static_first else None
         self._peek()
         # Create every publisher now, so that subscribers can match before playback starts.
         for topic in list(self.contents.topics):
