@@ -181,7 +181,6 @@ def replay(
 @dataclass
 class BagSlamResult:
     slam: object  # the Slam core at the end of the bag
-    scans: int  # scans slam_node gave a pose
     rejected: int  # scans it dropped (malformed, out of order)
     latency: dict  # slam_node's time per scan (its /diagnostics summary)
     wall_s: float
@@ -201,8 +200,7 @@ def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> Bag
         slam = h.add(SlamNode, **parameters)
         slam.latency = LatencyMeter(window=None)  # every scan's time, for the report
         _run(h, "slam-bag", " timestamps", progress)
-    scans = len(slam.slam.path()[0])
-    return BagSlamResult(slam.slam, scans, slam.rejected, slam.latency.summary(), time.perf_counter() - t0)
+    return BagSlamResult(slam.slam, slam.rejected, slam.latency.summary(), time.perf_counter() - t0)
 
 
 def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, progress, model) -> RunResult:

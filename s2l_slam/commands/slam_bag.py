@@ -52,17 +52,17 @@ def run(args) -> int:
             raise ValueError(f"{args.truth}: not a TUM trajectory ({err})") from None
 
     result = slam_on_bag(args.bag, parameters)
-    if result.scans == 0:
+    stamps, poses = result.slam.path()  # a pose for every scan slam_node took
+    if not len(stamps):
         raise ValueError(f"{args.bag}: slam_node took no scan from {parameters['scan_topic']} "
                          f"({result.rejected} dropped; `s2l bag info` lists the bag's topics)")
     out = Path(args.out)
-    stamps, poses = result.slam.path()
     grid = result.slam.occupancy_grid()
     write_tum(out / "trajectory.tum", stamps, poses)
     write_map_server(grid, out / "map")
     write_map_png(grid, out / "map.png")
     report = {
-        "scans": result.scans,
+        "scans": len(stamps),
         "scans_dropped": result.rejected,
         "keyframes": len(result.slam.keyframes),
         "wall_s": result.wall_s,
