@@ -190,6 +190,25 @@ def test_odometry_of_a_frame_below_base_link_is_carried_up_the_static_tree():
     np.testing.assert_allclose(np.array(slam.odometry.poses), truth, atol=1e-12)
 
 
+class TwoOdometryChildrenCorridor(FootprintCorridor):
+    """The footprint drive with a second, wrong track on /tf: odom -> imu_link, which /tf_static
+    also connects to base_link (a filter's output, say), left behind at the start."""
+
+    def static_transforms(self, stamp):
+        return [*super().static_transforms(stamp), pose_to_transform((0.0, 0.0, 0.0), stamp, conventions.FRAME_BASE, "imu_link")]
+
+    def before_scan(self, k, stamp):
+        super().before_scan(k, stamp)
+        self.tf.publish(TFMessage(transforms=[pose_to_transform((0.0, 0.0, 0.0), stamp, conventions.FRAME_ODOM, "imu_link")]))
+
+
+def test_a_second_odometry_child_on_tf_is_said_once_and_ignored():
+    (slam,) = drive(TwoOdometryChildrenCorridor)
+    assert "second odometry child imu_link" in slam._notes
+    truth = np.column_stack([0.95 * 0.05 * np.arange(FootprintCorridor.ticks), np.zeros((FootprintCorridor.ticks, 2))])
+    np.testing.assert_allclose(np.array(slam.odometry.poses), truth, atol=1e-12)
+
+
 def test_the_odometry_buffer_interpolates_and_holds_its_ends():
     buffer = OdometryBuffer()
     buffer.add(1.0, np.array([0.0, 0.0, 0.0]))

@@ -150,6 +150,7 @@ class SlamNode(S2LNode):
         self.slam = Slam.load_state(cfg.resume_state) if cfg.resume_state else Slam(self.slam_config)
         self.odometry = OdometryBuffer()
         self._odom_from_topic = False
+        self._odom_child: str | None = None  # the frame odom -> X on /tf tracks, once one connected
         self.default_mounting = Mounting((cfg.sensor_x, cfg.sensor_y, cfg.sensor_yaw))
         self.static_transforms = StaticTransforms()
         self._notes: set[str] = set()  # what has been said about the input
@@ -195,10 +196,18 @@ class SlamNode(S2LNode):
         if self._odom_from_topic:
             return
         for t in msg.transforms:
-            if t.header.frame_id.lstrip("/") == self.config.odom_frame.lstrip("/"):
-                pose = self._base_pose(t.child_frame_id, transform_to_pose(t))
-                if pose is not None:
-                    self._add_odometry(t.header.stamp, pose, "odometry transform")
+            if t.header.frame_id.lstrip("/") != self.config.odom_frame.lstrip("/"):
+                continue
+            child = t.child_frame_id.lstrip("/")
+            if self._odom_child not in (None, child):
+                # two children that both connect to base_frame would interleave two tracks
+                self._note(f"ignored /tf {self.config.odom_frame} -> {child}: odometry is taken from "
+                           f"{self.config.odom_frame} -> {self._odom_child}", kind=f"second odometry child {child}")
+                continue
+            pose = self._base_pose(child, transform_to_pose(t))
+            if pose is not None:
+                self._odom_child = child
+                self._add_odometry(t.header.stamp, pose, "odometry transform")
 
     def _base_pose(self, frame_id: str, pose: np.ndarray) -> np.ndarray | None:
         """base_frame's pose from the pose of `frame_id`, the frame odometry tracks
