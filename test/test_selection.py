@@ -387,6 +387,12 @@ def test_lidar_stops_the_prediction_takes_over_within_the_timeout():
     s.set_mount(conventions.FRAME_SONAR, Mounting((0.3, 0.0, 0.0)))
     (d,) = s.predicted(predicted_scan(1200, CLEAN))
     assert d.scan.ranges[90] == pytest.approx(3.3) and d.scan.range_max == pytest.approx(4.7)
+    # a sonar farther from the LiDAR than it can see claims no free space, and keeps its returns
+    s.set_mount(conventions.FRAME_SONAR, Mounting((6.0, 0.0, 0.0)))
+    (far,) = s.predicted(predicted_scan(1250, np.where(np.arange(N) < 90, np.inf, 3.0)))
+    assert far.scan.range_max == pytest.approx(11.0) and far.scan.range_max > far.scan.range_min
+    assert np.isnan(far.scan.ranges[:90]).sum() > 80 and far.scan.ranges[90] == pytest.approx(9.0, abs=0.01)
+    s.set_mount(conventions.FRAME_SONAR, Mounting((0.3, 0.0, 0.0)))
     # the LiDAR comes back: trusted again once it has looked clean for the dwell time
     back = []
     for k in range(13, 30):

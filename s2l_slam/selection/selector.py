@@ -282,14 +282,20 @@ class Selector:
     def _on_lidar_grid(self, prediction: Scan) -> tuple[np.ndarray, np.ndarray, float]:
         """The prediction as seen from the LiDAR on its grid: (ranges, confidences, reach);
         returns beyond `reach` (the prediction's range limit, shortened by the distance between
-        the two mountings) are dropped, so +inf means free up to it."""
+        the two mountings) are dropped, so +inf means free up to it. Sensors mounted so far
+        apart that the reach is not past the LiDAR's range_min keep every return and say
+        nothing about free space (NaN), out to the farthest a return can be."""
         lidar_mount = self._mount(self._lidar_frame, self.config.lidar_mount)
         sonar_mount = self._mount(prediction.frame_id, self.config.sonar_mount)
         values = prediction.intensities if prediction.intensities is not None else np.zeros(len(prediction.ranges))
         ranges, confidences = reproject(
             prediction.ranges, prediction.grid, sonar_mount, lidar_mount, self._grid or DEFAULT_GRID, values
         )
-        reach = prediction.range_max - math.dist(sonar_mount.pose[:2], lidar_mount.pose[:2])
+        apart = math.dist(sonar_mount.pose[:2], lidar_mount.pose[:2])
+        reach = prediction.range_max - apart
+        if reach <= self._lidar_range_min:
+            ranges[np.isposinf(ranges)] = np.nan
+            return ranges, confidences, prediction.range_max + apart
         beyond = ranges > reach
         ranges[beyond], confidences[beyond] = np.inf, 0.0
         return ranges, confidences, reach
