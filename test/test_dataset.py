@@ -8,7 +8,7 @@ import pytest
 from s2l_slam import conventions
 from s2l_slam.cli import main
 from s2l_slam.sim.dataset import (
-    DatasetSpec, generate_dataset, load_sample, make_samples, random_poses, shard_name, world_seed)
+    DatasetSpec, generate_dataset, load_sample, make_samples, random_poses, shard_name, world_extra_noise_db, world_seed)
 from s2l_slam.sim.generator import generate_world
 from s2l_slam.sim.geometry import point_segment_distance
 from s2l_slam.sim.sonar import Sonar
@@ -53,6 +53,26 @@ def test_same_seed_same_arrays_whatever_the_workers_and_resume_keeps_complete_sh
     assert (tmp_path / shard_name(0)).stat().st_mtime_ns == kept
     with np.load(out / shard_name(1)) as a, np.load(tmp_path / shard_name(1)) as b:
         np.testing.assert_array_equal(a["energyscape"], b["energyscape"])
+
+
+def test_a_noise_spread_keeps_the_worlds_and_poses_and_raises_the_noise_of_half_of_them(dataset, tmp_path):
+    out, _ = dataset
+    spread = DatasetSpec(worlds=2, samples_per_world=2, seed=9, extra_noise_db=12.0)
+    extra = [world_extra_noise_db(spread, i) for i in range(2)]
+    assert extra == pytest.approx([1.46, 9.81], abs=0.01)  # seed 9's draws
+    quiet = [world_extra_noise_db(DatasetSpec(1, 1, seed, extra_noise_db=12.0), 0) == 0.0 for seed in range(400)]
+    assert 0.4 < np.mean(quiet) < 0.6
+    manifest = generate_dataset(spread, tmp_path, workers=1, progress=False)
+    assert manifest["extra_noise_db"] == 12.0 and manifest["worlds"] == json.loads((out / "manifest.json").read_text())["worlds"]
+    for index in (0, 1):
+        with np.load(out / shard_name(index)) as nominal, np.load(tmp_path / shard_name(index)) as noisy:
+            np.testing.assert_array_equal(nominal["pose"], noisy["pose"])
+            np.testing.assert_array_equal(nominal["ranges"], noisy["ranges"])
+            np.testing.assert_allclose(noisy["extra_noise_db"], [extra[index]] * 2, rtol=1e-6)
+            floor = [np.median(shard["energyscape"].astype(np.float64)) for shard in (nominal, noisy)]
+            assert floor[1] - floor[0] == pytest.approx(extra[index], abs=1.0)  # the noise floor rises by it
+    with pytest.raises(ValueError, match="noise spread"):
+        generate_dataset(SPEC, tmp_path, workers=1, progress=False)
 
 
 def test_poses_lie_in_free_space_and_ranges_are_the_ideal_lidar():

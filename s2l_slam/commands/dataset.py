@@ -1,6 +1,7 @@
 """`s2l dataset`: paired sonar/LiDAR samples for S2L-Net, and a Fig. 2-style drawing of one.
 
   s2l dataset --worlds N --samples-per-world M --seed S --out DIR [--workers 2] [--sim-config FILE]
+              [--extra-noise-db DB]
   s2l dataset --draw DIR --index I --out PNG
   s2l dataset --from-bag BAG --out DIR
 """
@@ -16,6 +17,8 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="dataset directory, or the PNG with --draw")
     p.add_argument("--workers", type=int, default=2, help="worker processes, one world per task")
     p.add_argument("--sim-config", metavar="FILE", help="sim_node parameter file whose 'sonar' section to use (default: built-in defaults, as config/sim.yaml)")
+    p.add_argument("--extra-noise-db", type=float, default=0.0, metavar="DB",
+                   help="half the worlds get a sonar noisier by a uniform random 0 to DB dB (default 0: all nominal)")
     p.add_argument("--draw", metavar="DIR", help="draw sample --index of this dataset to --out")
     p.add_argument("--from-bag", metavar="BAG", help="pair the energyscapes and LiDAR scans of a recorded bag instead")
     p.add_argument("--index", type=int, default=0, help="sample to draw")
@@ -40,6 +43,8 @@ def run(args) -> int:
         raise ValueError("--worlds and --samples-per-world are required (or --draw DIR)")
     if args.worlds < 1 or args.samples_per_world < 1 or args.workers < 1:
         raise ValueError("--worlds, --samples-per-world and --workers must be at least 1")
+    if not 0.0 <= args.extra_noise_db < 60.0:
+        raise ValueError(f"--extra-noise-db {args.extra_noise_db}: must be at least 0 and under 60 dB")
     from s2l_slam.sim.dataset import DatasetSpec, generate_dataset
     from s2l_slam.sim.scenario import load_sim_config
     from s2l_slam.sim.sonar import SonarConfig
@@ -50,7 +55,7 @@ def run(args) -> int:
         sonar = load_sim_config(args.sim_config, SimNodeConfig).sonar
     else:
         sonar = SonarConfig()
-    spec = DatasetSpec(args.worlds, args.samples_per_world, args.seed, sonar=sonar)
+    spec = DatasetSpec(args.worlds, args.samples_per_world, args.seed, sonar=sonar, extra_noise_db=args.extra_noise_db)
     manifest = generate_dataset(spec, args.out, workers=args.workers)
     total = sum(s["n"] for s in manifest["shards"])
     print(f"dataset: {total} samples from {len(manifest['shards'])} worlds in {args.out}")

@@ -2,13 +2,14 @@
 origin, at random valid poses in procedurally generated worlds.
 
 Layout of a dataset directory (format "s2l-dataset-1"):
-- manifest.json: {"format", "seed", "worlds": [{"seed", "hash"}], "sonar": {SonarConfig fields},
+- manifest.json: {"format", "seed", "worlds": [{"seed", "hash"}], "sonar": {SonarConfig fields}, "extra_noise_db",
   "energyscape": {"azimuth_count", "range_count", "range_min", "range_max", "energy_scale",
   "scale_reference", "scale_floor"}, "shards": [{"file", "n", "world_seeds"}]}
 - shard-00000.npz ... (np.savez_compressed, no object arrays), one per world:
   energyscape float16 (n, 181, 500) dB; ranges float32 (n, 181) m, +inf where the LiDAR sees
   nothing within 5 m; pose float64 (n, 3) the sonar's pose (x, y, theta) in the world;
-  world_seed int64 (n,).
+  world_seed int64 (n,); extra_noise_db float32 (n,) how much noisier than "sonar" the world's
+  sonar was (0 unless the spec spreads the noise).
 Everything follows from the dataset seed: world i has seed world_seed(seed, i) and its poses and
 noise come from a generator seeded with (seed, i), so the arrays do not depend on the number of
 workers or on resuming.
@@ -45,6 +46,18 @@ class DatasetSpec:
     seed: int
     clearance: float = 0.3  # m, poses keep at least this distance from every wall
     sonar: SonarConfig = SonarConfig()
+    extra_noise_db: float = 0.0
+    """Spread of the sonar's noise over the worlds: half of them keep `sonar`'s, the other half
+    get a uniform random 0 to this many dB more (a real sonar is rarely as quiet as the
+    simulated one); 0: every world has `sonar`'s noise."""
+
+
+def world_extra_noise_db(spec: DatasetSpec, index: int) -> float:
+    """How many dB noisier than spec.sonar the index-th world's sonar is. Its own generator, so
+    the worlds and poses are those of the same spec without the spread."""
+    if spec.extra_noise_db <= 0:
+        return 0.0
+    return spec.extra_noise_db * max(0.0, float(np.random.default_rng([spec.seed, index, 1]).uniform(-1.0, 1.0)))
 
 
 def world_seed(seed: int, index: int) -> int:
@@ -120,11 +133,14 @@ def _world_task(args) -> tuple[int, int, str]:
     world = generate_world(seed)
     rng = np.random.default_rng([spec.seed, index])
     poses = random_poses(world, spec.samples_per_world, rng, spec.clearance)
-    scapes, ranges = make_samples(world, poses, Sonar(spec.sonar), rng)
+    extra_db = world_extra_noise_db(spec, index)
+    sonar = dataclasses.replace(spec.sonar, noise_rms=spec.sonar.noise_rms * 10.0 ** (extra_db / 20.0))
+    scapes, ranges = make_samples(world, poses, Sonar(sonar), rng)
     path = Path(out) / shard_name(index)
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez_compressed(tmp, energyscape=scapes.astype(np.float16), ranges=ranges, pose=poses,
-                        world_seed=np.full(len(poses), seed, dtype=np.int64))
+                        world_seed=np.full(len(poses), seed, dtype=np.int64),
+                        extra_noise_db=np.full(len(poses), extra_db, dtype=np.float32))
     tmp.replace(path)
     return index, seed, world_hash(world)
 
@@ -148,8 +164,9 @@ def generate_dataset(spec: DatasetSpec, out: str | Path, workers: int = 2, progr
     done: dict[int, tuple[int, str]] = {}
     if manifest_path.exists():
         old = json.loads(manifest_path.read_text())
-        if old.get("seed") != spec.seed or old.get("sonar") != as_dict(spec.sonar):
-            raise ValueError(f"{manifest_path}: holds a dataset with another seed or sonar; use another --out")
+        if (old.get("seed"), old.get("sonar"), old.get("extra_noise_db", 0.0)) != (
+                spec.seed, as_dict(spec.sonar), spec.extra_noise_db):
+            raise ValueError(f"{manifest_path}: holds a dataset with another seed, sonar or noise spread; use another --out")
         done = {i: (w["seed"], w["hash"]) for i, w in enumerate(old.get("worlds", []))
                 if i < spec.worlds and w is not None and _complete_shard(out / shard_name(i), spec.samples_per_world)}
     todo = [i for i in range(spec.worlds) if i not in done]
@@ -182,6 +199,7 @@ def _write_manifest(path: Path, spec: DatasetSpec, done: dict[int, tuple[int, st
         "samples_per_world": spec.samples_per_world,
         "worlds": [{"seed": done[i][0], "hash": done[i][1]} if i in done else None for i in range(spec.worlds)],
         "sonar": as_dict(spec.sonar),
+        "extra_noise_db": spec.extra_noise_db,
         "energyscape": energyscape_metadata(Sonar(spec.sonar)),
         "shards": [{"file": shard_name(i), "n": spec.samples_per_world, "world_seeds": [done[i][0]]} for i in indices],
     }
