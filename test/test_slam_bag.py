@@ -1,13 +1,15 @@
 """`s2l slam-bag`: slam_node on a recorded robot's bag, scored against its ground truth; a
-static tree recorded late is played first."""
+static tree recorded late, or in several messages, or without QoS, is played first."""
 
 import json
 
 import numpy as np
 import pytest
 from graph_nodes import UpsideDownCorridor
+from rclpy.serialization import deserialize_message, serialize_message
 from tf2_msgs.msg import TFMessage
 
+from s2l_slam.bag.io import BagWriter, read_bag
 from s2l_slam.cli import main as s2l
 from s2l_slam.harness import Harness
 from s2l_slam.nodes.player_node import PlayerNode
@@ -62,3 +64,29 @@ def test_a_late_static_tree_is_played_first_for_every_scan(tmp_path, static_firs
         h.run()
     fallback = [note for note in slam._notes if note.startswith("no /tf_static chain")]
     assert bool(fallback) != static_first  # without it the first scan took the parameters' mounting
+
+
+def test_a_static_tree_in_several_messages_recorded_without_qos_is_played_whole(tmp_path):
+    # as rosbags' writer leaves it: no offered QoS; and one message per static broadcaster
+    recorded, bag = tmp_path / "recorded", tmp_path / "split"
+    with Harness() as h:
+        h.add(UpsideDownCorridor)
+        h.add(RecorderNode, output=str(recorded))
+        h.run()
+    writer = BagWriter(bag)
+    for msg in read_bag(recorded):
+        writer.add_topic(msg.topic, msg.msgtype)
+        if msg.topic != "/tf_static":
+            writer.write(msg.topic, msg.timestamp_ns, msg.data)
+            continue
+        transforms = deserialize_message(msg.data, TFMessage).transforms
+        assert len(transforms) > 1
+        for t in transforms:
+            writer.write(msg.topic, msg.timestamp_ns, serialize_message(TFMessage(transforms=[t])))
+    writer.close()
+    with Harness() as h:
+        h.add(PlayerNode, bag=str(bag), topics=["/scan", "/odom", "/tf_static"], static_first=True)
+        slam = h.add(SlamNode)
+        h.run()
+    assert not [note for note in slam._notes if note.startswith("no /tf_static chain")]
+    assert any("upside down" in note for note in slam._notes)

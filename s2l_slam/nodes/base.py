@@ -41,6 +41,14 @@ LATCHED_QOS = QoSProfile(  # /map, /map_metadata, /tf_static: late joiners still
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+# Listening to /tf_static, and replaying it, as tf2_ros does (StaticListenerQoS): every static
+# broadcaster latches a message of its own, and a bag may hold several.
+STATIC_TF_QOS = QoSProfile(
+    depth=100,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 
 class CountingPublisher(Publisher):

@@ -24,7 +24,7 @@ from tf2_msgs.msg import TFMessage
 from s2l_slam import conventions
 from s2l_slam.bag.io import BagContents, BagMessage, bag_topics, read_bag, read_topic
 from s2l_slam.bag.types import import_message_class
-from s2l_slam.nodes.base import RELIABLE_QOS, S2LNode, run_node
+from s2l_slam.nodes.base import RELIABLE_QOS, STATIC_TF_QOS, S2LNode, run_node
 from s2l_slam.nodes.qos import from_bag_qos
 
 
@@ -102,7 +102,9 @@ class PlayerNode(S2LNode):
             self.get_logger().warning(f"skipping {topic}: message type {info.msgtype!r} is unknown here")
             self._skipped.add(topic)
             return None
-        self._topic_publishers[topic] = self.create_publisher(msg_class, topic, from_bag_qos(info.qos))
+        # /tf_static is latched by convention, whatever the bag recorded (rosbags' writer records no QoS)
+        qos = STATIC_TF_QOS if topic == conventions.TOPIC_TF_STATIC else from_bag_qos(info.qos)
+        self._topic_publishers[topic] = self.create_publisher(msg_class, topic, qos)
         return self._topic_publishers[topic]
 
     def _peek(self) -> None:

@@ -20,7 +20,7 @@ from tf2_msgs.msg import TFMessage
 
 from s2l_interfaces.msg import SelectorState
 from s2l_slam import conventions
-from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, LatencyMeter, S2LNode, run_node
+from s2l_slam.nodes.base import RELIABLE_QOS, SENSOR_QOS, STATIC_TF_QOS, LatencyMeter, S2LNode, run_node
 from s2l_slam.frames import StaticTransforms
 from s2l_slam.nodes.messages import add_static_transforms, make_scan, ns_to_stamp, scan_from_message
 from s2l_slam.selection.selector import Decision, Selector, SelectorConfig
@@ -42,7 +42,7 @@ class SelectorNode(S2LNode):
         self.create_subscription(LaserScan, conventions.TOPIC_LIDAR_SCAN, self.on_lidar, SENSOR_QOS)
         self.create_subscription(LaserScan, conventions.TOPIC_PREDICTED_SCAN, self.on_predicted, SENSOR_QOS)
         self.create_subscription(Bool, conventions.TOPIC_SMOKE, self.on_smoke, RELIABLE_QOS)
-        self.create_subscription(TFMessage, conventions.TOPIC_TF_STATIC, self.on_tf_static, LATCHED_QOS)
+        self.create_subscription(TFMessage, conventions.TOPIC_TF_STATIC, self.on_tf_static, STATIC_TF_QOS)
         # Silence is noticed on the clock: on every /clock message in simulation (deterministic
         # in lock-step), else on a timer of the node's clock.
         if self.get_parameter("use_sim_time").value:

@@ -33,7 +33,7 @@ from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
 from s2l_slam.frames import Mounting, StaticTransforms
-from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, LatencyMeter, S2LNode, run_node
+from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, STATIC_TF_QOS, LatencyMeter, S2LNode, run_node
 from s2l_slam.nodes.messages import (
     add_static_transforms,
     ns_to_stamp,
@@ -176,7 +176,7 @@ class SlamNode(S2LNode):
         self.create_subscription(LaserScan, cfg.scan_topic, self.on_scan, SENSOR_QOS)
         self.create_subscription(Odometry, cfg.odom_topic, self.on_odom, SENSOR_QOS)
         self.create_subscription(TFMessage, conventions.TOPIC_TF, self.on_tf, SENSOR_QOS)
-        self.create_subscription(TFMessage, conventions.TOPIC_TF_STATIC, self.on_tf_static, LATCHED_QOS)
+        self.create_subscription(TFMessage, conventions.TOPIC_TF_STATIC, self.on_tf_static, STATIC_TF_QOS)
         self.create_service(Trigger, "~/save_map", self._service(self.save_map))
         self.create_service(Trigger, "~/save_trajectory", self._service(self.save_trajectory))
         self.create_service(Trigger, "~/save_state", self._service(self.save_state))
