@@ -19,7 +19,7 @@ from s2l_interfaces.msg import SelectorState
 from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
-from s2l_slam.bag.io import mcap_files
+from s2l_slam.bag.io import bag_topics, mcap_files
 from s2l_slam.configurations import CONFIGURATIONS
 from s2l_slam.evaluation.metrics import (
     anchor,
@@ -184,6 +184,7 @@ class BagSlamResult:
     rejected: int  # scans it dropped (malformed, out of order)
     latency: dict  # slam_node's time per scan (its /diagnostics summary)
     wall_s: float
+    odometry_messages: int  # odometry poses slam_node took (messages or transforms)
 
 
 def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> BagSlamResult:
@@ -192,6 +193,8 @@ def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> Bag
     odom of the recording's own SLAM is not. `parameters`: slam_node's, with its scan_topic and
     odom_topic absolute, as the bag names them."""
     mcap_files(bag)  # a missing or non-MCAP bag is the error to report, before anything else
+    _check_topics(bag, [(parameters["scan_topic"], "sensor_msgs/msg/LaserScan", "--scan-topic", True),
+                        (parameters["odom_topic"], "nav_msgs/msg/Odometry", "--odom-topic", False)])
     topics = [parameters["scan_topic"], parameters["odom_topic"], conventions.TOPIC_TF, conventions.TOPIC_TF_STATIC]
     t0 = time.perf_counter()
     with Harness() as h:
@@ -200,7 +203,19 @@ def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> Bag
         slam = h.add(SlamNode, **parameters)
         slam.latency = LatencyMeter(window=None)  # every scan's time, for the report
         _run(h, "slam-bag", " timestamps", progress)
-    return BagSlamResult(slam.slam, slam.rejected, slam.latency.summary(), time.perf_counter() - t0)
+    return BagSlamResult(slam.slam, slam.rejected, slam.latency.summary(), time.perf_counter() - t0, slam.odometry_messages)
+
+
+def _check_topics(bag, wanted: list[tuple[str, str, str, bool]]) -> None:
+    """Before playing: each (topic, type, option, required) is in the bag with that type."""
+    found = bag_topics(bag)
+    for topic, msgtype, option, required in wanted:
+        info = found.get(topic)
+        if info is None and required:
+            same = sorted(t for t, i in found.items() if i.msgtype == msgtype) or ["none"]
+            raise ValueError(f"{bag}: has no {topic} ({option}); its {msgtype.split('/')[-1]} topics: {', '.join(same)}")
+        if info is not None and info.msgtype != msgtype:
+            raise ValueError(f"{bag}: {topic} ({option}) is {info.msgtype}, not {msgtype}")
 
 
 def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, progress, model) -> RunResult:

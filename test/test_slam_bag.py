@@ -34,9 +34,23 @@ def test_slam_bag_maps_a_recorded_robot_and_scores_it_against_its_truth(tmp_path
     assert m["ms_per_scan_p50"] > 0 and all((out / f).is_file() for f in ("map.pgm", "map.png", "map_path.png"))
     stamps, _ = read_tum(out / "trajectory.tum")
     assert len(stamps) == len(k)
-    # a topic the bag does not have is one clear error
-    assert s2l(["slam-bag", str(bag), "--scan-topic", "/nothing", "--json", str(metrics)]) == 2
-    assert "took no scan from /nothing" in capsys.readouterr().err
+    assert m["odometry_messages"] == len(k)
+    capsys.readouterr()
+    # mistakes are one clear error before the run, and nothing is written
+    elsewhere = tmp_path / "elsewhere"
+    for argv, says in [
+        (["--scan-topic", "/nothing"], "has no /nothing (--scan-topic); its LaserScan topics: /scan"),
+        (["--scan-topic", "/odom"], "/odom (--scan-topic) is nav_msgs/msg/Odometry, not sensor_msgs/msg/LaserScan"),
+        (["--truth", str(out / "trajectory.tum")], "is one of the inputs: writing it would overwrite it"),
+        (["--json", str(out)], "is a folder, not a file to write"),
+    ]:
+        assert s2l(["slam-bag", str(bag), "--out", str(out if "--truth" in argv else elsewhere),
+                    "--json", str(elsewhere / "m.json"), *argv]) == 2
+        assert says in capsys.readouterr().err
+    # a truth on another clock is found after the run, before anything is written
+    late = write_tum(tmp_path / "late.tum", 1000.0 + 0.1 * (k + 1), np.zeros((len(k), 3)))
+    assert s2l(["slam-bag", str(bag), "--truth", str(late), "--out", str(elsewhere), "--json", str(elsewhere / "m.json")]) == 2
+    assert "are the clocks the same?" in capsys.readouterr().err and not elsewhere.exists()
 
 
 class LateTreeCorridor(UpsideDownCorridor):

@@ -103,7 +103,7 @@ def test_a_laser_saying_nothing_seen_at_its_shorter_range_has_no_returns_there(t
     assert all(np.isfinite(s.ranges).all() for s in read_carmen(path).scans)
 
 
-def test_slam_log_writes_trajectory_map_and_relations_metrics(tmp_path):
+def test_slam_log_writes_trajectory_map_and_relations_metrics(tmp_path, capsys):
     """`s2l slam-log` on a small log without odometry (a 6 m x 4 m room with a pillar, the laser
     moving 0.1 m a scan): a pose for every scan, the map in both formats, and the metrics."""
     import json
@@ -136,6 +136,15 @@ def test_slam_log_writes_trajectory_map_and_relations_metrics(tmp_path):
     assert metrics["n_relations"] == 25 and metrics["abs_trans_err_mean_m"] < 0.02 and metrics["abs_rot_err_mean_deg"] < 0.5
     assert len(read_tum(out / "trajectory.tum")[0]) == 25
     assert all((out / name).exists() for name in ("map.pgm", "map.yaml", "map.png", "map_path.png"))
+    # relations on another clock, or an output onto an input, are refused before the run
+    shifted = tmp_path / "shifted.relations"
+    shifted.write_text("".join(f"{1000 + float(r.split()[0])} {1000 + float(r.split()[1])} {' '.join(r.split()[2:])}\n" for r in rows))
+    elsewhere = tmp_path / "elsewhere"
+    assert main(["slam-log", str(log), "--relations", str(shifted), "--out", str(elsewhere), "--json", str(elsewhere / "m.json")]) == 2
+    assert main(["slam-log", str(log), "--out", str(elsewhere), "--json", str(log)]) == 2
+    errors = capsys.readouterr().err
+    assert "none of its 25 relations has both ends within --max-dt 0.01 s" in errors and "is one of the inputs" in errors
+    assert not elsewhere.exists()
 
 
 def test_map_server_files_and_png(tmp_path):
@@ -164,3 +173,15 @@ def test_tum_round_trip(tmp_path):
     s, p = read_tum(tmp_path / "t.tum")
     np.testing.assert_allclose(s, stamps)
     np.testing.assert_allclose(p, poses, atol=1e-6)
+
+
+@pytest.mark.parametrize("text, says", [
+    ("# comment\n1 0 0 0 0 0 0 1\n2 0 0 nan 0 0 0 1\n", r"t.tum:3: not a TUM pose"),
+    ("1 0 0 0 0 0 0 1\n2,0,0,0,0,0,0,1\n", r"t.tum:2: not a TUM pose"),
+    ("1 0 0\n", r"t.tum:1: not a TUM pose of 8 finite numbers"),
+    ("# only a comment\n\n", r"t.tum: no poses"),
+])
+def test_a_malformed_tum_file_is_one_error_naming_its_line(tmp_path, text, says):
+    (tmp_path / "t.tum").write_text(text)
+    with pytest.raises(ValueError, match=says):
+        read_tum(tmp_path / "t.tum")

@@ -209,6 +209,23 @@ def test_a_second_odometry_child_on_tf_is_said_once_and_ignored():
     np.testing.assert_allclose(np.array(slam.odometry.poses), truth, atol=1e-12)
 
 
+class NoOdometryCorridor(CorridorDriver):
+    odometry = False
+
+
+class ShortNoOdometryCorridor(NoOdometryCorridor):
+    ticks = 10
+
+
+def test_scans_without_any_odometry_are_said_once_to_have_none():
+    (slam,) = drive(NoOdometryCorridor)
+    assert "no odometry" in slam._notes and slam.odometry_messages == 0
+    (slam,) = drive(ShortNoOdometryCorridor)  # 1 s of scans: it may yet come
+    assert "no odometry" not in slam._notes
+    (slam,) = drive(ShortCorridor)
+    assert slam.odometry_messages == ShortCorridor.ticks
+
+
 def test_the_odometry_buffer_interpolates_and_holds_its_ends():
     buffer = OdometryBuffer()
     buffer.add(1.0, np.array([0.0, 0.0, 0.0]))

@@ -3,6 +3,11 @@ and sets `func` to a callable taking the parsed args and returning an exit code.
 (torch, gtsam, rclpy) stay inside the functions so that `s2l --help` is instant."""
 
 import argparse
+import os
+from pathlib import Path
+
+# What slam-log and slam-bag write into their --out folder.
+SLAM_OUTPUTS = ("trajectory.tum", "map.pgm", "map.yaml", "map.png", "map_path.png")
 
 
 def positive_int(text: str) -> int:
@@ -25,3 +30,17 @@ def seed_list(text: str) -> list[int]:
     if not seeds or min(seeds) < 0:
         raise argparse.ArgumentTypeError(f"expected one or more seeds >= 0, got {text!r}")
     return seeds
+
+
+def check_outputs(outputs, inputs=()) -> None:
+    """Before a long run, the errors it would end in: an output that would overwrite one of the
+    `inputs` (None ones skipped), that is a folder, or whose folder cannot be written."""
+    given = {Path(p).resolve() for p in inputs if p}
+    for path in map(Path, outputs):
+        if path.resolve() in given:
+            raise ValueError(f"{path} is one of the inputs: writing it would overwrite it (choose another --out or --json)")
+        if path.is_dir():
+            raise ValueError(f"{path} is a folder, not a file to write")
+        folder = next(parent for parent in path.resolve().parents if parent.exists())
+        if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+            raise ValueError(f"{path}: cannot write in {folder}")

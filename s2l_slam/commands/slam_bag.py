@@ -27,6 +27,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from pathlib import Path
 
+    from s2l_slam.commands import SLAM_OUTPUTS, check_outputs
     from s2l_slam.config import as_dict, load_ros_yaml
     from s2l_slam.evaluation.figures import plot_path_on_map
     from s2l_slam.jsonio import to_json
@@ -44,38 +45,36 @@ def run(args) -> int:
     parameters = {**as_dict(slam), **as_dict(node), **{k: v for k, v in given.items() if v is not None}}
     for topic in ("scan_topic", "odom_topic"):  # absolute, as the bag names its topics
         parameters[topic] = "/" + parameters[topic].lstrip("/")
-    truth = None
-    if args.truth:  # read before the run: a bad file is an error now, not after it
-        try:
-            truth = read_tum(args.truth)
-        except (OSError, ValueError, IndexError) as err:
-            raise ValueError(f"{args.truth}: not a TUM trajectory ({err})") from None
+    out = Path(args.out)
+    # before the run, the errors it would otherwise end in
+    check_outputs([out / name for name in SLAM_OUTPUTS] + [Path(args.json)], inputs=[args.bag, args.truth, args.config])
+    truth = read_tum(args.truth) if args.truth else None
 
     result = slam_on_bag(args.bag, parameters)
     stamps, poses = result.slam.path()  # a pose for every scan slam_node took
     if not len(stamps):
-        raise ValueError(f"{args.bag}: slam_node took no scan from {parameters['scan_topic']} "
-                         f"({result.rejected} dropped; `s2l bag info` lists the bag's topics)")
-    out = Path(args.out)
-    grid = result.slam.occupancy_grid()
-    write_tum(out / "trajectory.tum", stamps, poses)
-    write_map_server(grid, out / "map")
-    write_map_png(grid, out / "map.png")
+        raise ValueError(f"{args.bag}: slam_node took none of its {parameters['scan_topic']} scans "
+                         f"({result.rejected} dropped: see the warnings above)")
     report = {
         "scans": len(stamps),
         "scans_dropped": result.rejected,
+        "odometry_messages": result.odometry_messages,  # 0: scan matching alone
         "keyframes": len(result.slam.keyframes),
         "wall_s": result.wall_s,
         "ms_per_scan_p50": result.latency["latency_ms_p50"],
         "ms_per_scan_p99": result.latency["latency_ms_p99"],
     }
     fitted_truth = None
-    if truth is not None:
+    if truth is not None:  # paired before anything is written: a truth on another clock leaves no half output
         from s2l_slam.evaluation.metrics import align_se2, ate_against_truth, paired_with_truth
 
         estimate, paired_truth = paired_with_truth(stamps, poses, *truth, args.max_dt)
         report.update(ate_against_truth(estimate, paired_truth))
         fitted_truth = align_se2(paired_truth, estimate)  # drawn in the map frame
+    grid = result.slam.occupancy_grid()
+    write_tum(out / "trajectory.tum", stamps, poses)
+    write_map_server(grid, out / "map")
+    write_map_png(grid, out / "map.png")
     plot_path_on_map(grid, poses, out / "map_path.png", fitted_truth, title=Path(args.bag).name)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(to_json(report, indent=2) + "\n")

@@ -22,6 +22,7 @@ def run(args) -> int:
     import numpy as np
     from tqdm import tqdm
 
+    from s2l_slam.commands import SLAM_OUTPUTS, check_outputs
     from s2l_slam.evaluation.figures import plot_path_on_map
     from s2l_slam.jsonio import to_json
     from s2l_slam.slam.carmen import read_carmen
@@ -35,12 +36,19 @@ def run(args) -> int:
         config = load_slam_config(args.config, SlamNodeConfig)
     else:
         config = SlamConfig()
+    out = Path(args.out)
+    # before the run, the errors it would otherwise end in
+    check_outputs([out / name for name in SLAM_OUTPUTS] + [Path(args.json)], inputs=[args.log, args.relations, args.config])
     log = read_carmen(args.log)
     relations = None
-    if args.relations:  # read before the run: a bad file is an error now, not after it
-        from s2l_slam.evaluation.relations import load_relations, relation_errors, summarize
+    if args.relations:
+        from s2l_slam.evaluation.relations import load_relations, relation_errors, scored_relations, summarize
 
         relations = load_relations(args.relations)
+        # every scan gets a pose, so what the metric can score is known now
+        if not scored_relations(np.sort([reading.stamp for reading in log.scans]), relations, args.max_dt).any():
+            raise ValueError(f"{args.relations}: none of its {len(relations)} relations has both ends within "
+                             f"--max-dt {args.max_dt} s of two scans of {args.log} (are the clocks the same?)")
     slam = Slam(config)
     scan_ms, closures = [], 0
     t_start = time.perf_counter()
@@ -55,7 +63,6 @@ def run(args) -> int:
     map_ms = (time.perf_counter() - t0) * 1e3
     wall_s = time.perf_counter() - t_start
 
-    out = Path(args.out)
     stamps, poses = slam.path()
     write_tum(out / "trajectory.tum", stamps, poses)
     write_map_server(grid, out / "map")

@@ -59,6 +59,9 @@ MAX_TILT = math.radians(10.0)
 # A scan whose time_increment says its sweep took longer than this is no 2-D LiDAR's (the
 # slowest spin at 5 Hz or so): the field is wrong, and deskewing by it would smear the scan.
 MAX_SWEEP_S = 1.0
+# Scans this long without any odometry are said to have none (a wrong topic, say), not merely
+# to have come before it.
+NO_ODOMETRY_NOTE_S = 2.0
 
 
 @dataclass
@@ -160,6 +163,8 @@ class SlamNode(S2LNode):
         self.latency = LatencyMeter()
         self.rejected = 0
         self.rejected_odometry = 0
+        self.odometry_messages = 0  # odometry poses taken (messages or transforms)
+        self._first_scan_stamp: float | None = None
         self.odometry_poses = 0  # /pose messages from odometry alone, while no scan came
         self._last_scan_stamp: float | None = None
         self._last_map_stamp = -math.inf
@@ -226,6 +231,7 @@ class SlamNode(S2LNode):
             self.get_logger().warning(f"dropped an {what} at {stamp:.3f} s: non-finite pose {pose}", throttle_duration_sec=5.0)
             return
         self.odometry.add(stamp, pose)
+        self.odometry_messages += 1
         if self._last_scan_stamp is None or stamp <= self._last_scan_stamp:
             return
         if self._dead_reckoning is not None:
@@ -284,6 +290,11 @@ class SlamNode(S2LNode):
             return
         stamp = scan.stamp_ns * 1e-9
         odom = self.odometry.at(stamp, self.config.odom_max_age_s)
+        self._first_scan_stamp = stamp if self._first_scan_stamp is None else self._first_scan_stamp
+        if not self.odometry.stamps and stamp - self._first_scan_stamp >= NO_ODOMETRY_NOTE_S:
+            self._note(f"no odometry in {NO_ODOMETRY_NOTE_S:g} s of scans, on {self.config.odom_topic} or /tf "
+                       f"{self.config.odom_frame} -> {self.config.base_frame}: the scans are matched without it",
+                       kind="no odometry")
         if odom is None and self.odometry.stamps:
             self._note(f"a scan at {stamp:.3f} s has no odometry within odom_max_age_s of it (odometry "
                        f"{self.odometry.stamps[0]:.3f} to {self.odometry.stamps[-1]:.3f} s): has the odometry "

@@ -73,8 +73,26 @@ def write_tum(path: str | Path, stamps, poses) -> Path:
     return path
 
 
+TUM_FIELDS = "stamp x y z qx qy qz qw"
+
+
 def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """(stamps, (N, 3) poses) of a planar TUM trajectory."""
-    table = np.loadtxt(path, ndmin=2)
+    """(stamps, (N, 3) poses) of a planar TUM trajectory; a malformed line is a ValueError that
+    names the file and the line."""
+    rows = []
+    for number, line in enumerate(Path(path).read_text(errors="replace").splitlines(), start=1):
+        fields = line.split()
+        if not fields or fields[0].startswith("#"):
+            continue
+        try:
+            values = [float(f) for f in fields]
+        except ValueError:
+            values = []
+        if len(values) != 8 or not np.isfinite(values).all():
+            raise ValueError(f"{path}:{number}: not a TUM pose of 8 finite numbers ({TUM_FIELDS}): {line[:80]!r}")
+        rows.append(values)
+    if not rows:
+        raise ValueError(f"{path}: no poses (TUM: one '{TUM_FIELDS}' per line)")
+    table = np.array(rows)
     yaw = 2 * np.arctan2(table[:, 6], table[:, 7])
     return table[:, 0], np.column_stack([table[:, 1], table[:, 2], (yaw + np.pi) % (2 * np.pi) - np.pi])
