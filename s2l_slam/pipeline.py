@@ -185,6 +185,7 @@ class BagSlamResult:
     latency: dict  # slam_node's time per scan (its /diagnostics summary)
     wall_s: float
     odometry_messages: int  # odometry poses slam_node took (messages or transforms)
+    bag_problems: list[str]  # damage that ended the playback early (a truncated file, say)
 
 
 def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> BagSlamResult:
@@ -198,12 +199,13 @@ def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> Bag
     topics = [parameters["scan_topic"], parameters["odom_topic"], conventions.TOPIC_TF, conventions.TOPIC_TF_STATIC]
     t0 = time.perf_counter()
     with Harness() as h:
-        h.add(PlayerNode, bag=str(bag), topics=topics, static_first=True,
-              exclude_transforms_from=[parameters.get("map_frame", conventions.FRAME_MAP)])
+        player = h.add(PlayerNode, bag=str(bag), topics=topics, static_first=True,
+                       exclude_transforms_from=[parameters.get("map_frame", conventions.FRAME_MAP)])
         slam = h.add(SlamNode, **parameters)
         slam.latency = LatencyMeter(window=None)  # every scan's time, for the report
         _run(h, "slam-bag", " timestamps", progress)
-    return BagSlamResult(slam.slam, slam.rejected, slam.latency.summary(), time.perf_counter() - t0, slam.odometry_messages)
+    return BagSlamResult(slam.slam, slam.rejected, slam.latency.summary(), time.perf_counter() - t0,
+                         slam.odometry_messages, player.contents.problems)
 
 
 def _check_topics(bag, wanted: list[tuple[str, str, str, bool]]) -> None:

@@ -2,6 +2,7 @@
 static tree recorded late, or in several messages, or without QoS, is played first."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -47,6 +48,15 @@ def test_slam_bag_maps_a_recorded_robot_and_scores_it_against_its_truth(tmp_path
         assert s2l(["slam-bag", str(bag), "--out", str(out if "--truth" in argv else elsewhere),
                     "--json", str(elsewhere / "m.json"), *argv]) == 2
         assert says in capsys.readouterr().err
+    # a bag cut off mid-file (a recorder killed) is played up to its damage, which the report names
+    cut = tmp_path / "cut"
+    shutil.copytree(bag, cut)
+    (mcap,) = cut.glob("*.mcap")
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    assert s2l(["slam-bag", str(cut), "--out", str(elsewhere), "--json", str(elsewhere / "cut.json")]) == 0
+    problems = json.loads((elsewhere / "cut.json").read_text())["bag_problems"]
+    assert len(problems) == 1 and "unreadable after" in problems[0] and m["bag_problems"] == []
+    shutil.rmtree(elsewhere)
     # a truth on another clock is found after the run, before anything is written
     late = write_tum(tmp_path / "late.tum", 1000.0 + 0.1 * (k + 1), np.zeros((len(k), 3)))
     assert s2l(["slam-bag", str(bag), "--truth", str(late), "--out", str(elsewhere), "--json", str(elsewhere / "m.json")]) == 2

@@ -7,6 +7,7 @@ part of a truncated or corrupt one alike; what it could not read is reported, na
 from __future__ import annotations
 
 import logging
+import struct
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +25,8 @@ from rosbags.rosbag2.metadata import parse_qos
 from s2l_slam.bag.types import ensure_known, typestore
 
 log = logging.getLogger(__name__)
+# What reading a damaged MCAP file raises (struct.error: a record cut off inside its fields).
+_UNREADABLE = (McapError, ValueError, EOFError, OSError, struct.error)
 
 
 class BagError(RuntimeError):
@@ -125,7 +128,9 @@ def _listed_files(path: Path) -> list[Path]:
 
 def read_bag(path: str | Path, contents: BagContents | None = None) -> Iterator[BagMessage]:
     """Yield the bag's messages in file order. Reading stops at the first unreadable record of
-    a file; the problem is appended to `contents.problems` (naming the file) and logged."""
+    a file; the problem (naming the file) is appended to `contents.problems` for the caller to
+    report, or logged where the caller passes no `contents`."""
+    quiet = contents is not None
     contents = contents if contents is not None else BagContents(files=[])
     contents.files = mcap_files(path)
     for file in contents.files:
@@ -148,10 +153,11 @@ def read_bag(path: str | Path, contents: BagContents | None = None) -> Iterator[
                         yield BagMessage(
                             channel.topic, contents.topics[channel.topic].msgtype, record.log_time, record.data
                         )
-        except (McapError, BagError, ValueError, EOFError, OSError) as err:
+        except (BagError, *_UNREADABLE) as err:
             problem = f"{file}: unreadable after {count} messages ({type(err).__name__}: {str(err) or 'truncated'})"
             contents.problems.append(problem)
-            log.warning(problem)
+            if not quiet:
+                log.warning(problem)
 
 
 def read_topic(path: str | Path, topic: str) -> list[BagMessage]:
@@ -163,20 +169,21 @@ def read_topic(path: str | Path, topic: str) -> list[BagMessage]:
             with file.open("rb") as stream:
                 found = [BagMessage(channel.topic, schema.name if schema else "", message.log_time, message.data)
                          for schema, channel, message in make_reader(stream).iter_messages(topics=[topic])]
-        except (McapError, ValueError, EOFError, OSError):
-            found = [m for m in read_bag(file) if m.topic == topic]
+        except _UNREADABLE:
+            found = [m for m in read_bag(file, BagContents(files=[])) if m.topic == topic]  # the damage is the player's to report
         messages += found
     return messages
 
 
 def bag_topics(path: str | Path) -> dict[str, TopicInfo]:
-    """Every topic of a bag, from the MCAP summaries, or by reading a damaged file through."""
+    """Every topic of a bag, from the MCAP summaries, or by reading a damaged file through
+    (whose damage is left to the reader of its messages to report)."""
     contents = BagContents(files=[])
     for file in mcap_files(path):
         try:
             with file.open("rb") as stream:
                 summary = make_reader(stream).get_summary()
-        except (McapError, ValueError, EOFError, OSError):
+        except _UNREADABLE:
             summary = None
         if summary is None:
             for _ in read_bag(file, contents):

@@ -59,6 +59,7 @@ def run(args) -> int:
         "scans": len(stamps),
         "scans_dropped": result.rejected,
         "odometry_messages": result.odometry_messages,  # 0: scan matching alone
+        "bag_problems": result.bag_problems,  # where the bag's damage ended the playback early
         "keyframes": len(result.slam.keyframes),
         "wall_s": result.wall_s,
         "ms_per_scan_p50": result.latency["latency_ms_p50"],
