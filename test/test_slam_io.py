@@ -28,6 +28,15 @@ def test_robotlaser1_uses_its_own_angles_offset_and_max_range(tmp_path):
     path.write_text("FLASER 3 1.0 2.0\n")
     with pytest.raises(ValueError, match=r"log.clf:1: malformed FLASER"):
         read_carmen(path)
+    # a last line cut off (a logger stopped mid-line) is left out; a malformed line before others is an error
+    path.write_text(line + "ROBOTLASER1 0 -1.0 2.0 0.5 30.0 0.01 0 5 1.0 2.")
+    assert len(read_carmen(path).scans) == 1
+    path.write_text("ROBOTLASER1 0 -1.0 2.0\n" + line)
+    with pytest.raises(ValueError, match=r"log.clf:1: malformed ROBOTLASER1"):
+        read_carmen(path)
+    path.write_bytes(line.replace("123.5", "12\xff3.5").encode("latin-1") + line.encode())  # a stray byte
+    with pytest.raises(ValueError, match=r"log.clf:1: malformed ROBOTLASER1"):
+        read_carmen(path)
 
 
 def test_rawlaser1_takes_its_pose_from_odom_and_its_mounting_from_params(tmp_path):

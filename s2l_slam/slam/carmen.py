@@ -146,11 +146,14 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
     path = Path(path)
     scans, kinds, odom_stamps, odom_poses = [], [], [], []
     raw, params = [], {}
-    with path.open() as f:
+    cut_off = None  # a malformed line, forgiven only if it is the last (a logger stopped mid-line)
+    with path.open(errors="replace") as f:  # a stray byte fails its line's parse, named by number
         for line_no, line in enumerate(f, 1):
             tok = line.split()
             if not tok or tok[0].startswith("#"):
                 continue
+            if cut_off is not None:
+                raise ValueError(cut_off)
             try:
                 if tok[0] in ("FLASER", "RLASER"):
                     n = int(tok[1])
@@ -177,7 +180,11 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
                 elif tok[0] == "PARAM" and len(tok) >= 3:
                     params[tok[1]] = tok[2]
             except (ValueError, IndexError) as err:
-                raise ValueError(f"{path}:{line_no}: malformed {tok[0]} line ({err})") from None
+                cut_off = f"{path}:{line_no}: malformed {tok[0]} line ({err})"
+    if cut_off is not None:
+        if not scans and not raw:
+            raise ValueError(cut_off)
+        log.warning("%s; it is the last line, cut off: left out", cut_off)
     odom_stamps, odom_poses = np.array(odom_stamps), np.array(odom_poses).reshape(-1, 3)
     if not scans and raw:
         if not len(odom_stamps):
