@@ -336,6 +336,20 @@ def test_every_scan_consumer_rejects_a_scan_whose_fields_do_not_fit(make, proble
             read(msg)
 
 
+@pytest.mark.parametrize("angle_max_beams", [359, 360], ids=["last beam", "end excluded"])
+def test_a_full_circle_scan_may_end_at_its_last_beam_or_one_past_it(angle_max_beams):
+    # 360 beams from 0: angle_max 2 pi - increment, or 2 pi as many 360-degree drivers write it
+    increment = 2 * math.pi / 360
+    msg = make_scan(np.ones(360), seconds_to_stamp(1.0), "laser", range_min=0.12, range_max=3.5,
+                    angle_min=0.0, angle_increment=increment)
+    msg.angle_max = angle_max_beams * increment
+    for read in (scan_arrays, scan_from_message):
+        np.testing.assert_allclose(np.diff(read(msg).angles if read is scan_arrays else read(msg).grid.angles()), increment)
+    msg.angle_max = 361 * increment  # two past: the count or the increment is wrong
+    with pytest.raises(ValueError, match="has 360 ranges, but its angles say 362"):
+        scan_arrays(msg)
+
+
 def test_slam_node_drops_malformed_scans_odometry_and_mountings_and_maps_from_the_good_ones(capfd):
     clean = _map_slam(Corridor)
     slam, paths, maps, grid, stamps, poses = _map_slam(FaultyCorridor)

@@ -155,8 +155,10 @@ def scan_arrays(msg: LaserScan) -> ScanArrays:
     if not math.isfinite(msg.angle_min):
         raise ValueError(f"LaserScan angle_min is {msg.angle_min}")
     # angle_max must agree with the count: else the ranges or the increment are wrong, and
-    # which one cannot be told.
-    if not abs(msg.angle_min + (n - 1) * msg.angle_increment - msg.angle_max) <= 0.5 * abs(msg.angle_increment):
+    # which one cannot be told. It is the last beam's angle, or one increment past it as many
+    # 360-degree drivers give it (angle_max = 2 pi for 360 beams from 0: the end excluded).
+    last = msg.angle_min + (n - 1) * msg.angle_increment
+    if not min(abs(last - msg.angle_max), abs(last + msg.angle_increment - msg.angle_max)) <= 0.5 * abs(msg.angle_increment):
         raise ValueError(
             f"LaserScan has {n} ranges, but its angles say "
             f"{_beams_between(msg.angle_min, msg.angle_max, msg.angle_increment)}"
