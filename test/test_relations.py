@@ -43,5 +43,5 @@ def test_nearest_within_and_bad_files(tmp_path):
                                   [-1, 1, -1, 2])
     bad = tmp_path / "bad.txt"
     bad.write_text("1 2 3\n")
-    with pytest.raises(ValueError, match="8 columns"):
+    with pytest.raises(ValueError, match=r"bad.txt:1: not 8 finite numbers \(t1 t2 x y z roll pitch yaw\)"):
         load_relations(bad)

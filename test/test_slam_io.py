@@ -185,10 +185,10 @@ def test_tum_round_trip(tmp_path):
 
 
 @pytest.mark.parametrize("text, says", [
-    ("# comment\n1 0 0 0 0 0 0 1\n2 0 0 nan 0 0 0 1\n", r"t.tum:3: not a TUM pose"),
-    ("1 0 0 0 0 0 0 1\n2,0,0,0,0,0,0,1\n", r"t.tum:2: not a TUM pose"),
-    ("1 0 0\n", r"t.tum:1: not a TUM pose of 8 finite numbers"),
-    ("# only a comment\n\n", r"t.tum: no poses"),
+    ("# comment\n1 0 0 0 0 0 0 1\n2 0 0 nan 0 0 0 1\n", r"t.tum:3: not 8 finite numbers"),
+    ("1 0 0 0 0 0 0 1\n2,0,0,0,0,0,0,1\n", r"t.tum:2: not 8 finite numbers"),
+    ("1 0 0\n", r"t.tum:1: not 8 finite numbers"),
+    ("# only a comment\n\n", r"t.tum: no rows"),
 ])
 def test_a_malformed_tum_file_is_one_error_naming_its_line(tmp_path, text, says):
     (tmp_path / "t.tum").write_text(text)

@@ -15,17 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
+from s2l_slam.slam.io import read_table
+
 
 def load_relations(path: str | Path) -> np.ndarray:
-    """(M, 5) array of t1, t2, x, y, yaw from a `t1 t2 x y z roll pitch yaw` file."""
-    path = Path(path)
-    try:
-        data = np.loadtxt(path, ndmin=2)
-    except ValueError as err:
-        raise ValueError(f"{path}: malformed relations file ({err})") from None
-    if data.shape[1] != 8:
-        raise ValueError(f"{path}: expected 8 columns (t1 t2 x y z roll pitch yaw), got {data.shape[1]}")
-    return data[:, [0, 1, 2, 3, 7]]
+    """(M, 5) array of t1, t2, x, y, yaw from a `t1 t2 x y z roll pitch yaw` file (a malformed
+    line is a ValueError naming it)."""
+    return read_table(path, "t1 t2 x y z roll pitch yaw")[:, [0, 1, 2, 3, 7]]
 
 
 def nearest_within(stamps: np.ndarray, queries: np.ndarray, max_dt: float) -> np.ndarray:

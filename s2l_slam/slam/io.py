@@ -76,23 +76,29 @@ def write_tum(path: str | Path, stamps, poses) -> Path:
 TUM_FIELDS = "stamp x y z qx qy qz qw"
 
 
-def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """(stamps, (N, 3) poses) of a planar TUM trajectory; a malformed line is a ValueError that
-    names the file and the line."""
-    rows = []
+def read_table(path: str | Path, fields: str) -> np.ndarray:
+    """(N, len(fields)) numbers of a whitespace-separated text file with one row of `fields` per
+    line ('#' lines and blank ones skipped); a malformed line is a ValueError that names the
+    file and the line."""
+    width, rows = len(fields.split()), []
     for number, line in enumerate(Path(path).read_text(errors="replace").splitlines(), start=1):
-        fields = line.split()
-        if not fields or fields[0].startswith("#"):
+        words = line.split()
+        if not words or words[0].startswith("#"):
             continue
         try:
-            values = [float(f) for f in fields]
+            values = [float(w) for w in words]
         except ValueError:
             values = []
-        if len(values) != 8 or not np.isfinite(values).all():
-            raise ValueError(f"{path}:{number}: not a TUM pose of 8 finite numbers ({TUM_FIELDS}): {line[:80]!r}")
+        if len(values) != width or not np.isfinite(values).all():
+            raise ValueError(f"{path}:{number}: not {width} finite numbers ({fields}): {line[:80]!r}")
         rows.append(values)
     if not rows:
-        raise ValueError(f"{path}: no poses (TUM: one '{TUM_FIELDS}' per line)")
-    table = np.array(rows)
+        raise ValueError(f"{path}: no rows (one '{fields}' per line)")
+    return np.array(rows)
+
+
+def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps, (N, 3) poses) of a planar TUM trajectory (read_table's errors)."""
+    table = read_table(path, TUM_FIELDS)
     yaw = 2 * np.arctan2(table[:, 6], table[:, 7])
     return table[:, 0], np.column_stack([table[:, 1], table[:, 2], (yaw + np.pi) % (2 * np.pi) - np.pi])
