@@ -3,6 +3,7 @@
 import json
 from collections import Counter
 
+import pytest
 import yaml
 from graph_nodes import EchoNode, TickerNode
 from mcap.reader import make_reader
@@ -90,6 +91,9 @@ def test_player_publishes_only_the_chosen_topics_with_the_bag_clock(tmp_path):
 
 def test_recover_after_the_recorder_died(tmp_path):
     bag = record(tmp_path / "run")
+    with pytest.raises(ValueError, match="nothing to recover"):  # a healthy bag stays where it is
+        recover_bag(bag)
+    assert not (tmp_path / "run.damaged").exists()
     # what a SIGKILLed recorder leaves: no metadata.yaml, no summary, a cut last chunk
     (bag / "metadata.yaml").unlink()
     data = (bag / "run.mcap").read_bytes()

@@ -175,6 +175,16 @@ def read_topic(path: str | Path, topic: str) -> list[BagMessage]:
     return messages
 
 
+def complete_mcap(file: Path) -> bool:
+    """Whether an MCAP file was closed properly: it ends in its summary (a recorder killed
+    mid-run leaves none)."""
+    try:
+        with file.open("rb") as stream:
+            return make_reader(stream).get_summary() is not None
+    except _UNREADABLE:
+        return False
+
+
 def bag_topics(path: str | Path) -> dict[str, TopicInfo]:
     """Every topic of a bag, from the MCAP summaries, or by reading a damaged file through
     (whose damage is left to the reader of its messages to report)."""

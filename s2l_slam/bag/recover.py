@@ -10,7 +10,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from s2l_slam.bag.io import BagContents, BagWriter, mcap_files, read_bag
+from s2l_slam.bag.io import BagContents, BagWriter, complete_mcap, mcap_files, read_bag
 
 
 @dataclass
@@ -27,7 +27,9 @@ def recover_bag(path: str | Path) -> RecoveryReport:
     """Rewrite the bag at `path` from its readable messages; the original folder (or file)
     moves to `<path>.damaged`."""
     path = Path(path)
-    mcap_files(path)  # not a bag at all: refused before anything is moved
+    files = mcap_files(path)  # not a bag at all: refused before anything is moved
+    if path.is_dir() and (path / "metadata.yaml").exists() and all(map(complete_mcap, files)):
+        raise ValueError(f"{path}: nothing to recover (its metadata.yaml and every file's MCAP summary are there)")
     original = path.with_name(path.name + ".damaged")
     if original.exists():
         raise FileExistsError(f"{original} exists already: move it away before recovering {path} again")
