@@ -608,23 +608,6 @@ def test_a_match_reports_how_little_its_points_pin_their_weakest_direction():
         assert abs(m.weakest_direction[0]) == pytest.approx(1.0)  # along the corridor
 
 
-def test_a_surface_seen_from_its_other_side_is_no_partner_in_the_refinement():
-    # The map saw a 30 cm box from below (its bottom face, normals down) beside a wall; the scan
-    # sees the box from above (its top face, normals up), from a prediction 20 cm low. Pairing
-    # either side pulls the top face onto the bottom one, 30 cm off the truth (y = 0).
-    xs, ys = np.arange(0.0, 0.3, 0.02), np.arange(-1.0, 1.0, 0.02)
-    wall = np.c_[np.full_like(ys, -1.0), ys]
-    bottom, top = np.c_[xs, np.zeros_like(xs)], np.c_[xs, np.full_like(xs, 0.3)]
-    wall_normals = np.tile([1.0, 0.0], (len(wall), 1))
-    matcher = ScanMatcher(np.vstack([wall, bottom]), np.vstack([wall_normals, np.tile([0.0, -1.0], (len(xs), 1))]),
-                          SlamConfig(), 0.5)
-    scan, scan_normals = np.vstack([wall, top]), np.vstack([wall_normals, np.tile([0.0, 1.0], (len(xs), 1))])
-    either = matcher.match(scan, (0.0, -0.2, 0.0), 0.0, 0.0)  # refinement only
-    sided = matcher.match(scan, (0.0, -0.2, 0.0), 0.0, 0.0, normals=scan_normals)
-    assert either.pose[1] == pytest.approx(-0.3, abs=0.01)
-    assert abs(sided.pose[1] + 0.2) < 0.02 and sided.inlier_fraction <= len(wall) / len(scan)  # the top face unpaired
-
-
 def test_the_likelihood_field_is_the_clipped_smear_and_each_level_the_maximum_of_its_blocks():
     points = np.random.default_rng(3).uniform(-4.0, 4.0, (300, 2)) * (1.0, 0.4)
     field = LikelihoodField(points, 0.1, 0.1, margin=3.2, n_levels=4)

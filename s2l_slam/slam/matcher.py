@@ -28,9 +28,6 @@ MAX_ROTATION_STEP = math.radians(2.0)
 INFORMATION_PRIOR = np.diag([1.0, 1.0, 1.0])
 REFINE_DAMPING_SCALE = np.eye(3) * 1e-3 + 1.0  # h * this: h plus 1e-3 of its diagonal
 REFINE_DAMPING_FLOOR = np.eye(3) * 1e-2
-# A scan point whose surface normal turns further than this (120 deg) from a map surface's is on
-# that surface's other side; perpendicular ones (a corner) still pair, as before.
-OPPOSITE_SIDES = math.cos(math.radians(120.0))
 
 
 @dataclass(frozen=True)
@@ -203,16 +200,14 @@ def refine(
     point_sigma: float,
     independent_points: float,
     response: float,
-    normals: np.ndarray | None = None,
 ) -> MatchResult:
     """Gauss-Newton point-to-line alignment with Huber weights from `initial`, the correlative
     search's pose of score `response`. targets/target_normals: the tree's points and their
-    normals (facing the sensor that saw them), and one more row (a zero normal) for a point with
-    no correspondence, so that it drops out of every sum without being indexed out (each numpy
-    call counts here). normals: the points' own (see ScanMatcher.match)."""
+    normals, and one more row (a zero normal) for a point with no correspondence, so that it
+    drops out of every sum without being indexed out (each numpy call counts here)."""
     pose = np.array(initial, dtype=np.float64)
     for _ in range(iterations):
-        n, err, jac, matched = _point_to_line(pose, points, targets, target_normals, tree, max_correspondence, normals)
+        n, err, jac, matched = _point_to_line(pose, points, targets, target_normals, tree, max_correspondence)
         if matched < 3:
             break
         wj = jac * (point_sigma / np.maximum(np.abs(err), point_sigma))[:, None]  # Huber
@@ -223,7 +218,7 @@ def refine(
         pose = np.array([pose[0] + delta[0], pose[1] + delta[1], wrap_angle(pose[2] + delta[2])])
         if max(abs(delta[0]), abs(delta[1])) < 1e-4 and abs(delta[2]) < 1e-5:
             break
-    n, _, jac, matched = _point_to_line(pose, points, targets, target_normals, tree, max_correspondence, normals)
+    n, _, jac, matched = _point_to_line(pose, points, targets, target_normals, tree, max_correspondence)
     # Neighbouring points of a scan are far from independent: the information of the mean
     # point, counted `independent_points` times, keeps the covariance realistic. A scan with
     # fewer matched points sees less of the scene, so what the points cannot show (an error in
@@ -255,21 +250,15 @@ def _solve_spd3(a: np.ndarray, b: np.ndarray) -> list[float]:
     return [(y0 - l10 * x1 - l20 * x2) / l00, x1, x2]
 
 
-def _point_to_line(pose, points, targets, target_normals, tree, max_correspondence, normals=None):
+def _point_to_line(pose, points, targets, target_normals, tree, max_correspondence):
     """Each point's nearest target within max_correspondence at `pose`: the target's normal,
     the point-to-line residual and its Jacobian in (x, y, theta) (all zero where there is no
-    target), and the number of points with one. With the points' `normals`, a target seen from
-    the other side of its surface is none: the far side of a box or a wall was seen from
-    elsewhere, and pairing the near side with it pulls the scan by the object's thickness."""
+    target), and the number of points with one."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    rotation = np.array([[c, s], [-s, c]])
-    rotated = points @ rotation
+    rotated = points @ np.array([[c, s], [-s, c]])
     q = rotated + pose[:2]
     _, idx = tree.query(q, distance_upper_bound=max_correspondence)
     n = target_normals[idx]
-    if normals is not None:
-        idx = np.where(np.einsum("ij,ij->i", normals @ rotation, n) >= OPPOSITE_SIDES, idx, tree.n)
-        n = target_normals[idx]
     err = np.einsum("ij,ij->i", q - targets[idx], n)
     jac = np.concatenate([n, (n[:, 1] * rotated[:, 0] - n[:, 0] * rotated[:, 1])[:, None]], axis=1)
     return n, err, jac, int(np.count_nonzero(idx < tree.n))
@@ -300,13 +289,10 @@ class ScanMatcher:
     def match(
         self, points: np.ndarray, prediction, linear_window: float, angular_window: float, prior_weight: float = 0.0,
         min_gain: float = 0.0, minimum_response: float = 0.0, search_points: np.ndarray | None = None,
-        normals: np.ndarray | None = None,
     ) -> MatchResult:
         """Correlative search around `prediction`, then refinement unless the search scored
         below `minimum_response` (then the lattice pose comes back with a prior covariance).
-        search_points: the points the search scores (default: all). normals: the points'
-        surface normals (facing their sensor): the refinement then pairs a point only with a
-        map surface seen from the same side (None: either side)."""
+        search_points: the points the search scores (default: all)."""
         cfg = self.config
         search_points = points if search_points is None or len(search_points) < 3 else search_points
         stride = max(1, int(math.ceil(len(search_points) / cfg.search_max_points)))
@@ -320,6 +306,6 @@ class ScanMatcher:
         refined = refine(
             points, self._targets, self._target_normals, self.tree, coarse,
             cfg.refine_iterations, cfg.refine_max_correspondence, cfg.match_point_sigma, cfg.match_independent_points,
-            response, normals,
+            response,
         )
         return replace(refined, on_window_edge=on_edge)

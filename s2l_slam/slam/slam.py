@@ -168,8 +168,7 @@ class Slam:
         search = dict(prior_weight=cfg.search_prior_weight, min_gain=cfg.search_minimum_gain if odom is not None else 0.0)
         matcher = self._local_matcher(window[0])
         matched = scan
-        match = matcher.match(scan.points, prediction, *window, **search, search_points=scan.surface_points,
-                              normals=scan.normals)
+        match = matcher.match(scan.points, prediction, *window, **search, search_points=scan.surface_points)
         # What the local map's keyframes saw through, where the match put it, has moved (people
         # walking by); the match may have followed it, so it is matched again without it (a
         # return or two cannot drag a full scan's match, and another match costs as much again).
@@ -179,8 +178,7 @@ class Slam:
             moved[movable[self._seen_through(scan.points[movable], scan.normals[movable], match.pose, self._local_members())]] = True
         if moved.sum() >= SEEN_THROUGH_REMATCH_POINTS:
             matched = self._keeping(scan, ~moved)
-            match = matcher.match(matched.points, prediction, *window, **search, search_points=matched.surface_points,
-                                  normals=matched.normals)
+            match = matcher.match(matched.points, prediction, *window, **search, search_points=matched.surface_points)
         trusted = match.response >= cfg.minimum_match_response
         sparse = match.inlier_fraction * len(matched.points) < cfg.match_independent_points
         if not trusted:
@@ -583,7 +581,7 @@ class Slam:
             m = self._submap(chunk).matcher.match(
                 scan.points, prediction, cfg.loop_search_linear_window, cfg.loop_search_angular_window,
                 min_gain=cfg.search_minimum_gain, minimum_response=cfg.loop_match_minimum_response,
-                search_points=scan.surface_points, normals=scan.normals)
+                search_points=scan.surface_points)
             if m.response < cfg.loop_match_minimum_response or m.inlier_fraction < cfg.loop_match_minimum_inliers:
                 continue
             if np.sqrt(np.linalg.eigvalsh(m.covariance[:2, :2]).max()) > cfg.loop_match_maximum_sigma:
