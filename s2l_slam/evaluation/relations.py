@@ -33,12 +33,17 @@ def nearest_within(stamps: np.ndarray, queries: np.ndarray, max_dt: float) -> np
     return np.where(np.abs(stamps[idx] - queries) <= max_dt, idx, -1)
 
 
-def scored_relations(stamps, relations, max_dt: float) -> np.ndarray:
-    """Which relations a trajectory with these (sorted) stamps is scored on: both ends within
-    max_dt of a pose, and not of the same one."""
+def _relation_ends(stamps, relations, max_dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(i1, i2, used): each relation's end poses (-1 where none is within max_dt), and whether
+    it is scored: both ends found, and not the same pose."""
     i1 = nearest_within(stamps, relations[:, 0], max_dt)
     i2 = nearest_within(stamps, relations[:, 1], max_dt)
-    return (i1 >= 0) & (i2 >= 0) & (i1 != i2)
+    return i1, i2, (i1 >= 0) & (i2 >= 0) & (i1 != i2)
+
+
+def scored_relations(stamps, relations, max_dt: float) -> np.ndarray:
+    """Which relations a trajectory with these (sorted) stamps is scored on."""
+    return _relation_ends(stamps, relations, max_dt)[2]
 
 
 def relation_errors(stamps, poses, relations, max_dt: float) -> dict[str, np.ndarray]:
@@ -52,9 +57,8 @@ def relation_errors(stamps, poses, relations, max_dt: float) -> dict[str, np.nda
     poses = np.asarray(poses, dtype=np.float64)
     if len(stamps) < 2:
         raise ValueError("the trajectory needs at least two poses")
-    used = scored_relations(stamps, relations, max_dt)
-    i1, i2 = nearest_within(stamps, relations[used, 0], max_dt), nearest_within(stamps, relations[used, 1], max_dt)
-    rel = relations[used]
+    i1, i2, used = _relation_ends(stamps, relations, max_dt)
+    i1, i2, rel = i1[used], i2[used], relations[used]
     a, b = poses[i1], poses[i2]
     c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
     dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
