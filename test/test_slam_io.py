@@ -97,6 +97,27 @@ def test_laser_lines_whose_odometry_never_changes_take_it_from_odom_lines_or_hav
     assert all(s.odom_pose is not None for s in read_carmen(path).scans)
 
 
+def test_a_stamp_far_out_of_sequence_is_left_out_and_a_clock_set_back_is_said(tmp_path, caplog):
+    """Two lasers merged into one log interleave (sorted); one line with a glitched clock would
+    be sorted to the far end of the log, where its odometry is a jump: it is left out."""
+    def line(kind, t):
+        return f"{kind} 3 1.0 1.0 1.0 {t} 0.0 0.0 {t} 0.0 0.0 {t} host {t}"
+    stamps = [0.2 * k for k in range(20)]
+    lines = [line(kind, round(t + offset, 3)) for t in stamps for kind, offset in (("FLASER", 0.0), ("RLASER", -0.15))]
+    lines[10] = line("FLASER", 1e9)  # a clock's glitch, ahead
+    lines[21] = line("RLASER", 0.0)  # and behind
+    path = tmp_path / "log.clf"
+    path.write_text("\n".join(lines) + "\n")
+    got = [s.stamp for s in read_carmen(path).scans]
+    assert len(got) == 38 and got == sorted(got) and max(got) < 4.0
+    assert "2 line(s) stamped far out of sequence left out (the first: line 11, FLASER" in caplog.text
+    assert "go back" not in caplog.text
+    caplog.clear()
+    path.write_text("\n".join(line("FLASER", t) for t in [*range(10), *range(5, 15)]) + "\n")  # a clock set back 4 s
+    assert len(read_carmen(path).scans) == 20
+    assert "log.clf:11: the FLASER stamps go back by 4.0 s from line 10's" in caplog.text
+
+
 def test_a_laser_saying_nothing_seen_at_its_shorter_range_has_no_returns_there(tmp_path):
     """A SICK in its 8 m mode logs 'nothing seen' as 8.19 m, far below FLASER's 81 m convention."""
     lines = [f"FLASER 4 2.{k:02d} 8.19 3.5 8.19 0.0 0.0 0.0 0.0 0.0 0.0 {k}.0 host {k}.0" for k in range(60)]

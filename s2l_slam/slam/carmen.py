@@ -20,6 +20,9 @@ SATURATED_COUNT = 100
 # log's rounding of its two poses (to the centimetre in some logs), not a corrected pose written
 # over the laser's, which moves off the odometry by its drift.
 MOUNTING_TOLERANCE = (0.05, 0.05)
+# A line stamped this far (s) out of order with its neighbours is a clock's glitch and left out;
+# lesser disorder (two lasers merged into one log) is sorted.
+OUT_OF_SEQUENCE_S = 1.0
 # The PARAM lines holding the mounting of each kind of laser line
 MOUNTING_PARAMS = {"FLASER": "frontlaser", "ROBOTLASER1": "frontlaser", "RAWLASER1": "frontlaser", "RLASER": "rearlaser"}
 
@@ -87,6 +90,41 @@ def _saturated_to_inf(scans: list[LaserReading]) -> list[LaserReading]:
             for s in scans]
 
 
+def _out_of_sequence(stamps: list[float]) -> np.ndarray:
+    """Which of `stamps`, in logging order, are more than OUT_OF_SEQUENCE_S out of order with a
+    neighbour while the two beside them (at an end, the next two) are in order: one glitched
+    line, not a clock set back."""
+    s = np.asarray(stamps, dtype=np.float64)
+    if len(s) < 3:
+        return np.zeros(len(s), dtype=bool)
+    before, after = np.r_[-np.inf, s[:-1]], np.r_[s[1:], np.inf]
+    beside = np.r_[s[1], s[:-2], s[-3]], np.r_[s[2], s[2:], s[-2]]
+    out = (s < before - OUT_OF_SEQUENCE_S) | (s > after + OUT_OF_SEQUENCE_S)
+    return out & (beside[0] <= beside[1] + OUT_OF_SEQUENCE_S)
+
+
+def _in_sequence(stamps: list[float], line_nos: list[int], kinds: list[str], path: Path) -> np.ndarray:
+    """Which lines to keep: not those whose stamp is out of sequence among their kind's
+    (_out_of_sequence), said once. Disorder that remains (a clock set back?) is said too, and
+    sorted with the rest."""
+    kinds = np.array(kinds)
+    glitch = np.zeros(len(stamps), dtype=bool)
+    for kind in np.unique(kinds):
+        mine = np.flatnonzero(kinds == kind)
+        glitch[mine] = _out_of_sequence([stamps[i] for i in mine])
+        kept = mine[~glitch[mine]]
+        back = -np.diff([stamps[i] for i in kept]) if len(kept) > 1 else np.zeros(0)
+        if len(back) and back.max() > OUT_OF_SEQUENCE_S:
+            k = int(back.argmax())
+            log.warning("%s:%d: the %s stamps go back by %.1f s from line %d's (a clock set back?); taken in stamp order",
+                        path, line_nos[kept[k + 1]], kind, back[k], line_nos[kept[k]])
+    if glitch.any():
+        first = int(np.flatnonzero(glitch)[0])
+        log.warning("%s: %d line(s) stamped far out of sequence left out (the first: line %d, %s at %.3f s)",
+                    path, int(glitch.sum()), line_nos[first], kinds[first], stamps[first])
+    return ~glitch
+
+
 def _interpolate_pose(stamps: np.ndarray, poses: np.ndarray, t: float) -> np.ndarray:
     """The pose at stamp t, linear between the nearest two (held at either end)."""
     heading = np.unwrap(poses[:, 2])
@@ -146,6 +184,7 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
     path = Path(path)
     scans, kinds, odom_stamps, odom_poses = [], [], [], []
     raw, params = [], {}
+    scan_lines, raw_lines, odom_lines = [], [], []
     cut_off = None  # a malformed line, forgiven only if it is the last (a logger stopped mid-line)
     with path.open(errors="replace") as f:  # a stray byte fails its line's parse, named by number
         for line_no, line in enumerate(f, 1):
@@ -164,6 +203,7 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
                     scans.append(LaserReading(stamp, _no_return_to_inf(ranges, no_return_range), flaser_angles(n),
                                               no_return_range, robot, between(robot, laser)))
                     kinds.append(tok[0])
+                    scan_lines.append(line_no)
                 elif tok[0] == "ROBOTLASER1":
                     ranges, angles, max_range, k = _laser_readings(tok)
                     laser = np.array(tok[k : k + 3], dtype=np.float64)
@@ -171,12 +211,15 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
                     stamp = float(tok[k + 11])
                     scans.append(LaserReading(stamp, ranges, angles, max_range, robot, between(robot, laser)))
                     kinds.append(tok[0])
+                    scan_lines.append(line_no)
                 elif tok[0] == "RAWLASER1":
                     ranges, angles, max_range, k = _laser_readings(tok)
                     raw.append((float(tok[k]), ranges, angles, max_range))
+                    raw_lines.append(line_no)
                 elif tok[0] == "ODOM":
                     odom_poses.append([float(t) for t in tok[1:4]])
                     odom_stamps.append(float(tok[7]))
+                    odom_lines.append(line_no)
                 elif tok[0] == "PARAM" and len(tok) >= 3:
                     params[tok[1]] = tok[2]
             except (ValueError, IndexError) as err:
@@ -185,7 +228,11 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
         if not scans and not raw:
             raise ValueError(cut_off)
         log.warning("%s; it is the last line, cut off: left out", cut_off)
-    odom_stamps, odom_poses = np.array(odom_stamps), np.array(odom_poses).reshape(-1, 3)
+    keep = _in_sequence([s.stamp for s in scans], scan_lines, kinds, path)
+    scans, kinds = [s for s, k in zip(scans, keep) if k], [kind for kind, k in zip(kinds, keep) if k]
+    raw = [r for r, k in zip(raw, _in_sequence([r[0] for r in raw], raw_lines, ["RAWLASER1"] * len(raw), path)) if k]
+    keep = _in_sequence(odom_stamps, odom_lines, ["ODOM"] * len(odom_stamps), path)
+    odom_stamps, odom_poses = np.array(odom_stamps)[keep], np.array(odom_poses).reshape(-1, 3)[keep]
     if not scans and raw:
         if not len(odom_stamps):
             raise ValueError(f"{path}: RAWLASER1 lines carry no pose and there are no ODOM lines to take it from")
