@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
@@ -24,6 +25,27 @@ COMMAND_MODULES = [
 ]
 
 
+CLEAR_LINE = "\r\033[K"
+ROS_CONSOLE_FORMAT = "[{severity}] [{time}] [{name}]: {message}"  # rcutils' default
+
+
+@contextlib.contextmanager
+def log_lines_clear_of_progress_bars():
+    """On a terminal, a log line written while a progress bar is drawn gets a line of its own,
+    the bar drawn again below it: Python's through tqdm.write, ROS's by clearing the terminal's
+    line first (rcutils reads its format at a process's first rclpy.init)."""
+    if not sys.stderr.isatty():
+        yield
+        return
+    ros_format = os.environ.get("RCUTILS_CONSOLE_OUTPUT_FORMAT", ROS_CONSOLE_FORMAT)
+    if not ros_format.startswith(CLEAR_LINE):
+        os.environ["RCUTILS_CONSOLE_OUTPUT_FORMAT"] = CLEAR_LINE + ros_format
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
+    with logging_redirect_tqdm():
+        yield
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="s2l", description="S2L-SLAM: sonar-to-LiDAR SLAM through smoke."
@@ -39,7 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     args = build_parser().parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with log_lines_clear_of_progress_bars():
+            return int(args.func(args) or 0)
     except KeyboardInterrupt:
         return 130
     except (OSError, ValueError) as err:

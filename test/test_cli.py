@@ -24,3 +24,49 @@ def test_json_outputs_are_strict_and_read_back_nan_where_a_number_is_undefined()
     assert data == {"ate": 0.5, "recover": None, "per_seed": [1.0, None], "n": 3}
     back = numbers_from_json({k: data[k] for k in ("ate", "recover", "n")})
     assert back["ate"] == 0.5 and math.isnan(back["recover"]) and back["n"] == 3
+
+
+def test_on_a_terminal_log_lines_do_not_land_on_a_progress_bar_s_line():
+    """A ROS node's warning and a Python one, written while a bar is drawn, each start a line."""
+    import os
+    import pty
+    import re
+    import termios
+
+    probe = """
+import logging
+import rclpy
+from tqdm import tqdm
+from s2l_slam.cli import log_lines_clear_of_progress_bars
+with log_lines_clear_of_progress_bars():
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("probe", context=context)
+    with tqdm(total=3, desc="bar", leave=False, mininterval=0) as bar:
+        bar.update(1)
+        logging.getLogger("s2l_slam").warning("python says")
+        bar.update(1)
+        node.get_logger().warning("ros says")
+    node.destroy_node()
+    rclpy.shutdown(context=context)
+"""
+    leader, follower = pty.openpty()
+    termios.tcsetwinsize(follower, (24, 80))  # a bar needs a width to be drawn
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env.pop("RCUTILS_CONSOLE_OUTPUT_FORMAT", None)
+    child = subprocess.Popen([sys.executable, "-c", probe], stdin=subprocess.DEVNULL, stdout=follower,
+                             stderr=follower, env=env)
+    os.close(follower)
+    out = b""
+    while True:
+        try:
+            chunk = os.read(leader, 4096)
+        except OSError:  # the child closed the terminal
+            break
+        if not chunk:
+            break
+        out += chunk
+    assert child.wait(timeout=30) == 0, out
+    text = out.decode(errors="replace")
+    for said in ("python says", "ros says"):  # each written over the bar's line, cleared first
+        assert re.search(r"\r( +\r|\x1b\[K)(\x1b\[\d+m)?(\[WARN\] \[.*\]: )?$", text[: text.index(said)]), text
