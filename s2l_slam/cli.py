@@ -46,6 +46,13 @@ def log_lines_clear_of_progress_bars():
         yield
 
 
+def _user_errors() -> tuple[type[Exception], ...]:
+    """What a command reports in one line: bad paths and malformed input, and the harness's
+    complaints about its environment (where it was loaded; the parser stays light)."""
+    harness = sys.modules.get("s2l_slam.harness")
+    return (OSError, ValueError) + ((harness.HarnessError,) if harness else ())
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="s2l", description="S2L-SLAM: sonar-to-LiDAR SLAM through smoke."
@@ -65,8 +72,7 @@ def main(argv: list[str] | None = None) -> int:
             return int(args.func(args) or 0)
     except KeyboardInterrupt:
         return 130
-    except (OSError, ValueError) as err:
-        # User errors (bad paths, malformed files) get one clear line, not a traceback.
+    except _user_errors() as err:
         print(f"s2l {args.command}: error: {err}", file=sys.stderr)
         return 2
 

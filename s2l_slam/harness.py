@@ -34,6 +34,12 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from s2l_slam import conventions
 
 
+# How often (s, wall clock) a run looks for publishers outside it on its nodes' topics
+GRAPH_CHECK_PERIOD_S = 1.0
+# Topics every ROS node publishes on
+EVERY_NODE_S_TOPICS = {"/rosout", "/parameter_events"}
+
+
 class HarnessError(RuntimeError):
     pass
 
@@ -88,6 +94,7 @@ class Harness:
         self._tracked: dict[int, tuple[str, int]] = {}
         self._pending: list[_Pending] = []
         self._started = False
+        self._next_graph_check = 0.0
         self._collector = self.add(_Collector)
 
     # --- building the graph ------------------------------------------------------------------
@@ -151,6 +158,7 @@ class Harness:
         for _, sub in self._subscriptions():
             self._tracked_of(sub)
         self._started = True
+        self._check_alone()
 
     def _wait_for_graph(self) -> None:
         local: dict[str, int] = defaultdict(int)
@@ -175,6 +183,24 @@ class Harness:
             lambda: "matching publishers with subscriptions (QoS incompatible?) on "
             + ", ".join(sorted({p.topic_name for p in unmatched()})),
         )
+
+    def _check_alone(self) -> None:
+        """Refuse to go on (once a second at most) where something outside the harness publishes
+        on a topic its nodes listen to: another run on this machine in the same ROS domain would
+        silently feed them its messages."""
+        if time.monotonic() < self._next_graph_check:
+            return
+        self._next_graph_check = time.monotonic() + GRAPH_CHECK_PERIOD_S
+        own: dict[str, int] = defaultdict(int)
+        for pub in self._publishers():
+            own[pub.topic_name] += 1
+        for topic in sorted({sub.topic_name for _, sub in self._subscriptions()} - EVERY_NODE_S_TOPICS):
+            foreign = self._collector.count_publishers(topic) - own[topic]
+            if foreign > 0:
+                raise HarnessError(
+                    f"{topic} has {foreign} publisher(s) outside this run in ROS domain {self.domain_id}: another "
+                    "run on this machine in the same domain? Give each its own ROS_DOMAIN_ID, or leave it unset "
+                    "(each process then takes one from its process id)")
 
     def _spin_until(self, done: Callable[[], bool], what) -> None:
         deadline = time.monotonic() + self.timeout_s
@@ -233,6 +259,7 @@ class Harness:
             self.start()
         alive = [d.step() for d in self.drivers()]
         self.settle()
+        self._check_alone()
         return any(alive)
 
     def run(self, steps: int | None = None, progress: Callable[[int], None] | None = None) -> int:
@@ -249,6 +276,7 @@ class Harness:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=0.01)
+            self._check_alone()
 
     # --- teardown --------------------------------------------------------------------------------
     def close(self) -> None:

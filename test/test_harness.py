@@ -65,3 +65,20 @@ def test_parameter_overrides_reach_the_typed_config():
         ticker = h.add(TickerNode, seed=9, ticks=3, period_s=0.5)
         assert ticker.config.seed == 9 and ticker.config.period_s == 0.5
         assert h.run() == 3
+
+
+def test_a_second_run_in_the_same_ros_domain_is_refused_not_listened_to(monkeypatch):
+    """Two runs on one machine with the same ROS_DOMAIN_ID would feed each other's nodes."""
+    import pytest
+
+    from s2l_slam import harness
+
+    monkeypatch.setattr(harness, "GRAPH_CHECK_PERIOD_S", 0.0)  # look at every step
+    with Harness() as first:
+        first.add(TickerNode, seed=1, ticks=500)
+        first.start()
+        with Harness(domain_id=first.domain_id) as second:
+            second.add(TickerNode, seed=2, ticks=500)
+            second.add(EchoNode)
+            with pytest.raises(harness.HarnessError, match=r"/clock has 1 publisher\(s\) outside this run in ROS domain"):
+                second.run()
