@@ -60,6 +60,8 @@ class RunResult:
     online_poses: np.ndarray
     truth_anchored: np.ndarray
     grid: OccupancyGrid
+    bag_problems: list[str] = dataclasses.field(default_factory=list)
+    """A replay's: damage in the bag that ended it early (a truncated file, say)."""
 
     def save(self, out: Path) -> None:
         """Everything a summary or a figure needs later (run.npz + metrics.json)."""
@@ -170,12 +172,26 @@ def replay(
     if configuration is None:
         raise ValueError(f"no run.json beside {bag}: say which configuration to replay (--config)")
     cfg = CONFIGURATIONS[configuration]
+    recorded = CONFIGURATIONS.get(info.get("configuration"))
+    if recorded is not None and recorded.smoke != cfg.smoke:
+        raise ValueError(f"{bag} was recorded {'with' if recorded.smoke else 'without'} smoke ({recorded.name}): "
+                         f"{configuration} is scored {'with' if cfg.smoke else 'without'} it; replay it as a "
+                         f"configuration {'with' if recorded.smoke else 'without'} smoke")
     world_path = str(world_path or info.get("world") or default_world_path())
+    recorded_world = info.get("inputs", {}).get("world_sha256")
+    if recorded_world and _sha256(world_path) != recorded_world:
+        raise ValueError(f"{world_path} is not the world {bag} was recorded in ({info.get('world')}, by its content): "
+                         "its truth would be scored against other walls and smoke")
+    players: list[PlayerNode] = []
 
     def source(h: Harness) -> PlayerNode:
-        return h.add(PlayerNode, bag=str(bag), topics=list(REPLAYED_TOPICS), exclude_transforms_from=[conventions.FRAME_MAP])
+        players.append(h.add(PlayerNode, bag=str(bag), topics=list(REPLAYED_TOPICS),
+                             exclude_transforms_from=[conventions.FRAME_MAP]))
+        return players[-1]
 
-    return _execute(cfg, world_path, info.get("seed", 0), source, out_dir, False, None, progress, model)
+    result = _execute(cfg, world_path, info.get("seed", 0), source, out_dir, False, None, progress, model)
+    result.bag_problems = players[0].contents.problems
+    return result
 
 
 @dataclass

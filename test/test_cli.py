@@ -70,3 +70,24 @@ with log_lines_clear_of_progress_bars():
     text = out.decode(errors="replace")
     for said in ("python says", "ros says"):  # each written over the bar's line, cleared first
         assert re.search(r"\r( +\r|\x1b\[K)(\x1b\[\d+m)?(\[WARN\] \[.*\]: )?$", text[: text.index(said)]), text
+
+
+def test_demo_replaces_only_an_earlier_demo_s_bag_and_checks_its_folder_first(tmp_path, capsys):
+    from s2l_slam.cli import main
+    from s2l_slam.commands.demo import _an_earlier_demo_s_bag
+
+    bag = tmp_path / "out" / "bag"
+    bag.mkdir(parents=True)
+    (bag / "important.mcap").write_text("data")
+    assert main(["demo", "--out", str(tmp_path / "out")]) == 2  # refused before the run
+    assert "is not an earlier demo's bag" in capsys.readouterr().err
+    assert (bag / "important.mcap").read_text() == "data"
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {}")
+    assert not _an_earlier_demo_s_bag(bag)  # no run.json beside it
+    (tmp_path / "out" / "run.json").write_text("{}")
+    assert _an_earlier_demo_s_bag(bag)
+    (bag / "notes.txt").write_text("mine")
+    assert not _an_earlier_demo_s_bag(bag)
+    (tmp_path / "file").write_text("")
+    assert main(["demo", "--out", str(tmp_path / "file"), "--no-bag"]) == 2
+    assert "cannot write in" in capsys.readouterr().err

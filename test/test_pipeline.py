@@ -2,8 +2,10 @@
 nodes' outputs do not depend on ground truth being published."""
 
 import json
+import shutil
 
 import numpy as np
+import pytest
 
 from s2l_slam.bag.io import read_bag
 from s2l_slam.pipeline import replay, run, run_inputs
@@ -21,6 +23,20 @@ def test_replay_reproduces_the_live_run_exactly(tmp_path):
     assert live.metrics == again.metrics
     topics = {m.topic for m in read_bag(tmp_path / "live" / "bag")}
     assert {"/lidar/scan", "/scan", "/odom", "/tf", "/tf_static", "/map", "/path", "/pose", "/clock"} <= topics
+    assert again.bag_problems == []
+    # a replay that could not be the recorded run's is refused before it starts
+    with pytest.raises(ValueError, match="recorded with smoke .lidar_smoke.: lidar_clean is scored without it"):
+        replay(tmp_path / "live" / "bag", configuration="lidar_clean", progress=False)
+    other_world = tmp_path / "other.yaml"
+    other_world.write_text(default_world_path().read_text().replace("name:", "# moved\nname:", 1))
+    with pytest.raises(ValueError, match="is not the world .* was recorded in"):
+        replay(tmp_path / "live" / "bag", world_path=other_world, progress=False)
+    # a damaged bag's replay says so
+    shutil.copytree(tmp_path / "live", tmp_path / "cut")
+    (mcap,) = (tmp_path / "cut" / "bag").glob("*.mcap")
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    cut = replay(tmp_path / "cut" / "bag", progress=False)
+    assert cut.scans < STEPS and len(cut.bag_problems) == 1 and "unreadable after" in cut.bag_problems[0]
 
 
 def test_node_outputs_are_byte_identical_with_and_without_ground_truth():

@@ -19,10 +19,20 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    import sys
+    from pathlib import Path
+
+    from s2l_slam.commands import check_outputs
     from s2l_slam.jsonio import to_json
     from s2l_slam.pipeline import replay
 
-    result = replay(args.bag, configuration=args.config, world_path=args.world, out_dir=args.out)
-    print(to_json({"configuration": result.configuration, **result.metrics}, indent=2))
-    print(f"wrote {args.out}/")
-    return 0
+    out = Path(args.out)
+    check_outputs([out / "metrics.json", out / "map.pgm"], inputs=[args.bag])
+    result = replay(args.bag, configuration=args.config, world_path=args.world, out_dir=out)
+    print(to_json({"configuration": result.configuration, **result.metrics, "bag_problems": result.bag_problems},
+                  indent=2))
+    print(f"wrote {out}/")
+    for problem in result.bag_problems:
+        print(f"s2l replay: the bag is damaged, and the replay ended early ({result.scans} scans): {problem}",
+              file=sys.stderr)
+    return 1 if result.bag_problems else 0
