@@ -20,8 +20,6 @@ selector:
       clutter_range: 0.8
       clutter_fraction_good: 0.25
       clutter_fraction_bad: 0.5
-      valid_fraction_good: 0.7
-      valid_fraction_bad: 0.4
       weak_echo_level: 0.5
       weak_fraction_good: 0.25
       weak_fraction_bad: 0.5

@@ -51,13 +51,18 @@ def test_quality_of_a_clean_scan_is_one():
     assert q.disagreement == pytest.approx(0.02)
 
 
-def test_clutter_ring_and_missing_returns_lower_the_quality():
+def test_a_clutter_ring_lowers_the_quality_and_open_space_does_not():
     cfg = QualityConfig()
     ring = measure(RING, None, cfg)
     assert ring.clutter_fraction == pytest.approx(135 / N) and ring.quality == 0.0
     assert math.isnan(ring.contradicted_fraction) and math.isnan(ring.disagreement)
-    half_missing = np.where(np.arange(N) < 90, np.inf, 3.0)  # valid 91/181, between bad 0.4 and good 0.7
-    assert measure(half_missing, None, cfg).quality == pytest.approx((91 / N - 0.4) / 0.3)
+    # half the beams find nothing within range: a hall larger than the LiDAR's reach, or absorbed
+    # echoes; only a prediction that sees a surface there tells them apart
+    half_missing = np.where(np.arange(N) < 90, np.inf, 3.0)
+    q = measure(half_missing, None, cfg)
+    assert q.valid_fraction == pytest.approx(91 / N) and q.quality == 1.0
+    assert measure(half_missing, np.where(np.arange(N) < 90, np.inf, 3.1), cfg).quality == 1.0
+    assert measure(half_missing, CLEAN, cfg).quality == pytest.approx((0.5 - 90 / N) / 0.3)
     # a third of the beams at 0.6 m: clutter 61/181, between good 0.25 and bad 0.5
     near = np.where(np.arange(N) % 3 == 0, 0.6, 3.0)
     assert measure(near, None, cfg).quality == pytest.approx((0.5 - 61 / N) / 0.25)

@@ -3,8 +3,11 @@ from the predicted scan on the same grid), so that no smoke detector is needed.
 
 Smoke fails a first-echo LiDAR in several ways (docs/SIMULATOR.md), and each has a measure:
 
-- valid fraction: beams with a return. In clean air every surface within the maximum range
-  returns, so indoors few beams are empty; dense smoke absorbs whole scans.
+- valid fraction: beams with a return. Reported, not scored: a hall larger than the LiDAR's
+  range leaves as many beams empty as smoke that absorbs them would (a 30 x 20 m hall with a
+  10 m LiDAR: a third of its clean scans under 40 %, and the switch sent predictions there), and
+  an echo absorbed where the sonar sees a surface is the contradicted fraction's. On the shipped
+  worlds it never caught a scan the other measures did not.
 - clutter fraction: beams returning closer than `clutter_range`. Seen from inside, smoke
   backscatter forms a ring of false returns a few tenths of a metre around the sensor. A clean
   scan has that many beams that close only when a surface fills the sensor's whole front within
@@ -49,10 +52,6 @@ class QualityConfig:
     clutter_fraction_bad: float = 0.5
     """Clutter fraction from which the scan is not trusted at all (a surface across the whole
     front within clutter_range / sqrt(2))."""
-    valid_fraction_good: float = 0.7
-    """Fraction of beams with a return from which the scan is fully trusted."""
-    valid_fraction_bad: float = 0.4
-    """Fraction of beams with a return up to which the scan is not trusted at all."""
     weak_echo_level: float = 0.5
     """A return with intensity * (range / range_max)^2 below this (half the brightness of the
     dimmest specified target at that range) is a smoke echo; 0 disables the measure (for a
@@ -77,6 +76,7 @@ class QualityConfig:
 @dataclass(frozen=True)
 class LidarQuality:
     valid_fraction: float
+    """Reported only (see the module's docstring)."""
     clutter_fraction: float
     weak_fraction: float
     """NaN without intensities (or with the measure off)."""
@@ -127,10 +127,7 @@ def measure(
     valid_fraction = float(valid.mean())
     with np.errstate(invalid="ignore"):
         clutter_fraction = float((lidar < config.clutter_range).mean())
-    scores = [
-        _score(valid_fraction, config.valid_fraction_good, config.valid_fraction_bad),
-        _score(clutter_fraction, config.clutter_fraction_good, config.clutter_fraction_bad),
-    ]
+    scores = [_score(clutter_fraction, config.clutter_fraction_good, config.clutter_fraction_bad)]
     weak_fraction = float("nan")
     if intensities is not None and config.weak_echo_level > 0.0 and math.isfinite(range_max):
         weak_fraction = float(weak_echoes(lidar, np.asarray(intensities, float), range_max, config.weak_echo_level).mean())
