@@ -261,6 +261,10 @@ def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, prog
         final_stamps, final_poses = slam.slam.path()
         grid = slam.slam.occupancy_grid()
     wall_s = time.perf_counter() - t0
+    if not truth:
+        raise ValueError(f"{cfg.name} on {world_path}: no ground truth to score: the run ended before its first "
+                         f"scan (a route within the robot's waypoint radius of its start?), or the bag holds no "
+                         f"{conventions.TOPIC_GROUND_TRUTH}")
 
     sim_config = SimConfig()
     truth_stamps = np.array([stamp_to_seconds(m.header.stamp) for m in truth])

@@ -26,7 +26,7 @@ def test_experiment_writes_metrics_per_configuration_and_seed_and_reuses_finishe
         for key in ("ate_rmse_m", "final_ate_rmse_m", "max_error_in_smoke_m", "map_f1", "scans_total"):
             cell = metrics[key]
             assert len(cell["per_seed"]) == 2
-            assert cell["mean"] == np.nanmean(cell["per_seed"]) and cell["max"] == np.nanmax(cell["per_seed"])
+            assert cell["mean"] == np.mean(cell["per_seed"]) and cell["max"] == np.max(cell["per_seed"])
     assert (out / "figure.png").stat().st_size > 0
 
     runs = sorted(out.glob("*/seed*/run.json"))
@@ -35,3 +35,21 @@ def test_experiment_writes_metrics_per_configuration_and_seed_and_reuses_finishe
     assert s2l(args) == 0  # the same inputs: every run is read back, none is redone
     assert [r.stat().st_mtime_ns for r in runs] == written
     assert json.loads((out / "metrics.json").read_text())["configs"] == summary["configs"]
+
+
+def test_a_seed_or_configuration_twice_and_a_route_that_never_scans_are_errors(tmp_path, capsys):
+    assert s2l(["experiment", "--configs", "lidar_clean", "lidar_clean", "--out", str(tmp_path)]) == 2
+    assert "--configs: lidar_clean is given twice" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        s2l(["experiment", "--seeds", "0,1,0", "--out", str(tmp_path)])
+    assert "seed 0 is given twice" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        s2l(["experiment", "--seeds", str(2**63), "--out", str(tmp_path)])  # ROS integer parameters are 64-bit
+    assert "expected a seed from 0 to 2^63 - 1" in capsys.readouterr().err
+    text = default_world_path().read_text()
+    start = text.index("waypoints:")
+    world = tmp_path / "stay.yaml"
+    world.write_text(text[:start] + "waypoints:\n  - [3.6, 7.5]\n  - [3.5, 7.6]\n")  # within the waypoint radius
+    assert s2l(["experiment", "--world", str(world), "--seeds", "0", "--configs", "lidar_clean",
+                "--out", str(tmp_path / "exp")]) == 2
+    assert "no ground truth to score: the run ended before its first scan" in capsys.readouterr().err

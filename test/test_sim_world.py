@@ -80,6 +80,10 @@ def test_evaluation_worlds_load_and_differ_from_the_office(name):
         (lambda d: d.update(waypoints=[[8, 7.5]]), "waypoints: needs at least 2 points"),
         (lambda d: d["waypoints"].__setitem__(2, [1.0, 3.5]), "waypoints: the leg waypoints[1] -> waypoints[2]"),
         (lambda d: d["start"].update(x=50), "start: (50.0, 7.5) lies outside the walls"),
+        (lambda d: d["start"].update(x=20.5), "start: (20.5, 7.5) lies outside the walls (19 of 36 directions"),
+        (lambda d: d["start"].update(x=0.1), "start: (0.1, 7.5) lies 0.10 m from a wall, closer than 0.2 m"),
+        (lambda d: d["arcs"][0].update(to_deg=d["arcs"][0]["from_deg"]), "arcs[0].to_deg: must be within a turn"),
+        (lambda d: d["columns"][0].update(radius=10**400), "columns[0].radius: must be a finite number, got one of 401"),
     ],
 )
 def test_malformed_world_names_file_and_field(tmp_path, edit, field):
@@ -89,6 +93,17 @@ def test_malformed_world_names_file_and_field(tmp_path, edit, field):
     with pytest.raises(ValueError) as err:
         load_world(path)
     assert str(path) in str(err.value) and field in str(err.value)
+
+
+def test_numbers_in_exponent_notation_and_arcs_through_zero_degrees(tmp_path):
+    """PyYAML (YAML 1.1) reads 3e-1 as text; an arc runs counter-clockwise, through 0 deg too."""
+    data = office_data()
+    data["columns"][0]["radius"] = "3e-1"
+    data["arcs"][0].update(from_deg=270, to_deg=0)
+    through_zero = load_world(write_world(tmp_path, data))
+    data["columns"][0]["radius"] = 0.3
+    data["arcs"][0].update(from_deg=270, to_deg=360)
+    assert world_hash(through_zero) == world_hash(load_world(write_world(tmp_path, data)))
 
 
 def test_not_yaml_and_not_a_mapping(tmp_path):

@@ -21,14 +21,31 @@ def positive_int(text: str) -> int:
     return value
 
 
-def seed_list(text: str) -> list[int]:
-    """argparse type: comma-separated seeds (whole numbers >= 0), at least one."""
+SEED_MAX = 2**63 - 1  # the nodes take their seed as a ROS integer parameter: 64 bits
+
+
+def seed(text: str) -> int:
+    """argparse type: a seed, a whole number from 0 to SEED_MAX."""
     try:
-        seeds = [int(s) for s in text.split(",") if s.strip()]
+        value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated whole numbers, got {text!r}") from None
-    if not seeds or min(seeds) < 0:
-        raise argparse.ArgumentTypeError(f"expected one or more seeds >= 0, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"expected a seed from 0 to 2^63 - 1, got {text}")
+    return value
+
+
+def seed_list(text: str) -> list[int]:
+    """argparse type: comma-separated seeds (see `seed`), at least one, none twice."""
+    try:
+        seeds = [seed(s) for s in text.split(",") if s.strip()]
+    except argparse.ArgumentTypeError as err:
+        raise argparse.ArgumentTypeError(f"{err} in {text!r}") from None
+    if not seeds:
+        raise argparse.ArgumentTypeError(f"expected one or more comma-separated seeds, got {text!r}")
+    twice = sorted({s for s in seeds if seeds.count(s) > 1})
+    if twice:
+        raise argparse.ArgumentTypeError(f"seed {twice[0]} is given twice in {text!r}")
     return seeds
 
 

@@ -10,10 +10,12 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
+    from s2l_slam.commands import seed
+
     p = sub.add_parser("dataset", help="generate paired energyscape / LiDAR samples, or draw one")
     p.add_argument("--worlds", type=int, help="number of generated worlds")
     p.add_argument("--samples-per-world", type=int, help="random poses per world")
-    p.add_argument("--seed", type=int, default=0, help="dataset seed (worlds, poses and noise follow from it)")
+    p.add_argument("--seed", type=seed, default=0, help="dataset seed (worlds, poses and noise follow from it)")
     p.add_argument("--out", required=True, help="dataset directory, or the PNG with --draw")
     p.add_argument("--workers", type=int, default=2, help="worker processes, one world per task")
     p.add_argument("--sim-config", metavar="FILE", help="sim_node parameter file whose 'sonar' section to use (default: built-in defaults, as config/sim.yaml)")

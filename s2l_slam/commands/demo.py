@@ -6,11 +6,12 @@ DEFAULT_CONFIGURATION = "s2l_smoke"
 
 
 def register(sub) -> None:
+    from s2l_slam.commands import seed
     from s2l_slam.configurations import CONFIGURATIONS
 
     p = sub.add_parser("demo", help="the smoke-room scenario on the office world: bag, map, trajectory, metrics, figure")
     p.add_argument("--out", default="out/demo", help="output directory (default out/demo)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--config", default=DEFAULT_CONFIGURATION, choices=list(CONFIGURATIONS))
     p.add_argument("--no-bag", action="store_true", help="do not record the rosbag2 bag")
     p.set_defaults(func=run)

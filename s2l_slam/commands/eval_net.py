@@ -12,7 +12,7 @@ PERTURBATIONS = {
 
 
 def register(sub) -> None:
-    from s2l_slam.commands import positive_int
+    from s2l_slam.commands import positive_int, seed
 
     p = sub.add_parser("eval-net", help="S2L-Net and the baseline on held-out worlds (JSON)")
     p.add_argument("--model", help="weights (default: the shipped model)")
@@ -22,7 +22,7 @@ def register(sub) -> None:
                        help="N freshly generated worlds (default 10)")
     p.add_argument("--perturb", action="store_true", help="also evaluate with shifted sonar physics")
     p.add_argument("--samples", type=positive_int, default=500, help="samples in all (default 500)")
-    p.add_argument("--seed", type=int, default=12345, help="seed of the worlds, poses and noise")
+    p.add_argument("--seed", type=seed, default=12345, help="seed of the worlds, poses and noise")
     # net.predict.PRECISIONS, spelled out: importing it here would load torch for every command
     p.add_argument("--precision", choices=("auto", "float32", "bfloat16"), default="auto",
                    help="inference precision (default auto: bfloat16 where the CPU has it natively)")

@@ -37,6 +37,9 @@ def run(args) -> int:
     from s2l_slam.sim.world import default_world_path, load_world, world_hash
 
     seeds = args.seeds  # parsed and checked by seed_list
+    twice = sorted({name for name in args.configs if args.configs.count(name) > 1})
+    if twice:
+        raise ValueError(f"--configs: {twice[0]} is given twice")
     world_path = args.world or str(default_world_path())
     world = load_world(world_path)
     summary = {"world": world_path, "seeds": seeds}
@@ -66,10 +69,12 @@ def run(args) -> int:
                   f"map F1 {result.metrics['map_f1']:.3f} ({result.wall_s:.0f} s)", flush=True)
     summary["configs"] = {}
     for name, runs in per_config.items():
+        # a seed whose metric is undefined (a recovery that never came) leaves the mean and the
+        # worst undefined too, rather than a summary of the other seeds
         summary["configs"][name] = {
             key: {
-                "mean": float(np.nanmean([r[key] for r in runs])),
-                "max": float(np.nanmax([r[key] for r in runs])),
+                "mean": float(np.mean([r[key] for r in runs])),
+                "max": float(np.max([r[key] for r in runs])),
                 "per_seed": [r[key] for r in runs],
             }
             for key in runs[0]

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    from s2l_slam.commands import positive_int
+    from s2l_slam.commands import positive_int, seed
 
     p = sub.add_parser("world", help="write a generated world as a world YAML file")
-    p.add_argument("--generated", type=int, required=True, metavar="SEED", help="generator seed")
+    p.add_argument("--generated", type=seed, required=True, metavar="SEED", help="generator seed")
     p.add_argument("--smoke", action="store_true",
                    help="force a smoke room in (default: drawn as for the training worlds; forcing it changes "
                         "the generator's draws, so the seed gives another world than without it)")

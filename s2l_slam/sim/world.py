@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 from dataclasses import dataclass, field, replace
 from importlib.resources import files
 from pathlib import Path
@@ -36,6 +37,7 @@ import yaml
 from s2l_slam.sim.geometry import (
     arc_points,
     circle_polygon,
+    point_segment_distance,
     points_in_polygon,
     polygon_segments,
     polyline_segments,
@@ -153,11 +155,16 @@ def world_from_dict(data, source: str = "<world>", default_name: str = "world") 
     for i, a in enumerate(p.list(data.get("arcs", []), "arcs")):
         where = f"arcs[{i}]"
         p.keys(a, where, {"centre", "radius", "from_deg", "to_deg"})
+        start = p.number(a["from_deg"], f"{where}.from_deg")
+        sweep = p.number(a["to_deg"], f"{where}.to_deg") - start
+        sweep += 360.0 if sweep < 0.0 else 0.0  # counter-clockwise through 0: from 270 to 0 is a quarter
+        if not 0.0 < sweep <= 360.0:
+            p.fail(f"{where}.to_deg", f"must be within a turn of from_deg, counter-clockwise, got a sweep of {sweep:g} deg")
         pts = arc_points(
             p.point(a["centre"], f"{where}.centre"),
             p.positive(a["radius"], f"{where}.radius"),
-            math.radians(p.number(a["from_deg"], f"{where}.from_deg")),
-            math.radians(p.number(a["to_deg"], f"{where}.to_deg")),
+            math.radians(start),
+            math.radians(start + sweep),
         )
         segments.append(polyline_segments(pts))
     smoke = []
@@ -209,14 +216,23 @@ def world_to_dict(world: World) -> dict:
 
 
 def check_route(world: World, source: str = "<world>", clearance: float = 0.2) -> None:
-    """Raise ValueError if the start is outside the walls' bounds or a leg of the waypoint loop
-    (start -> first waypoint, then around the loop) passes closer than `clearance` to a wall."""
-    xmin, ymin, xmax, ymax = world.bounds()
+    """Raise ValueError if the start is not enclosed by the walls (a quarter of the directions
+    from it, or more, meet none: more than doorways let out), if it or a waypoint lies closer than `clearance` to a wall, or if a leg
+    of the waypoint loop (start -> first waypoint, then around the loop) passes that close."""
     x, y, _ = world.start
-    if not (xmin <= x <= xmax and ymin <= y <= ymax):
-        raise ValueError(f"{source}: start: ({x}, {y}) lies outside the walls")
+    directions = np.linspace(-math.pi, math.pi, ENCLOSURE_RAYS, endpoint=False)
+    reach = max(np.ptp(world.segments[:, [0, 2]]), np.ptp(world.segments[:, [1, 3]])) * 2.0 + 1.0
+    escaping = int(np.count_nonzero(~np.isfinite(ray_cast(world.segments, (x, y), directions, reach)[0])))
+    if 4 * escaping >= ENCLOSURE_RAYS:
+        raise ValueError(f"{source}: start: ({x}, {y}) lies outside the walls ({escaping} of {ENCLOSURE_RAYS} "
+                         "directions from it meet no wall)")
     route = np.vstack([world.start[:2], world.waypoints, world.waypoints[:1]])
     names = ["start"] + [f"waypoints[{i}]" for i in range(len(world.waypoints))] + ["waypoints[0]"]
+    for name, point in zip(names, route[:-1]):
+        nearest = float(point_segment_distance(point, world.segments).min())
+        if nearest < clearance:
+            raise ValueError(f"{source}: {name}: ({point[0]:g}, {point[1]:g}) lies {nearest:.2f} m from a wall, "
+                             f"closer than {clearance} m")
     for i in range(len(route) - 1):
         a, b = route[i], route[i + 1]
         length = float(np.hypot(*(b - a)))
@@ -232,6 +248,13 @@ def check_route(world: World, source: str = "<world>", clearance: float = 0.2) -
                     f"{source}: waypoints: the leg {names[i]} -> {names[i + 1]} "
                     f"passes within {clearance} m of a wall"
                 )
+
+
+ENCLOSURE_RAYS = 36
+"""Directions from the start in which check_route looks for walls around it."""
+
+
+YAML12_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 
 class _Parser:
@@ -258,9 +281,17 @@ class _Parser:
             self.fail(f"{where}.{sorted(unknown)[0]}", f"unknown field (expected {sorted(required)})")
 
     def number(self, value, where: str) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        if isinstance(value, str) and YAML12_FLOAT.fullmatch(value):
+            value = float(value)  # YAML 1.1 (PyYAML) reads 3e-1 as text; YAML 1.2 and users read a number
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
             self.fail(where, f"must be a finite number, got {value!r}")
-        return float(value)
+        try:
+            value = float(value)
+        except OverflowError:
+            self.fail(where, f"must be a finite number, got one of {len(str(value))} digits")
+        if not math.isfinite(value):
+            self.fail(where, f"must be a finite number, got {value!r}")
+        return value
 
     def positive(self, value, where: str) -> float:
         x = self.number(value, where)
