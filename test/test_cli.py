@@ -91,3 +91,14 @@ def test_demo_replaces_only_an_earlier_demo_s_bag_and_checks_its_folder_first(tm
     (tmp_path / "file").write_text("")
     assert main(["demo", "--out", str(tmp_path / "file"), "--no-bag"]) == 2
     assert "cannot write in" in capsys.readouterr().err
+
+
+def test_world_options_take_a_shipped_world_s_name():
+    import argparse
+
+    from s2l_slam.commands import world_file
+    from s2l_slam.sim.world import default_world_path
+
+    assert world_file("eval_ring") == str(default_world_path().parent / "eval_ring.yaml")
+    with pytest.raises(argparse.ArgumentTypeError, match="nor a shipped world: eval_hall, eval_lab"):
+        world_file("eval_rin")

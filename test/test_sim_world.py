@@ -84,6 +84,7 @@ def test_evaluation_worlds_load_and_differ_from_the_office(name):
         (lambda d: d["start"].update(x=0.1), "start: (0.1, 7.5) lies 0.10 m from a wall, closer than 0.2 m"),
         (lambda d: d["arcs"][0].update(to_deg=d["arcs"][0]["from_deg"]), "arcs[0].to_deg: must be within a turn"),
         (lambda d: d["columns"][0].update(radius=10**400), "columns[0].radius: must be a finite number, got one of 401"),
+        (lambda d: d["smoke"][0].update(polygon=[[6, 0], [14, 6.5], [14, 0], [6, 6.5]]), "smoke[0].polygon: crosses itself"),
     ],
 )
 def test_malformed_world_names_file_and_field(tmp_path, edit, field):
@@ -107,7 +108,8 @@ def test_numbers_in_exponent_notation_and_arcs_through_zero_degrees(tmp_path):
 
 
 def test_not_yaml_and_not_a_mapping(tmp_path):
-    for text, message in (("walls: [[0, 0]", "not valid YAML"), ("- 1\n- 2\n", "must be a mapping")):
+    for text, message in (("walls: [[0, 0]", r"w.yaml:1:\d+: not valid YAML: expected"), ("- 1\n- 2\n", "must be a mapping"),
+                          (OFFICE_TEXT + "laps: 3\n", r"w.yaml:\d+:1: not valid YAML: 'laps' is given twice")):
         path = tmp_path / "w.yaml"
         path.write_text(text)
         with pytest.raises(ValueError, match=message):
@@ -217,3 +219,11 @@ def test_s2l_world_writes_a_generated_world_that_loads_back_the_same(tmp_path, c
     with pytest.raises(SystemExit) as refused:  # argparse's usage error
         s2l(["world", "--generated", "1", "--laps", "0", "--out", str(tmp_path / "x.yaml")])
     assert refused.value.code == 2 and "--laps" in capsys.readouterr().err and not (tmp_path / "x.yaml").exists()
+
+
+def test_a_route_that_meets_no_smoke_is_told_apart():
+    from s2l_slam.sim.world import route_meets_smoke
+
+    office = load_world(default_world_path())
+    assert route_meets_smoke(office)
+    assert not route_meets_smoke(office.with_smoke_sigma(0.0))

@@ -49,6 +49,19 @@ def seed_list(text: str) -> list[int]:
     return seeds
 
 
+def world_file(text: str) -> str:
+    """argparse type: a world YAML file, or the name of a shipped one (eval_ring)."""
+    if Path(text).exists():
+        return text
+    from s2l_slam.sim.world import default_world_path
+
+    shipped = sorted(default_world_path().parent.glob("*.yaml"))
+    for path in shipped:
+        if text in (path.stem, path.name):
+            return str(path)
+    raise argparse.ArgumentTypeError(f"no such file: {text!r} (nor a shipped world: {', '.join(p.stem for p in shipped)})")
+
+
 def check_outputs(outputs, inputs=()) -> None:
     """Before a long run, the errors it would end in: an output that would overwrite one of the
     `inputs` (None ones skipped), that is a folder, or whose folder cannot be written."""

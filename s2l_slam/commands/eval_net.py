@@ -12,12 +12,12 @@ PERTURBATIONS = {
 
 
 def register(sub) -> None:
-    from s2l_slam.commands import positive_int, seed
+    from s2l_slam.commands import positive_int, seed, world_file
 
     p = sub.add_parser("eval-net", help="S2L-Net and the baseline on held-out worlds (JSON)")
     p.add_argument("--model", help="weights (default: the shipped model)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--world", help="a world YAML (refused if the model was trained on it)")
+    where.add_argument("--world", type=world_file, help="a world YAML (refused if the model was trained on it)")
     where.add_argument("--random-worlds", type=positive_int, default=10, metavar="N",
                        help="N freshly generated worlds (default 10)")
     p.add_argument("--perturb", action="store_true", help="also evaluate with shifted sonar physics")

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    from s2l_slam.commands import positive_int, seed_list
+    from s2l_slam.commands import positive_int, seed_list, world_file
     from s2l_slam.configurations import CONFIGURATIONS
 
     p = sub.add_parser("experiment", help="run the configurations over seeds: metrics.json + figure.png")
-    p.add_argument("--world", help="world YAML (default: the shipped office world)")
+    p.add_argument("--world", type=world_file, help="world YAML (default: the shipped office world)")
     p.add_argument("--seeds", type=seed_list, default=[0, 1, 2, 3, 4], help="comma-separated seeds (default 0,1,2,3,4)")
     p.add_argument("--configs", nargs="+", default=list(CONFIGURATIONS), choices=list(CONFIGURATIONS), metavar="NAME",
                    help=f"configurations (default all: {', '.join(CONFIGURATIONS)})")
@@ -34,7 +34,7 @@ def run(args) -> int:
     from s2l_slam.net.weights import SHIPPED_WEIGHTS, load_weights, seen_world_hashes
     from s2l_slam.pipeline import RunResult, run_inputs
     from s2l_slam.pipeline import run as run_once
-    from s2l_slam.sim.world import default_world_path, load_world, world_hash
+    from s2l_slam.sim.world import default_world_path, load_world, route_meets_smoke, world_hash
 
     seeds = args.seeds  # parsed and checked by seed_list
     twice = sorted({name for name in args.configs if args.configs.count(name) > 1})
@@ -50,6 +50,9 @@ def run(args) -> int:
         if summary["world_in_model_training"]:
             print(f"experiment: warning: {world_path} was used to train {model_path}; the S2L "
                   "configurations' results on it are not held out", file=sys.stderr)
+    if any(CONFIGURATIONS[name].smoke for name in args.configs) and not route_meets_smoke(world):
+        print(f"experiment: warning: the route of {world_path} never enters its smoke: the smoke configurations' "
+              "smoke metrics are 0 and say nothing", file=sys.stderr)
     out = Path(args.out)
     per_config: dict[str, list[dict]] = {}
     first_seed = []
@@ -57,7 +60,9 @@ def run(args) -> int:
     for name in args.configs:
         for seed in seeds:
             run_dir = out / name / f"seed{seed}"
-            if not args.force and _recorded_inputs(run_dir) == run_inputs(name, world_path, seed, args.model, args.max_steps):
+            reused = not args.force and _recorded_inputs(run_dir) == run_inputs(name, world_path, seed, args.model,
+                                                                                args.max_steps)
+            if reused:
                 result = RunResult.load(run_dir)
             else:
                 result = run_once(name, world_path=world_path, seed=seed, out_dir=run_dir, model=args.model,
@@ -66,7 +71,8 @@ def run(args) -> int:
             if seed == seeds[0]:
                 first_seed.append(result)
             print(f"{name} seed {seed}: ATE {result.metrics['ate_rmse_m']:.3f} m, "
-                  f"map F1 {result.metrics['map_f1']:.3f} ({result.wall_s:.0f} s)", flush=True)
+                  f"map F1 {result.metrics['map_f1']:.3f} ({'reused, ' if reused else ''}{result.wall_s:.0f} s)",
+                  flush=True)
     summary["configs"] = {}
     for name, runs in per_config.items():
         # a seed whose metric is undefined (a recovery that never came) leaves the mean and the

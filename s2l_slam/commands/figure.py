@@ -15,19 +15,19 @@ OFFICE_SMOKE_POSES = ((8.0, 8.0, -90.0), (10.0, 3.5, 0.0))
 
 
 def register(sub) -> None:
-    from s2l_slam.commands import seed
+    from s2l_slam.commands import seed, world_file
 
     p = sub.add_parser("figure", help="draw a simulator picture (world, smoke) to a PNG")
     kinds = p.add_subparsers(dest="figure", required=True, metavar="FIGURE")
     w = kinds.add_parser("world", help="a world with its smoke regions, route and trajectories")
     source = w.add_mutually_exclusive_group()
-    source.add_argument("--world", metavar="FILE", help="world YAML (default: the office world)")
+    source.add_argument("--world", type=world_file, metavar="FILE", help="world YAML (default: the office world)")
     source.add_argument("--generated", type=seed, metavar="SEED", help="a generated world instead")
     w.add_argument("--seed", type=seed, default=0, help="seed of the odometry noise")
     w.add_argument("--out", required=True, metavar="PNG")
     w.set_defaults(func=run_world)
     s = kinds.add_parser("smoke", help="LiDAR scans without and with smoke")
-    s.add_argument("--world", metavar="FILE", help="world YAML (default: the office world)")
+    s.add_argument("--world", type=world_file, metavar="FILE", help="world YAML (default: the office world)")
     s.add_argument(
         "--pose", nargs=3, type=float, action="append", metavar=("X", "Y", "HEADING_DEG"),
         help="robot pose to scan from (repeatable; default: two poses in the office world)",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
+    from s2l_slam.commands import world_file
     from s2l_slam.configurations import CONFIGURATIONS
 
     p = sub.add_parser(
@@ -13,7 +14,7 @@ def register(sub) -> None:
     )
     p.add_argument("bag", help="a bag recorded by `s2l demo` (or any bag with the simulator's topics)")
     p.add_argument("--config", choices=list(CONFIGURATIONS), help="configuration (default: from run.json beside the bag)")
-    p.add_argument("--world", help="world YAML of the evaluation (default: from run.json, else the office world)")
+    p.add_argument("--world", type=world_file, help="world YAML of the evaluation (default: from run.json, else the office world)")
     p.add_argument("--out", default="out/replay", help="output directory")
     p.set_defaults(func=run)
 

@@ -35,5 +35,5 @@ def run(args) -> int:
     out.write_text(header + yaml.safe_dump(world_to_dict(world), sort_keys=False))
     smoke = ", ".join(f"sigma {r.sigma:.2f} /m" for r in world.smoke) or "none"
     print(f"world: wrote {out} ({len(world.segments)} wall segments, {len(world.waypoints)} waypoints, "
-          f"{world.laps} laps, smoke: {smoke})")
+          f"{world.laps} lap{'s' if world.laps > 1 else ''}, smoke: {smoke})")
     return 0

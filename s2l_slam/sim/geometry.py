@@ -109,6 +109,23 @@ def arc_points(centre, radius: float, start: float, end: float, max_chord: float
     return np.asarray(centre, dtype=np.float64) + radius * np.stack([np.cos(a), np.sin(a)], axis=1)
 
 
+def polygon_crosses_itself(polygon) -> bool:
+    """Whether two edges of the closed polygon (P, 2) that do not share a corner cross."""
+    p = np.asarray(polygon, dtype=np.float64)
+    n = len(p)
+    i, j = np.triu_indices(n, k=2)
+    keep = ~((i == 0) & (j == n - 1))  # the last edge shares a corner with the first
+    a, b = p, np.roll(p, -1, axis=0)
+    i, j = i[keep], j[keep]
+
+    def side(p0, p1, q):
+        return np.sign((p1[:, 0] - p0[:, 0]) * (q[:, 1] - p0[:, 1]) - (p1[:, 1] - p0[:, 1]) * (q[:, 0] - p0[:, 0]))
+
+    apart_j = side(a[i], b[i], a[j]) * side(a[i], b[i], b[j]) < 0
+    apart_i = side(a[j], b[j], a[i]) * side(a[j], b[j], b[i]) < 0
+    return bool(np.any(apart_i & apart_j))
+
+
 def circle_polygon(centre, radius: float, sides: int = 12) -> np.ndarray:
     """A regular polygon (sides, 2) approximating a circle (round columns)."""
     a = np.arange(sides) * (2.0 * np.pi / sides)

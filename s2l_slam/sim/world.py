@@ -38,6 +38,7 @@ from s2l_slam.sim.geometry import (
     arc_points,
     circle_polygon,
     point_segment_distance,
+    polygon_crosses_itself,
     points_in_polygon,
     polygon_segments,
     polyline_segments,
@@ -123,10 +124,30 @@ def load_world(path: str | Path) -> World:
     """Read and validate a world YAML file; a malformed file raises ValueError naming the field."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = yaml.load(path.read_text(encoding="utf-8"), Loader=_UniqueKeyLoader)
+    except yaml.MarkedYAMLError as err:
+        mark = err.problem_mark or err.context_mark
+        where = f":{mark.line + 1}:{mark.column + 1}" if mark else ""
+        raise ValueError(f"{path}{where}: not valid YAML: {err.problem or err.context}") from None
+    except yaml.reader.ReaderError as err:
+        raise ValueError(f"{path}: not valid YAML: {err.reason} (character {err.position})") from None
     except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise ValueError(f"{path}: not valid YAML: {err}") from None
     return world_from_dict(data, source=str(path), default_name=path.stem)
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """yaml.safe_load, but a key given twice in one mapping is an error (PyYAML keeps the last)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if isinstance(key, str):
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(None, None, f"{key!r} is given twice", key_node.start_mark)
+                seen.add(key)
+        return super().construct_mapping(node, deep)
 
 
 def world_from_dict(data, source: str = "<world>", default_name: str = "world") -> World:
@@ -174,7 +195,10 @@ def world_from_dict(data, source: str = "<world>", default_name: str = "world") 
         sigma = p.number(s["sigma"], f"{where}.sigma")
         if sigma < 0.0:
             p.fail(f"{where}.sigma", f"must be >= 0 (1/m), got {sigma}")
-        smoke.append(SmokeRegion(p.points(s["polygon"], f"{where}.polygon", 3), sigma))
+        polygon = p.points(s["polygon"], f"{where}.polygon", 3)
+        if polygon_crosses_itself(polygon):
+            p.fail(f"{where}.polygon", "crosses itself (list its corners in order around it)")
+        smoke.append(SmokeRegion(polygon, sigma))
 
     start = data["start"]
     p.keys(start, "start", {"x", "y", "heading_deg"})
@@ -248,6 +272,14 @@ def check_route(world: World, source: str = "<world>", clearance: float = 0.2) -
                     f"{source}: waypoints: the leg {names[i]} -> {names[i + 1]} "
                     f"passes within {clearance} m of a wall"
                 )
+
+
+def route_meets_smoke(world: World, step: float = 0.1) -> bool:
+    """Whether the route (start, then the waypoint loop) passes through smoke anywhere, in
+    steps of `step` metres along its legs."""
+    route = np.vstack([world.start[:2], world.waypoints, world.waypoints[:1]])
+    points = [np.linspace(a, b, max(2, int(np.hypot(*(b - a)) / step) + 1)) for a, b in zip(route, route[1:])]
+    return bool((world.smoke_density(np.vstack(points)) > 0.0).any())
 
 
 ENCLOSURE_RAYS = 36
