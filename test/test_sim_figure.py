@@ -17,3 +17,9 @@ def test_figure_reports_a_bad_world_file(tmp_path, capsys):
     bad.write_text("walls: []\n")
     assert main(["figure", "world", "--world", str(bad), "--out", str(tmp_path / "x.png")]) == 2
     assert "start: is required" in capsys.readouterr().err
+
+
+def test_figure_smoke_refuses_a_pose_off_the_world(tmp_path, capsys):
+    for pose in (["100", "100", "0"], ["5", "5", "nan"]):
+        assert main(["figure", "smoke", "--pose", *pose, "--out", str(tmp_path / "x.png")]) == 2
+        assert "not a pose within the world's walls" in capsys.readouterr().err

@@ -116,6 +116,11 @@ def run_smoke(args) -> int:
     world = load_world(args.world or default_world_path())
     clear = world.with_smoke_sigma(0.0)
     poses = [(x, y, math.radians(h)) for x, y, h in (args.pose or OFFICE_SMOKE_POSES)]
+    xmin, ymin, xmax, ymax = world.bounds()
+    for x, y, h in poses:
+        if not (math.isfinite(h) and xmin <= x <= xmax and ymin <= y <= ymax):
+            raise ValueError(f"--pose {x:g} {y:g} {math.degrees(h):g}: not a pose within the world's walls "
+                             f"(x {xmin:g} to {xmax:g}, y {ymin:g} to {ymax:g}, a finite heading)")
     lidar_config, smoke_config = LidarConfig(), SmokeConfig()
     fig, axes = plt.subplots(len(poses), 2, figsize=(11, 5.2 * len(poses)), squeeze=False)
     for row, pose in zip(axes, poses):

@@ -51,8 +51,9 @@ def plot_runs(results, world, path: str | Path, title: str = "") -> Path:
         m = result.metrics
         ax.set_title(f"{result.configuration}\nATE {m['ate_rmse_m']:.3f} m, map F1 {m['map_f1']:.2f}", fontsize=10)
         ax.set_aspect("equal")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
+        # the map frame starts at the robot's start pose, x along its heading (REP-105)
+        ax.set_xlabel("x in the map frame (m)")
+        ax.set_ylabel("y in the map frame (m)")
     # One frame for every panel, so that maps compare at a glance and equal-aspect panels of
     # different extents do not overlap one another's titles.
     low, high = np.min(extents, axis=0), np.max(extents, axis=0)
