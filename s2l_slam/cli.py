@@ -33,7 +33,8 @@ ROS_CONSOLE_FORMAT = "[{severity}] [{time}] [{name}]: {message}"  # rcutils' def
 def log_lines_clear_of_progress_bars():
     """On a terminal, a log line written while a progress bar is drawn gets a line of its own,
     the bar drawn again below it: Python's through tqdm.write, ROS's by clearing the terminal's
-    line first (rcutils reads its format at a process's first rclpy.init)."""
+    line first (rcutils reads its format at a process's first rclpy.init; processes started from
+    this one inherit it, harmlessly)."""
     if not sys.stderr.isatty():
         yield
         return
@@ -47,10 +48,10 @@ def log_lines_clear_of_progress_bars():
 
 
 def _user_errors() -> tuple[type[Exception], ...]:
-    """What a command reports in one line: bad paths and malformed input, and the harness's
-    complaints about its environment (where it was loaded; the parser stays light)."""
+    """What a command reports in one line: bad paths and malformed input, and a ROS domain shared
+    with another run (where the harness was loaded; the parser stays light)."""
     harness = sys.modules.get("s2l_slam.harness")
-    return (OSError, ValueError) + ((harness.HarnessError,) if harness else ())
+    return (OSError, ValueError) + ((harness.SharedDomainError,) if harness else ())
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -37,11 +37,15 @@ from s2l_slam import conventions
 # How often (s, wall clock) a run looks for publishers outside it on its nodes' topics
 GRAPH_CHECK_PERIOD_S = 1.0
 # Topics every ROS node publishes on
-EVERY_NODE_S_TOPICS = {"/rosout", "/parameter_events"}
+TOPICS_ON_EVERY_NODE = {"/rosout", "/parameter_events"}
 
 
 class HarnessError(RuntimeError):
     pass
+
+
+class SharedDomainError(HarnessError):
+    """Something outside the run publishes on its nodes' topics in its ROS domain."""
 
 
 def default_domain_id() -> int:
@@ -187,20 +191,21 @@ class Harness:
     def _check_alone(self) -> None:
         """Refuse to go on (once a second at most) where something outside the harness publishes
         on a topic its nodes listen to: another run on this machine in the same ROS domain would
-        silently feed them its messages."""
+        silently feed them its messages. Each of the two runs stops at its next look."""
         if time.monotonic() < self._next_graph_check:
             return
         self._next_graph_check = time.monotonic() + GRAPH_CHECK_PERIOD_S
         own: dict[str, int] = defaultdict(int)
         for pub in self._publishers():
             own[pub.topic_name] += 1
-        for topic in sorted({sub.topic_name for _, sub in self._subscriptions()} - EVERY_NODE_S_TOPICS):
+        for topic in sorted({sub.topic_name for _, sub in self._subscriptions()} - TOPICS_ON_EVERY_NODE):
             foreign = self._collector.count_publishers(topic) - own[topic]
             if foreign > 0:
-                raise HarnessError(
-                    f"{topic} has {foreign} publisher(s) outside this run in ROS domain {self.domain_id}: another "
-                    "run on this machine in the same domain? Give each its own ROS_DOMAIN_ID, or leave it unset "
-                    "(each process then takes one from its process id)")
+                chosen = ("ROS_DOMAIN_ID is set to it" if os.environ.get("ROS_DOMAIN_ID")
+                          else "it was taken from this process's id, and another process's gave the same")
+                raise SharedDomainError(
+                    f"{topic} has {foreign} publisher(s) outside this run in ROS domain {self.domain_id} ({chosen}): "
+                    "another run on this machine in the same domain? Give each run its own ROS_DOMAIN_ID")
 
     def _spin_until(self, done: Callable[[], bool], what) -> None:
         deadline = time.monotonic() + self.timeout_s

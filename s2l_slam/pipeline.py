@@ -41,7 +41,7 @@ from s2l_slam.nodes.selector_node import SelectorNode
 from s2l_slam.nodes.sim_node import SimNode
 from s2l_slam.nodes.slam_node import SlamNode
 from s2l_slam.sim.scenario import SimConfig
-from s2l_slam.sim.world import default_world_path, load_world
+from s2l_slam.sim.world import default_world_path, load_world, world_hash
 from s2l_slam.slam.grid import OccupancyGrid
 from s2l_slam.slam.io import write_map_png, write_map_server, write_tum
 from s2l_slam.slam.pose import compose
@@ -178,10 +178,7 @@ def replay(
                          f"{configuration} is scored {'with' if cfg.smoke else 'without'} it; replay it as a "
                          f"configuration {'with' if recorded.smoke else 'without'} smoke")
     world_path = str(world_path or info.get("world") or default_world_path())
-    recorded_world = info.get("inputs", {}).get("world_sha256")
-    if recorded_world and _sha256(world_path) != recorded_world:
-        raise ValueError(f"{world_path} is not the world {bag} was recorded in ({info.get('world')}, by its content): "
-                         "its truth would be scored against other walls and smoke")
+    _check_recorded_world(bag, world_path, info)
     players: list[PlayerNode] = []
 
     def source(h: Harness) -> PlayerNode:
@@ -192,6 +189,22 @@ def replay(
     result = _execute(cfg, world_path, info.get("seed", 0), source, out_dir, False, None, progress, model)
     result.bag_problems = players[0].contents.problems
     return result
+
+
+def _check_recorded_world(bag: Path, world_path: str, info: dict) -> None:
+    """The world to score a replay in has the walls and smoke of the one its bag was recorded in
+    (run.json: the file, where it is still there, else the file's content)."""
+    recorded, recorded_sha = info.get("world"), info.get("inputs", {}).get("world_sha256")
+    if not recorded_sha or _sha256(world_path) == recorded_sha:
+        return
+    if recorded and Path(recorded).is_file():
+        if world_hash(load_world(recorded)) == world_hash(load_world(world_path)):
+            return
+        why = "its walls or smoke differ"
+    else:
+        why = "its content differs, and the recording's file is gone to compare walls and smoke"
+    raise ValueError(f"{world_path} is not the world {bag} was recorded in ({recorded}): {why}; its truth would be "
+                     "scored against other walls (give --world the recording's world)")
 
 
 @dataclass

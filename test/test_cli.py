@@ -72,22 +72,23 @@ with log_lines_clear_of_progress_bars():
         assert re.search(r"\r( +\r|\x1b\[K)(\x1b\[\d+m)?(\[WARN\] \[.*\]: )?$", text[: text.index(said)]), text
 
 
-def test_demo_replaces_only_an_earlier_demo_s_bag_and_checks_its_folder_first(tmp_path, capsys):
+def test_demo_replaces_only_a_bag_s2l_recorded_and_checks_its_folder_first(tmp_path, capsys):
+    from s2l_slam.bag.io import BagWriter, written_here
     from s2l_slam.cli import main
-    from s2l_slam.commands.demo import _an_earlier_demo_s_bag
 
     bag = tmp_path / "out" / "bag"
     bag.mkdir(parents=True)
     (bag / "important.mcap").write_text("data")
     assert main(["demo", "--out", str(tmp_path / "out")]) == 2  # refused before the run
-    assert "is not an earlier demo's bag" in capsys.readouterr().err
-    assert (bag / "important.mcap").read_text() == "data"
-    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {}")
-    assert not _an_earlier_demo_s_bag(bag)  # no run.json beside it
-    (tmp_path / "out" / "run.json").write_text("{}")
-    assert _an_earlier_demo_s_bag(bag)
-    (bag / "notes.txt").write_text("mine")
-    assert not _an_earlier_demo_s_bag(bag)
+    assert "is not a bag s2l recorded" in capsys.readouterr().err
+    assert (bag / "important.mcap").read_text() == "data" and not written_here(bag)
+    ours = tmp_path / "ours"
+    writer = BagWriter(ours)
+    writer.add_topic("/chatter", "std_msgs/msg/String")
+    writer.close()
+    assert written_here(ours)
+    (ours / "notes.txt").write_text("mine")
+    assert not written_here(ours)  # something of the user's in it
     (tmp_path / "file").write_text("")
     assert main(["demo", "--out", str(tmp_path / "file"), "--no-bag"]) == 2
     assert "cannot write in" in capsys.readouterr().err

@@ -80,5 +80,5 @@ def test_a_second_run_in_the_same_ros_domain_is_refused_not_listened_to(monkeypa
         with Harness(domain_id=first.domain_id) as second:
             second.add(TickerNode, seed=2, ticks=500)
             second.add(EchoNode)
-            with pytest.raises(harness.HarnessError, match=r"/clock has 1 publisher\(s\) outside this run in ROS domain"):
+            with pytest.raises(harness.SharedDomainError, match=r"has \d+ publisher\(s\) outside this run in ROS domain"):
                 second.run()

@@ -28,8 +28,10 @@ def test_replay_reproduces_the_live_run_exactly(tmp_path):
     with pytest.raises(ValueError, match="recorded with smoke .lidar_smoke.: lidar_clean is scored without it"):
         replay(tmp_path / "live" / "bag", configuration="lidar_clean", progress=False)
     other_world = tmp_path / "other.yaml"
-    other_world.write_text(default_world_path().read_text().replace("name:", "# moved\nname:", 1))
-    with pytest.raises(ValueError, match="is not the world .* was recorded in"):
+    other_world.write_text(default_world_path().read_text().replace("name:", "# a comment\nname:", 1))
+    assert replay(tmp_path / "live" / "bag", world_path=other_world, progress=False).metrics == live.metrics
+    other_world.write_text(default_world_path().read_text().replace("sigma: 2.0", "sigma: 1.0", 1))
+    with pytest.raises(ValueError, match="is not the world .* was recorded in .*: its walls or smoke differ"):
         replay(tmp_path / "live" / "bag", world_path=other_world, progress=False)
     # a damaged bag's replay says so
     shutil.copytree(tmp_path / "live", tmp_path / "cut")

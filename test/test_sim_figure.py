@@ -22,4 +22,4 @@ def test_figure_reports_a_bad_world_file(tmp_path, capsys):
 def test_figure_smoke_refuses_a_pose_off_the_world(tmp_path, capsys):
     for pose in (["100", "100", "0"], ["5", "5", "nan"]):
         assert main(["figure", "smoke", "--pose", *pose, "--out", str(tmp_path / "x.png")]) == 2
-        assert "not a pose within the world's walls" in capsys.readouterr().err
+        assert "not a pose within the bounds of the world's walls" in capsys.readouterr().err

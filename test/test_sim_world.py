@@ -82,7 +82,8 @@ def test_evaluation_worlds_load_and_differ_from_the_office(name):
         (lambda d: d["start"].update(x=50), "start: (50.0, 7.5) lies outside the walls"),
         (lambda d: d["start"].update(x=20.5), "start: (20.5, 7.5) lies outside the walls (19 of 36 directions"),
         (lambda d: d["start"].update(x=0.1), "start: (0.1, 7.5) lies 0.10 m from a wall, closer than 0.2 m"),
-        (lambda d: d["arcs"][0].update(to_deg=d["arcs"][0]["from_deg"]), "arcs[0].to_deg: must be within a turn"),
+        (lambda d: d["arcs"][0].update(to_deg=d["arcs"][0]["from_deg"]), "arcs[0].to_deg: must lie within a turn"),
+        (lambda d: d["arcs"][0].update(from_deg=270, to_deg=0), "(an arc through 0 deg ends past 360"),
         (lambda d: d["columns"][0].update(radius=10**400), "columns[0].radius: must be a finite number, got one of 401"),
         (lambda d: d["smoke"][0].update(polygon=[[6, 0], [14, 6.5], [14, 0], [6, 6.5]]), "smoke[0].polygon: crosses itself"),
     ],
@@ -96,15 +97,18 @@ def test_malformed_world_names_file_and_field(tmp_path, edit, field):
     assert str(path) in str(err.value) and field in str(err.value)
 
 
-def test_numbers_in_exponent_notation_and_arcs_through_zero_degrees(tmp_path):
-    """PyYAML (YAML 1.1) reads 3e-1 as text; an arc runs counter-clockwise, through 0 deg too."""
+def test_numbers_in_exponent_notation_and_merge_keys(tmp_path):
+    """PyYAML (YAML 1.1) reads 3e-1 as text; YAML 1.2 and the world's author read a number."""
     data = office_data()
     data["columns"][0]["radius"] = "3e-1"
-    data["arcs"][0].update(from_deg=270, to_deg=0)
-    through_zero = load_world(write_world(tmp_path, data))
+    written = load_world(write_world(tmp_path, data))
     data["columns"][0]["radius"] = 0.3
-    data["arcs"][0].update(from_deg=270, to_deg=360)
-    assert world_hash(through_zero) == world_hash(load_world(write_world(tmp_path, data)))
+    assert world_hash(written) == world_hash(load_world(write_world(tmp_path, data)))
+    smoke = "  - {polygon: [[6, 0], [14, 0], [14, 6.5], [6, 6.5]], sigma: 2.0}"
+    assert smoke in OFFICE_TEXT
+    path = tmp_path / "merged.yaml"  # a merge key (<<) is no key given twice
+    path.write_text(OFFICE_TEXT.replace(smoke, "  - {<<: {sigma: 2.0}, polygon: [[6, 0], [14, 0], [14, 6.5], [6, 6.5]]}"))
+    assert world_hash(load_world(path)) == world_hash(load_world(default_world_path()))
 
 
 def test_not_yaml_and_not_a_mapping(tmp_path):

@@ -33,6 +33,24 @@ class BagError(RuntimeError):
     pass
 
 
+WRITER_MARK = "s2l_slam.recorded"
+"""A key of metadata.yaml's custom_data in every bag BagWriter writes."""
+
+
+def written_here(path: str | Path) -> bool:
+    """Whether `path` is a bag folder BagWriter wrote: its metadata.yaml carries WRITER_MARK,
+    and it holds nothing but that file and MCAP files."""
+    path = Path(path)
+    meta = path / "metadata.yaml"
+    if not meta.is_file() or not all(f.is_file() and (f == meta or f.suffix == ".mcap") for f in path.iterdir()):
+        return False
+    try:
+        info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+    except (yaml.YAMLError, UnicodeDecodeError, KeyError, TypeError):
+        return False
+    return WRITER_MARK in (info.get("custom_data") or {})
+
+
 class BagWriter:
     """A rosbag2 bag (metadata.yaml version 9) with MCAP storage and, by default, zstd chunk
     compression. Messages are CDR bytes, as a raw rclpy subscription delivers them."""
@@ -40,6 +58,7 @@ class BagWriter:
     def __init__(self, path: str | Path, *, compress: bool = True) -> None:
         self.path = Path(path)
         self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.set_custom_data(WRITER_MARK, "1")  # `s2l demo` replaces only bags that say so
         if compress:
             self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()

@@ -21,6 +21,7 @@ def run(args) -> int:
     import shutil
     from pathlib import Path
 
+    from s2l_slam.bag.io import written_here
     from s2l_slam.commands import check_outputs
     from s2l_slam.evaluation.figures import plot_runs
     from s2l_slam.pipeline import run as run_once
@@ -28,10 +29,10 @@ def run(args) -> int:
 
     out = Path(args.out)
     check_outputs([out / "metrics.json", out / "figure.png"])
-    if (out / "bag").exists() and not args.no_bag:
-        if not _an_earlier_demo_s_bag(out / "bag"):
-            raise ValueError(f"{out / 'bag'} is there and is not an earlier demo's bag: choose another --out, or move it")
-        shutil.rmtree(out / "bag")  # a demo run replaces the previous one
+    if (out / "bag").exists():
+        if not written_here(out / "bag"):
+            raise ValueError(f"{out / 'bag'} is there and is not a bag s2l recorded: choose another --out, or move it")
+        shutil.rmtree(out / "bag")  # a demo run replaces the previous one (with --no-bag too: it is not this run's)
     result = run_once(args.config, seed=args.seed, out_dir=out, record=not args.no_bag)
     plot_runs([result], load_world(default_world_path()), out / "figure.png")
     m = result.metrics
@@ -43,12 +44,6 @@ def run(args) -> int:
     if not args.no_bag:
         size = sum(f.stat().st_size for f in (out / "bag").iterdir())
         print(f"  bag: {out / 'bag'} ({size / 1e6:.0f} MB)")
-    print(f"  wrote {out}/: bag/, map.pgm, map.yaml, map.png, trajectory.tum, metrics.json, figure.png")
+    print(f"  wrote {out}/: {'' if args.no_bag else 'bag/, '}map.pgm, map.yaml, map.png, trajectory.tum, metrics.json, figure.png")
     return 0
 
-
-def _an_earlier_demo_s_bag(bag) -> bool:
-    """A folder of a recorded bag only (metadata.yaml and MCAP files), with a run's run.json beside it."""
-    files = list(bag.iterdir()) if bag.is_dir() else []
-    return ((bag.parent / "run.json").is_file() and any(f.name == "metadata.yaml" for f in files)
-            and all(f.is_file() and (f.name == "metadata.yaml" or f.suffix == ".mcap") for f in files))

@@ -119,8 +119,8 @@ def run_smoke(args) -> int:
     xmin, ymin, xmax, ymax = world.bounds()
     for x, y, h in poses:
         if not (math.isfinite(h) and xmin <= x <= xmax and ymin <= y <= ymax):
-            raise ValueError(f"--pose {x:g} {y:g} {math.degrees(h):g}: not a pose within the world's walls "
-                             f"(x {xmin:g} to {xmax:g}, y {ymin:g} to {ymax:g}, a finite heading)")
+            raise ValueError(f"--pose {x:g} {y:g} {math.degrees(h):g}: not a pose within the bounds of the world's "
+                             f"walls (x {xmin:g} to {xmax:g}, y {ymin:g} to {ymax:g}) with a finite heading")
     lidar_config, smoke_config = LidarConfig(), SmokeConfig()
     fig, axes = plt.subplots(len(poses), 2, figsize=(11, 5.2 * len(poses)), squeeze=False)
     for row, pose in zip(axes, poses):

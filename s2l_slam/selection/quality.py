@@ -7,7 +7,9 @@ Smoke fails a first-echo LiDAR in several ways (docs/SIMULATOR.md), and each has
   range leaves as many beams empty as smoke that absorbs them would (a 30 x 20 m hall with a
   10 m LiDAR: a third of its clean scans under 40 %, and the switch sent predictions there), and
   an echo absorbed where the sonar sees a surface is the contradicted fraction's. On the shipped
-  worlds it never caught a scan the other measures did not.
+  worlds it never caught a scan the other measures did not (the office's, eval_lab's and
+  eval_ring's valid fractions never fall under 0.7; eval_hall's s2l_smoke and fusion_smoke runs
+  came out the same to the byte without it).
 - clutter fraction: beams returning closer than `clutter_range`. Seen from inside, smoke
   backscatter forms a ring of false returns a few tenths of a metre around the sensor. A clean
   scan has that many beams that close only when a surface fills the sensor's whole front within

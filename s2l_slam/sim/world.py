@@ -49,6 +49,11 @@ from s2l_slam.sim.geometry import (
 _KEYS = {"name", "laps", "start", "walls", "blocks", "columns", "arcs", "smoke", "waypoints"}
 
 
+ENCLOSURE_RAYS = 36
+"""Directions from the start in which check_route looks for walls around it."""
+YAML12_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+"""A number in exponent notation, as YAML 1.2 reads it (PyYAML's YAML 1.1 wants a dot and a sign)."""
+
 @dataclass(frozen=True, eq=False)  # arrays inside: compare worlds with world_hash
 class SmokeRegion:
     """A region filled with smoke of uniform density."""
@@ -131,7 +136,7 @@ def load_world(path: str | Path) -> World:
         raise ValueError(f"{path}{where}: not valid YAML: {err.problem or err.context}") from None
     except yaml.reader.ReaderError as err:
         raise ValueError(f"{path}: not valid YAML: {err.reason} (character {err.position})") from None
-    except (yaml.YAMLError, UnicodeDecodeError) as err:
+    except (yaml.YAMLError, ValueError) as err:  # ValueError: bad UTF-8, an integer of over 4300 digits
         raise ValueError(f"{path}: not valid YAML: {err}") from None
     return world_from_dict(data, source=str(path), default_name=path.stem)
 
@@ -140,6 +145,7 @@ class _UniqueKeyLoader(yaml.SafeLoader):
     """yaml.safe_load, but a key given twice in one mapping is an error (PyYAML keeps the last)."""
 
     def construct_mapping(self, node, deep=False):
+        self.flatten_mapping(node)  # merge keys (<<: *anchor) first, as SafeLoader does
         seen = set()
         for key_node, _ in node.value:
             key = self.construct_object(key_node, deep=deep)
@@ -176,16 +182,15 @@ def world_from_dict(data, source: str = "<world>", default_name: str = "world") 
     for i, a in enumerate(p.list(data.get("arcs", []), "arcs")):
         where = f"arcs[{i}]"
         p.keys(a, where, {"centre", "radius", "from_deg", "to_deg"})
-        start = p.number(a["from_deg"], f"{where}.from_deg")
-        sweep = p.number(a["to_deg"], f"{where}.to_deg") - start
-        sweep += 360.0 if sweep < 0.0 else 0.0  # counter-clockwise through 0: from 270 to 0 is a quarter
-        if not 0.0 < sweep <= 360.0:
-            p.fail(f"{where}.to_deg", f"must be within a turn of from_deg, counter-clockwise, got a sweep of {sweep:g} deg")
+        start, end = p.number(a["from_deg"], f"{where}.from_deg"), p.number(a["to_deg"], f"{where}.to_deg")
+        if not start < end <= start + 360.0:
+            p.fail(f"{where}.to_deg", f"must lie within a turn counter-clockwise of from_deg {start:g}, got {end:g} "
+                   f"(an arc through 0 deg ends past 360: from 270 to 360, not to 0)")
         pts = arc_points(
             p.point(a["centre"], f"{where}.centre"),
             p.positive(a["radius"], f"{where}.radius"),
             math.radians(start),
-            math.radians(start + sweep),
+            math.radians(end),
         )
         segments.append(polyline_segments(pts))
     smoke = []
@@ -280,13 +285,6 @@ def route_meets_smoke(world: World, step: float = 0.1) -> bool:
     route = np.vstack([world.start[:2], world.waypoints, world.waypoints[:1]])
     points = [np.linspace(a, b, max(2, int(np.hypot(*(b - a)) / step) + 1)) for a, b in zip(route, route[1:])]
     return bool((world.smoke_density(np.vstack(points)) > 0.0).any())
-
-
-ENCLOSURE_RAYS = 36
-"""Directions from the start in which check_route looks for walls around it."""
-
-
-YAML12_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 
 class _Parser:

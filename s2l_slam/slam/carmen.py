@@ -93,7 +93,9 @@ def _saturated_to_inf(scans: list[LaserReading]) -> list[LaserReading]:
 def _out_of_sequence(stamps: list[float]) -> np.ndarray:
     """Which of `stamps`, in logging order, are more than OUT_OF_SEQUENCE_S out of order with a
     neighbour while the two beside them (at an end, the next two) are in order: one glitched
-    line, not a clock set back."""
+    line, not a clock set back. (A clock set back by less than a few line periods more than
+    OUT_OF_SEQUENCE_S looks like two glitches, the lines either side of the step; two glitched
+    lines in a row are taken for disorder and sorted.)"""
     s = np.asarray(stamps, dtype=np.float64)
     if len(s) < 3:
         return np.zeros(len(s), dtype=bool)
