@@ -14,6 +14,7 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 from sensor_msgs.msg import LaserScan
 
@@ -72,6 +73,9 @@ class PredictorNode(S2LNode):
             convert = dataclasses.replace(convert, threshold=self.config.confidence_threshold)
         self.predictor = Predictor(model, convert, self.config.precision)
         self.axes = expected_axes(training)
+        # torch sets its kernels up on the first call, several times slower than the next: on a
+        # blank energyscape now, not on the first one that comes (whose successors it would drop)
+        self.predictor(np.full((self.axes.azimuth_count, self.axes.range_count), self.axes.scale_floor, np.float32))
         self.get_logger().info(f"S2L-Net from {path} (confidence threshold {convert.threshold:g}, "
                                f"{self.predictor.precision})")
         self.latency = LatencyMeter()
