@@ -97,9 +97,14 @@ def test_demo_replaces_only_a_bag_s2l_recorded_and_checks_its_folder_first(tmp_p
 def test_world_options_take_a_shipped_world_s_name():
     import argparse
 
+    from s2l_slam.cli import build_parser
     from s2l_slam.commands import world_file
     from s2l_slam.sim.world import default_world_path
 
     assert world_file("eval_ring") == str(default_world_path().parent / "eval_ring.yaml")
+    for argv in (["demo"], ["experiment"], ["replay", "bag"], ["eval-net", "--samples", "1", "--seed", "0", "--json", "x"],
+                 ["figure", "world", "--out", "x"], ["figure", "smoke", "--out", "x"]):
+        args = build_parser().parse_args([*argv, "--world", "eval_lab"])
+        assert args.world.endswith("eval_lab.yaml"), argv
     with pytest.raises(argparse.ArgumentTypeError, match="nor a shipped world: eval_hall, eval_lab"):
         world_file("eval_rin")

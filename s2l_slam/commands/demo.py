@@ -1,4 +1,4 @@
-"""`s2l demo`: the main job — the smoke-room scenario on the default office world, recorded."""
+"""`s2l demo`: the main job — the smoke-room scenario on the office world (or another), recorded."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ DEFAULT_CONFIGURATION = "s2l_smoke"
 
 
 def register(sub) -> None:
-    from s2l_slam.commands import seed
+    from s2l_slam.commands import seed, world_file
     from s2l_slam.configurations import CONFIGURATIONS
 
     p = sub.add_parser("demo", help="the smoke-room scenario on the office world: bag, map, trajectory, metrics, figure")
@@ -14,6 +14,8 @@ def register(sub) -> None:
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--config", default=DEFAULT_CONFIGURATION, choices=list(CONFIGURATIONS))
     p.add_argument("--no-bag", action="store_true", help="do not record the rosbag2 bag")
+    p.add_argument("--world", type=world_file,
+                   help="world YAML or a shipped world's name (default: the office); its bag replays with `s2l replay`")
     p.set_defaults(func=run)
 
 
@@ -29,12 +31,14 @@ def run(args) -> int:
 
     out = Path(args.out)
     check_outputs([out / "metrics.json", out / "figure.png"])
+    world_path = args.world or str(default_world_path())
+    world = load_world(world_path)  # a malformed file is the error to report, before anything is removed
     if (out / "bag").exists():
         if not written_here(out / "bag"):
             raise ValueError(f"{out / 'bag'} is there and is not a bag s2l recorded: choose another --out, or move it")
         shutil.rmtree(out / "bag")  # a demo run replaces the previous one (with --no-bag too: it is not this run's)
-    result = run_once(args.config, seed=args.seed, out_dir=out, record=not args.no_bag)
-    plot_runs([result], load_world(default_world_path()), out / "figure.png")
+    result = run_once(args.config, world_path=world_path, seed=args.seed, out_dir=out, record=not args.no_bag)
+    plot_runs([result], world, out / "figure.png")
     m = result.metrics
     print(f"{args.config}: {result.scans} scans in {result.wall_s:.0f} s")
     print(f"  online ATE {m['ate_rmse_m']:.3f} m, final ATE {m['final_ate_rmse_m']:.3f} m, "
