@@ -164,3 +164,23 @@ def test_a_file_that_is_no_mcap_is_refused_and_left_where_it_is(tmp_path, capsys
         assert s2l([*command, str(notes)]) == 2
         assert "not an MCAP file" in capsys.readouterr().err
     assert notes.read_text() == "not a bag\n" and sorted(tmp_path.iterdir()) == [notes]
+
+
+def test_a_free_running_recorder_waits_for_a_topic_s_publisher_and_takes_its_qos(tmp_path):
+    """Nodes that subscribe before the simulator starts make its topics appear with no
+    publisher: subscribed then (volatile), the recorder lost the latched /tf_static."""
+    from tf2_msgs.msg import TFMessage
+
+    from s2l_slam.nodes.base import STATIC_TF_QOS
+
+    with Harness(lockstep=False) as h:
+        recorder = h.add(RecorderNode, output=str(tmp_path / "bag"))
+        h.collect(conventions.TOPIC_TF_STATIC, TFMessage)  # a listener, before any broadcaster
+        h.spin_for(0.3)
+        recorder.discover()
+        assert conventions.TOPIC_TF_STATIC not in recorder.counts
+        h.add(EchoNode).create_publisher(TFMessage, conventions.TOPIC_TF_STATIC, STATIC_TF_QOS).publish(TFMessage())
+        h.spin_for(0.3)
+        recorder.discover()
+        h.spin_for(0.5)
+        assert recorder.counts[conventions.TOPIC_TF_STATIC] == 1  # the latched message, sent before it subscribed

@@ -251,3 +251,15 @@ def test_odometry_on_another_clock_is_said_once_and_the_scans_carry_on_alone():
     assert "scan without odometry" in slam._notes
     final = paths[-1].poses[-1].pose.position
     assert abs((final.x + 1.0) - (1.0 + 0.05 * 79)) < 0.1  # the truth, in the start frame
+
+
+def test_parameters_take_an_integer_for_a_double_and_refuse_changes_they_would_not_follow():
+    import rclpy
+
+    with Harness() as h:
+        slam = h.add(SlamNode, resolution=1, max_laser_range=12)  # as `-p resolution:=1` gives them
+        assert slam.slam.config.resolution == 1.0 and isinstance(slam.slam.config.resolution, float)
+        refused = slam.set_parameters([rclpy.Parameter("resolution", value=0.2)])[0]
+        assert not refused.successful and "read at start-up only" in refused.reason
+        assert slam.get_parameter("resolution").value == 1.0 and slam.slam.config.resolution == 1.0
+        assert slam.set_parameters([rclpy.Parameter("use_sim_time", value=True)])[0].successful  # rclpy's own

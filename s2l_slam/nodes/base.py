@@ -18,8 +18,9 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 import numpy as np
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.exceptions import ParameterException
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import (
@@ -95,6 +96,17 @@ class S2LNode(Node):
         )
         # Created now, not on first use, so that the harness and the recorder see it from the start.
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, conventions.TOPIC_DIAGNOSTICS, RELIABLE_QOS)
+        self._config_parameters: set[str] = set()
+        self.add_on_set_parameters_callback(self._refuse_config_changes)
+
+    def _refuse_config_changes(self, parameters) -> SetParametersResult:
+        """The configs are read once, at start-up: `ros2 param set` on one of them would be
+        accepted and read back, and change nothing."""
+        fixed = sorted(p.name for p in parameters if p.name in self._config_parameters)
+        if fixed:
+            return SetParametersResult(successful=False, reason=f"{', '.join(fixed)}: read at start-up only; "
+                                       "restart the node with the new value")
+        return SetParametersResult(successful=True)
 
     # --- lock-step hooks ---------------------------------------------------------------------
     def attach_lockstep(self, hook: LockStepHook | None) -> None:
@@ -138,13 +150,26 @@ class S2LNode(Node):
                 values[field.name] = self.declare_config(hints[field.name], prefix=f"{name}.")
                 continue
             ptype = _parameter_type(hints[field.name])
+            self._integer_override_as_double(name, ptype)
             # An empty array has no type of its own: declare the type, without a value.
             initial = rclpy.Parameter.Type(ptype) if default == () else _to_parameter_value(default)
             value = self.declare_parameter(name, initial, ParameterDescriptor(type=ptype)).value
+            self._config_parameters.add(name)
             if isinstance(default, tuple):
                 value = tuple(value) if value is not None else ()
             values[field.name] = value
         return config_cls(**values)
+
+    def _integer_override_as_double(self, name: str, ptype: int) -> None:
+        """`-p resolution:=5` (or `5` in a parameter file) for a double parameter means 5.0, as
+        the user meant it; rclpy would refuse it as an integer."""
+        given = self._parameter_overrides.get(name)
+        if given is None:
+            return
+        if ptype == ParameterType.PARAMETER_DOUBLE and given.type_ == rclpy.Parameter.Type.INTEGER:
+            self._parameter_overrides[name] = rclpy.Parameter(name, value=float(given.value))
+        elif ptype == ParameterType.PARAMETER_DOUBLE_ARRAY and given.type_ == rclpy.Parameter.Type.INTEGER_ARRAY:
+            self._parameter_overrides[name] = rclpy.Parameter(name, value=[float(v) for v in given.value])
 
     # --- diagnostics -------------------------------------------------------------------------
     def publish_diagnostics(self, values: dict[str, object], level: int = 0, message: str = "ok") -> None:
@@ -237,7 +262,7 @@ def run_node(node_cls, args: list[str] | None = None, *, until: Callable[[S2LNod
     try:
         rclpy.init(args=args if args is not None else sys.argv)
         node = node_cls(**kwargs)
-    except (RCLError, OSError, ValueError) as err:  # bad arguments, parameter file or parameter
+    except (RCLError, OSError, ValueError, ParameterException) as err:  # bad arguments, parameter file or parameter
         rclpy.try_shutdown()
         print(f"{node_cls.__name__}: error: {err}", file=sys.stderr)
         raise SystemExit(2) from None

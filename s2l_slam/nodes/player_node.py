@@ -176,4 +176,4 @@ class PlayerNode(S2LNode):
 
 
 def main(args=None) -> None:
-    run_node(PlayerNode, args)
+    run_node(PlayerNode, args, until=lambda node: node.finished)  # as `ros2 bag play` ends with its bag

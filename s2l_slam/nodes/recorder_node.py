@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 from s2l_slam.nodes.base import S2LNode, run_node
 
@@ -38,6 +39,8 @@ class RecorderNode(S2LNode):
         super().__init__("recorder", **kwargs)
         self.config: RecorderConfig = self.declare_config(RecorderConfig)
         output = self.config.output or time.strftime("bags/s2l_%Y%m%d_%H%M%S")
+        if Path(output).exists():
+            raise ValueError(f"recorder: output {output} is there already: choose another, or move it")
         self.writer = BagWriter(output, compress=self.config.compress)
         self.counts: dict[str, int] = {}
         self._skipped: set[str] = set()
@@ -65,7 +68,10 @@ class RecorderNode(S2LNode):
                 continue
             if wanted and topic not in wanted:
                 continue
-            self._subscribe(topic, types[0])
+            # Not before a publisher is there: its offered QoS is what the subscription must match
+            # (a latched /tf_static subscribed volatile, before the simulator started, was lost).
+            if self.count_publishers(topic):
+                self._subscribe(topic, types[0])
 
     def _subscribe(self, topic: str, msgtype: str) -> None:
         msg_class = import_message_class(msgtype)
