@@ -73,6 +73,8 @@ def _coerce(hint, value, where: str):
 
 def whole_multiple(value: float, unit: float, message: str) -> int:
     """value / unit as an int, or ValueError(message) if it is not a positive whole number."""
+    if not unit > 0:
+        raise ValueError(message)
     ratio = value / unit
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         raise ValueError(message)

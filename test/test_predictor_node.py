@@ -86,3 +86,9 @@ def test_missing_or_bad_weights_name_the_file(tmp_path):
             h.add(PredictorNode, model=str(tmp_path / "nowhere.safetensors"))
         with pytest.raises(ValueError, match="model.safetensors"):
             h.add(PredictorNode, model=str(bad))
+
+
+def test_a_confidence_threshold_above_one_is_refused():
+    """Above 1 no beam could ever be sure: every one would come out NaN."""
+    with Harness() as h, pytest.raises(ValueError, match="confidence_threshold must be at most 1"):
+        h.add(PredictorNode, confidence_threshold=2.0)

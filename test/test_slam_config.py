@@ -49,3 +49,16 @@ def test_partial_file_and_bad_parameters(tmp_path):
             load_slam_config(path)
     with pytest.raises(ValueError, match="below odometry_calibration_memory"):  # it would never start
         load_slam_config(write("{odometry_calibration_memory: 5.0, odometry_calibration_min_travel: 5.0}"))
+
+
+@pytest.mark.parametrize("field, value, says", [
+    ("resolution", -0.05, "resolution must be > 0"),
+    ("max_laser_range", -1.0, "max_laser_range must be > 0"),
+    ("search_levels", 0, "search_levels must be > 0"),
+    ("hit_probability", 1.5, "hit_probability must lie between 0 and 1"),
+])
+def test_values_that_would_crash_the_first_scan_or_map_nothing_are_refused(field, value, says):
+    import dataclasses
+
+    with pytest.raises(ValueError, match=says):
+        dataclasses.replace(SlamConfig(), **{field: value})

@@ -69,6 +69,9 @@ class PredictorNode(S2LNode):
         torch.set_num_threads(self.config.threads)
         model, training = load_weights(path)  # FileNotFoundError / ValueError name the file
         convert = convert_config_of(training)
+        if self.config.confidence_threshold > 1:
+            raise ValueError(f"s2l_predictor: confidence_threshold must be at most 1 (a probability), "
+                             f"got {self.config.confidence_threshold}")
         if self.config.confidence_threshold >= 0:
             convert = dataclasses.replace(convert, threshold=self.config.confidence_threshold)
         self.predictor = Predictor(model, convert, self.config.precision)

@@ -194,6 +194,16 @@ class SlamConfig:
     """Extra ISAM2 updates after a loop closure."""
 
     def __post_init__(self) -> None:
+        # A zero or negative one of these crashes the first scan, or maps nothing with no word.
+        for name in ("resolution", "max_laser_range", "search_resolution", "search_linear_window",
+                     "search_angular_window", "search_levels", "search_beam_width", "search_max_points",
+                     "match_point_sigma", "match_independent_points", "loop_search_linear_window",
+                     "loop_search_angular_window", "odometry_translation_sigma", "odometry_rotation_sigma"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"slam: {name} must be > 0, got {getattr(self, name)}")
+        for name in ("hit_probability", "miss_probability"):
+            if not 0.0 < getattr(self, name) < 1.0:
+                raise ValueError(f"slam: {name} must lie between 0 and 1, got {getattr(self, name)}")
         # the faded travel only approaches `memory`: a min_travel at or above it is never reached
         if not 0.0 <= self.odometry_calibration_min_travel < self.odometry_calibration_memory:
             raise ValueError(
