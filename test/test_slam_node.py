@@ -263,3 +263,12 @@ def test_parameters_take_an_integer_for_a_double_and_refuse_changes_they_would_n
         assert not refused.successful and "read at start-up only" in refused.reason
         assert slam.get_parameter("resolution").value == 1.0 and slam.slam.config.resolution == 1.0
         assert slam.set_parameters([rclpy.Parameter("use_sim_time", value=True)])[0].successful  # rclpy's own
+
+
+def test_diagnostics_warn_where_most_scans_are_rejected_or_none_makes_a_keyframe():
+    from s2l_slam.nodes.slam_node import DIAGNOSTIC_OK, DIAGNOSTIC_WARN, health
+
+    assert health(10, 1, 5) == (DIAGNOSTIC_OK, "ok")
+    assert health(0, 0, 0) == (DIAGNOSTIC_OK, "ok")  # nothing came: nothing to judge
+    assert health(121, 120, 5) == (DIAGNOSTIC_WARN, "120 of the last 121 scans rejected")
+    assert health(131, 0, 0)[0] == DIAGNOSTIC_WARN

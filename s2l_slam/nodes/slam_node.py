@@ -101,6 +101,19 @@ class SlamNodeConfig:
             raise ValueError(f"slam_node: transform_timeout must be >= 0 s, got {self.transform_timeout}")
 
 
+DIAGNOSTIC_OK, DIAGNOSTIC_WARN = 0, 1  # diagnostic_msgs/DiagnosticStatus levels
+
+
+def health(scans: int, rejected: int, keyframes: int) -> tuple[int, str]:
+    """/diagnostics level and message from the scans since the last report: WARN where most were
+    rejected (stamps not after the last one, malformed), or where none has made a keyframe."""
+    if scans and 2 * rejected > scans:
+        return DIAGNOSTIC_WARN, f"{rejected} of the last {scans} scans rejected"
+    if scans and not keyframes:
+        return DIAGNOSTIC_WARN, "no keyframe yet: no scan has had enough valid points to match"
+    return DIAGNOSTIC_OK, "ok"
+
+
 class OdometryBuffer:
     """Recent odometry poses by stamp; poses in between are interpolated."""
 
@@ -162,6 +175,8 @@ class SlamNode(S2LNode):
         self._dead_reckoning: tuple[np.ndarray, np.ndarray] | None = None
         self.latency = LatencyMeter()
         self.rejected = 0
+        self.scans_received = 0
+        self._reported = (0, 0)  # (scans_received, rejected) at the last /diagnostics
         self.rejected_odometry = 0
         self.odometry_messages = 0  # odometry poses taken (messages or transforms)
         self._first_scan_stamp: float | None = None
@@ -282,6 +297,7 @@ class SlamNode(S2LNode):
         return False
 
     def on_scan(self, msg: LaserScan) -> None:
+        self.scans_received += 1
         try:
             scan = scan_arrays(msg)
         except ValueError as err:
@@ -372,6 +388,9 @@ class SlamNode(S2LNode):
         msg.data = grid.occupancy_values().ravel()
         self.map_pub.publish(msg)
         self.map_meta_pub.publish(info)
+        level, message = health(self.scans_received - self._reported[0], self.rejected - self._reported[1],
+                                len(self.slam.keyframes))
+        self._reported = (self.scans_received, self.rejected)
         self.publish_diagnostics(
             {
                 **self.latency.summary(),
@@ -380,7 +399,9 @@ class SlamNode(S2LNode):
                 "rejected_scans": self.rejected,
                 "rejected_odometry": self.rejected_odometry,
                 "odometry_only_poses": self.odometry_poses,
-            }
+            },
+            level,
+            message,
         )
 
     # --- saving ----------------------------------------------------------------------------------
