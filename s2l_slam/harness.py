@@ -136,6 +136,12 @@ class Harness:
     def _publishers(self):
         return [p for n in self.nodes for p in n.publishers if isinstance(p, CountingPublisher)]
 
+    def _publishers_per_topic(self) -> dict[str, int]:
+        counts: dict[str, int] = defaultdict(int)
+        for pub in self._publishers():
+            counts[pub.topic_name] += 1
+        return counts
+
     def _subscriptions(self):
         return [(n, s) for n in self.nodes for s in n.subscriptions]
 
@@ -165,9 +171,7 @@ class Harness:
         self._check_alone()
 
     def _wait_for_graph(self) -> None:
-        local: dict[str, int] = defaultdict(int)
-        for pub in self._publishers():
-            local[pub.topic_name] += 1
+        local = self._publishers_per_topic()
         self._spin_until(
             lambda: all(self._collector.count_publishers(t) >= n for t, n in local.items()),
             "discovering the graph's publishers",
@@ -195,9 +199,7 @@ class Harness:
         if time.monotonic() < self._next_graph_check:
             return
         self._next_graph_check = time.monotonic() + GRAPH_CHECK_PERIOD_S
-        own: dict[str, int] = defaultdict(int)
-        for pub in self._publishers():
-            own[pub.topic_name] += 1
+        own = self._publishers_per_topic()
         for topic in sorted({sub.topic_name for _, sub in self._subscriptions()} - TOPICS_ON_EVERY_NODE):
             foreign = self._collector.count_publishers(topic) - own[topic]
             if foreign > 0:

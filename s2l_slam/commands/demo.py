@@ -50,4 +50,3 @@ def run(args) -> int:
         print(f"  bag: {out / 'bag'} ({size / 1e6:.0f} MB)")
     print(f"  wrote {out}/: {'' if args.no_bag else 'bag/, '}map.pgm, map.yaml, map.png, trajectory.tum, metrics.json, figure.png")
     return 0
-

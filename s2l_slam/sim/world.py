@@ -54,6 +54,7 @@ ENCLOSURE_RAYS = 36
 YAML12_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 """A number in exponent notation, as YAML 1.2 reads it (PyYAML's YAML 1.1 wants a dot and a sign)."""
 
+
 @dataclass(frozen=True, eq=False)  # arrays inside: compare worlds with world_hash
 class SmokeRegion:
     """A region filled with smoke of uniform density."""
@@ -246,8 +247,8 @@ def world_to_dict(world: World) -> dict:
 
 def check_route(world: World, source: str = "<world>", clearance: float = 0.2) -> None:
     """Raise ValueError if the start is not enclosed by the walls (a quarter of the directions
-    from it, or more, meet none: more than doorways let out), if it or a waypoint lies closer than `clearance` to a wall, or if a leg
-    of the waypoint loop (start -> first waypoint, then around the loop) passes that close."""
+    from it, or more, meet none: more than doorways let out), if it or a waypoint lies closer
+    than `clearance` to a wall, or if a leg of the route (_route) passes that close."""
     x, y, _ = world.start
     directions = np.linspace(-math.pi, math.pi, ENCLOSURE_RAYS, endpoint=False)
     reach = max(np.ptp(world.segments[:, [0, 2]]), np.ptp(world.segments[:, [1, 3]])) * 2.0 + 1.0
@@ -255,7 +256,7 @@ def check_route(world: World, source: str = "<world>", clearance: float = 0.2) -
     if 4 * escaping >= ENCLOSURE_RAYS:
         raise ValueError(f"{source}: start: ({x}, {y}) lies outside the walls ({escaping} of {ENCLOSURE_RAYS} "
                          "directions from it meet no wall)")
-    route = np.vstack([world.start[:2], world.waypoints, world.waypoints[:1]])
+    route = _route(world)
     names = ["start"] + [f"waypoints[{i}]" for i in range(len(world.waypoints))] + ["waypoints[0]"]
     for name, point in zip(names, route[:-1]):
         nearest = float(point_segment_distance(point, world.segments).min())
@@ -279,10 +280,15 @@ def check_route(world: World, source: str = "<world>", clearance: float = 0.2) -
                 )
 
 
+def _route(world: World) -> np.ndarray:
+    """The route's corners: the start, then the waypoint loop back to its first waypoint."""
+    return np.vstack([world.start[:2], world.waypoints, world.waypoints[:1]])
+
+
 def route_meets_smoke(world: World, step: float = 0.1) -> bool:
-    """Whether the route (start, then the waypoint loop) passes through smoke anywhere, in
-    steps of `step` metres along its legs."""
-    route = np.vstack([world.start[:2], world.waypoints, world.waypoints[:1]])
+    """Whether the route (_route) passes through smoke anywhere, in steps of `step` metres
+    along its legs."""
+    route = _route(world)
     points = [np.linspace(a, b, max(2, int(np.hypot(*(b - a)) / step) + 1)) for a, b in zip(route, route[1:])]
     return bool((world.smoke_density(np.vstack(points)) > 0.0).any())
 

@@ -230,11 +230,12 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
         if not scans and not raw:
             raise ValueError(cut_off)
         log.warning("%s; it is the last line, cut off: left out", cut_off)
-    keep = _in_sequence([s.stamp for s in scans], scan_lines, kinds, path)
-    scans, kinds = [s for s, k in zip(scans, keep) if k], [kind for kind, k in zip(kinds, keep) if k]
-    raw = [r for r, k in zip(raw, _in_sequence([r[0] for r in raw], raw_lines, ["RAWLASER1"] * len(raw), path)) if k]
-    keep = _in_sequence(odom_stamps, odom_lines, ["ODOM"] * len(odom_stamps), path)
-    odom_stamps, odom_poses = np.array(odom_stamps)[keep], np.array(odom_poses).reshape(-1, 3)[keep]
+    keep = _in_sequence([s.stamp for s in scans] + [r[0] for r in raw] + odom_stamps, scan_lines + raw_lines + odom_lines,
+                        kinds + ["RAWLASER1"] * len(raw) + ["ODOM"] * len(odom_stamps), path)
+    keep_scans, keep_raw, keep_odom = np.split(keep, [len(scans), len(scans) + len(raw)])
+    scans, kinds = [s for s, k in zip(scans, keep_scans) if k], [kind for kind, k in zip(kinds, keep_scans) if k]
+    raw = [r for r, k in zip(raw, keep_raw) if k]
+    odom_stamps, odom_poses = np.array(odom_stamps)[keep_odom], np.array(odom_poses).reshape(-1, 3)[keep_odom]
     if not scans and raw:
         if not len(odom_stamps):
             raise ValueError(f"{path}: RAWLASER1 lines carry no pose and there are no ODOM lines to take it from")
