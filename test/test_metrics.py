@@ -39,6 +39,9 @@ def test_trajectory_metrics_anchor_smoke_and_recovery():
     assert np.isclose(m.time_to_recover_s, 2.0)  # leaves smoke after step 6; error < 0.1 at step 8
     assert np.isclose(m.ate_rmse_m, np.sqrt((0.09 + 0.25 + 0.04 + 0.0225) / 10))
     assert np.isclose(m.final_ate_rmse_m, 0.0)
+    never_in_smoke = trajectory_metrics(t, world, start, t, online, t, local, [])
+    assert np.isnan(never_in_smoke.max_error_in_smoke_m)  # nothing to measure, not an error of 0
+    assert never_in_smoke.time_to_recover_s == 0.0
 
 
 def test_map_metrics_precision_recall():

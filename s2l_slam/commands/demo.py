@@ -20,6 +20,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    import math
     import shutil
     from pathlib import Path
 
@@ -41,8 +42,9 @@ def run(args) -> int:
     plot_runs([result], world, out / "figure.png")
     m = result.metrics
     print(f"{args.config}: {result.scans} scans in {result.wall_s:.0f} s")
+    in_smoke = m["max_error_in_smoke_m"]
     print(f"  online ATE {m['ate_rmse_m']:.3f} m, final ATE {m['final_ate_rmse_m']:.3f} m, "
-          f"max error in smoke {m['max_error_in_smoke_m']:.3f} m")
+          + (f"max error in smoke {in_smoke:.3f} m" if math.isfinite(in_smoke) else "the robot was never in smoke"))
     print(f"  map F1 {m['map_f1']:.3f} (precision {m['map_precision']:.3f}, recall {m['map_recall']:.3f})")
     print(f"  {m['scans_predicted']} of {m['scans_total']} scans predicted from the sonar, {m['switches']} switches")
     if not args.no_bag:

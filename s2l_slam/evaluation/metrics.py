@@ -107,8 +107,8 @@ def trajectory_metrics(
 ) -> TrajectoryMetrics:
     """Online = what the robot believes at each stamp (map->odom as the SLAM had it then,
     composed with odometry); final = the optimised path at the end.
-    max_error_in_smoke_m: largest online error while the robot is inside a smoke polygon (0 if it
-    never is); time_to_recover_s: after the robot last leaves smoke, the time until the online
+    max_error_in_smoke_m: largest online error while the robot is inside a smoke polygon (NaN if it
+    never is: a run without smoke, or a route that misses it, has nothing to measure); time_to_recover_s: after the robot last leaves smoke, the time until the online
     error is back under 0.1 m (NaN if it never is, 0 if it never entered smoke)."""
     truth = anchor(start_pose, truth_world)
     truth_stamps = np.asarray(truth_stamps, float)
@@ -130,7 +130,7 @@ def trajectory_metrics(
         ate_rmse_m=rmse(online_err),
         final_ate_rmse_m=rmse(position_errors(final, truth[ft])),
         ate_rmse_aligned_m=rmse(position_errors(align_se2(final, truth[ft]), truth[ft])),
-        max_error_in_smoke_m=float(in_smoke_err.max()) if len(in_smoke_err) else 0.0,
+        max_error_in_smoke_m=float(in_smoke_err.max()) if len(in_smoke_err) else float("nan"),
         time_to_recover_s=recover,
     )
 
