@@ -124,6 +124,16 @@ def test_without_sim_time_silence_is_judged_on_a_timer_of_the_node_clock():
     assert node.selector.source == "none" and node.selector.reason.startswith("lidar and predictor silent")
 
 
+def test_scans_stamped_on_another_clock_are_warned_about_once(capfd):
+    with Harness(use_sim_time=False, lockstep=False) as h:
+        node = h.add(SelectorNode)
+        for stamp in (5.0, 5.1):  # sim-time stamps, the node on the wall clock
+            node.on_lidar(make_scan(np.full(181, 3.0), seconds_to_stamp(stamp), "lidar_link", range_min=0.05, range_max=10.0))
+    err = capfd.readouterr().err
+    assert err.count("the lidar scans are stamped") == 1
+    assert "behind this node's clock (wall clock)" in err and "use_sim_time true" in err
+
+
 class MountedRobot(S2LNode):
     """Publishes, once, a robot's /tf_static tree: the LiDAR 0.3 m ahead of base_link through
     a mount, the sonar 0.2 m ahead and upside down."""

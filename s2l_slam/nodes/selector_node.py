@@ -26,6 +26,7 @@ from s2l_slam.nodes.messages import add_static_transforms, make_scan, ns_to_stam
 from s2l_slam.selection.selector import Decision, Selector, SelectorConfig
 
 DIAGNOSTICS_EVERY = 50  # decisions between two /diagnostics reports
+CLOCK_MISMATCH_S = 10.0  # a scan stamped this far from the node's clock: the two clocks differ
 
 
 class SelectorNode(S2LNode):
@@ -37,6 +38,7 @@ class SelectorNode(S2LNode):
         self.latency = LatencyMeter()
         self.rejected = {"lidar": 0, "predicted": 0}
         self.decisions = 0
+        self.clock_checked = False
         self.scan_pub = self.create_publisher(LaserScan, conventions.TOPIC_SCAN, SENSOR_QOS)
         self.state_pub = self.create_publisher(SelectorState, conventions.TOPIC_SELECTOR_STATE, RELIABLE_QOS)
         self.create_subscription(LaserScan, conventions.TOPIC_LIDAR_SCAN, self.on_lidar, SENSOR_QOS)
@@ -81,6 +83,7 @@ class SelectorNode(S2LNode):
 
     def _feed(self, msg: LaserScan, source: str, handler) -> None:
         self._update_mount(msg.header.frame_id)
+        self._check_clock(msg, source)
         try:
             with self.latency:
                 decisions = handler(scan_from_message(msg))
@@ -89,6 +92,22 @@ class SelectorNode(S2LNode):
             self.get_logger().warning(f"dropped a {source} scan: {err}", throttle_duration_sec=5.0)
             return
         self._publish(decisions)
+
+    def _check_clock(self, msg: LaserScan, source: str) -> None:
+        """Warn once if the scans are stamped on another clock than the node's: the timeouts
+        and the smoke flag's freshness compare the two, and would misjudge every scan."""
+        now_ns = self.get_clock().now().nanoseconds
+        if self.clock_checked or now_ns == 0:  # sim time before the first /clock: nothing to compare
+            return
+        self.clock_checked = True
+        behind = (now_ns - (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)) * 1e-9
+        if abs(behind) > CLOCK_MISMATCH_S:
+            sim = self.get_parameter("use_sim_time").value
+            self.get_logger().warning(
+                f"the {source} scans are stamped {abs(behind):.0f} s {'behind' if behind > 0 else 'ahead of'} this "
+                f"node's clock ({'sim time' if sim else 'wall clock'}): source timeouts and the smoke flag will be "
+                f"misjudged; run it with use_sim_time {'false' if sim else 'true'} if the scans' publisher "
+                f"{'runs on the wall clock' if sim else 'publishes /clock'}")
 
     # --- outputs ---------------------------------------------------------------------------------
     def _publish(self, decisions: list[Decision]) -> None:
