@@ -71,6 +71,15 @@ def _coerce(hint, value, where: str):
     return value
 
 
+def check_signs(config, prefix: str, positive=(), non_negative=()) -> None:
+    """ValueError naming the first of `config`'s fields that is not > 0 (`positive`) or not
+    >= 0 (`non_negative`): such a value crashes a run, hangs it, or runs it on nonsense."""
+    for names, ok, need in ((positive, lambda v: v > 0, "> 0"), (non_negative, lambda v: v >= 0, ">= 0")):
+        for name in names:
+            if not ok(getattr(config, name)):
+                raise ValueError(f"{prefix}{name} must be {need}, got {getattr(config, name)}")
+
+
 def whole_multiple(value: float, unit: float, message: str) -> int:
     """value / unit as an int, or ValueError(message) if it is not a positive whole number."""
     if not unit > 0:
@@ -96,7 +105,13 @@ def load_ros_yaml(cls, path: str | Path, node_name: str, *, beside: type | None 
         raise ValueError(f"{path}: no '{node_name}: ros__parameters:' mapping (a ROS 2 parameter file of {node_name})")
     data = _nest({k: v for k, v in params.items() if k != "use_sim_time"})
     tolerate = (set(data) & field_names(beside)) - field_names(cls) if beside is not None else set()
-    return from_dict(cls, data, f"{path}:{node_name}", tolerate=tolerate)
+    source = f"{path}:{node_name}"
+    try:
+        return from_dict(cls, data, source, tolerate=tolerate)
+    except ValueError as err:  # a config's own check (a value out of range) names the field, not the file
+        if str(err).startswith(source):
+            raise
+        raise ValueError(f"{source}: {err}") from None
 
 
 def _nest(params: dict) -> dict:

@@ -46,6 +46,13 @@ def test_partial_config_keeps_defaults(tmp_path):
         ("world: {laps: 1.5}", "world.laps: expected int"),
         ("smoke: 3", "smoke: must be a mapping"),
         ("sonr: {noise_rms: 1}", "unknown field(s) sonr"),  # a misspelt section is not ignored
+        ("robot: {speed: 0.0}", "robot.speed must be > 0, got 0.0"),  # the route would never end
+        ("robot: {speed: -0.7}", "robot.speed must be > 0"),
+        ("lidar: {min_range: 12.0}", "lidar.min_range (12.0) must be below lidar.max_range (10.0)"),
+        ("lidar: {range_noise: -0.01}", "lidar.range_noise must be >= 0"),
+        ("smoke: {step: 0.0}", "smoke.step must be > 0"),
+        ("sonar: {speed_of_sound: 0.0}", "sonar.speed_of_sound must be > 0"),
+        ("sonar: {microphone_count: 0}", "sonar.microphone_count must be > 0"),
     ],
 )
 def test_bad_config_names_the_field(tmp_path, text, message):

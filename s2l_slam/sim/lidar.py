@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from s2l_slam import conventions
-from s2l_slam.config import whole_multiple
+from s2l_slam.config import check_signs, whole_multiple
 from s2l_slam.sim.geometry import compose, ray_cast
 from s2l_slam.sim.world import World
 
@@ -49,6 +49,12 @@ class LidarConfig:
     detection_reflectance: float = 0.1
     """Reflectance of a target that is just detected at max_range: fixes the threshold."""
 
+    def __post_init__(self) -> None:
+        check_signs(self, "lidar.", positive=("rate_hz", "max_range", "surface_reflectance", "detection_reflectance"),
+                    non_negative=("min_range", "range_noise"))
+        if not self.min_range < self.max_range:
+            raise ValueError(f"lidar.min_range ({self.min_range}) must be below lidar.max_range ({self.max_range})")
+
 
 @dataclass(frozen=True)
 class SmokeConfig:
@@ -68,6 +74,10 @@ class SmokeConfig:
     """The smoke detector trips above this extinction coefficient at the robot (1/m)."""
     detector_delay: float = 2.0
     """Response delay of the smoke detector (s)."""
+
+    def __post_init__(self) -> None:
+        check_signs(self, "smoke.", positive=("lidar_ratio", "pulse_length", "overlap_range", "fluctuation_shape", "step"),
+                    non_negative=("detector_threshold", "detector_delay"))
 
 
 @dataclass(frozen=True, eq=False)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from s2l_slam.config import check_signs
 from s2l_slam.sim.geometry import wrap_angle
 from s2l_slam.sim.world import World
 
@@ -47,6 +48,13 @@ class RobotConfig:
     """Random heading error from driving (rad per sqrt(m) driven)."""
     turn_noise: float = 0.01
     """Random heading error from turning (rad per sqrt(rad) turned)."""
+
+    def __post_init__(self) -> None:
+        # a speed of 0 never finishes the route; a negative one drives it backwards, for ever
+        check_signs(self, "robot.", positive=("speed", "max_turn_rate", "heading_gain", "waypoint_radius", "control_rate_hz"),
+                    non_negative=("distance_noise", "heading_noise", "turn_noise"))
+        if not self.distance_scale_error > -1.0:
+            raise ValueError(f"robot.distance_scale_error must be > -1, got {self.distance_scale_error}")
 
 
 def integrate(pose: np.ndarray, ds: float, dtheta: float) -> np.ndarray:

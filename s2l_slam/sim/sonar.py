@@ -36,6 +36,7 @@ from scipy.signal.windows import tukey
 from threadpoolctl import ThreadpoolController
 
 from s2l_slam import conventions
+from s2l_slam.config import check_signs
 from s2l_slam.sim.acoustics import Echoes, ScatterModel, build_scene, echo_gains, trace_echoes
 
 # Fast path numerics (accuracy checked against the full chain by test_sonar).
@@ -120,6 +121,14 @@ class SonarConfig:
     """Seed of the noise when the caller passes no generator."""
     db_floor: float = -90.0
     """dB, the energyscape is clipped to this floor."""
+
+    def __post_init__(self) -> None:
+        check_signs(self, "sonar.", positive=(
+            "microphone_count", "array_width", "array_height", "emitter_radius", "microphone_radius", "sweep_start",
+            "sweep_end", "sweep_duration", "sample_rate", "speed_of_sound", "wall_patch_length"),
+            non_negative=("microphone_min_spacing", "microphone_jitter", "noise_rms", "min_lobe_gain", "min_echo_amplitude"))
+        if not -1.0 < self.speed_of_sound_error < 1.0:
+            raise ValueError(f"sonar.speed_of_sound_error must lie between -1 and 1, got {self.speed_of_sound_error}")
 
 
 @dataclass(frozen=True)

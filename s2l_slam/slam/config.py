@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from s2l_slam.config import load_ros_yaml
+from s2l_slam.config import check_signs, load_ros_yaml
 
 # The ROS node reads the same file as its parameter file: <node>: ros__parameters: {...}.
 NODE_NAME = "slam_node"
@@ -195,12 +195,11 @@ class SlamConfig:
 
     def __post_init__(self) -> None:
         # A zero or negative one of these crashes the first scan, or maps nothing with no word.
-        for name in ("resolution", "max_laser_range", "search_resolution", "search_linear_window",
-                     "search_angular_window", "search_levels", "search_beam_width", "search_max_points",
-                     "match_point_sigma", "match_independent_points", "loop_search_linear_window",
-                     "loop_search_angular_window", "odometry_translation_sigma", "odometry_rotation_sigma"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"slam: {name} must be > 0, got {getattr(self, name)}")
+        check_signs(self, "slam: ", positive=(
+            "resolution", "max_laser_range", "search_resolution", "search_linear_window", "search_angular_window",
+            "search_levels", "search_beam_width", "search_max_points", "match_point_sigma", "match_independent_points",
+            "loop_search_linear_window", "loop_search_angular_window", "odometry_translation_sigma",
+            "odometry_rotation_sigma"))
         for name in ("hit_probability", "miss_probability"):
             if not 0.0 < getattr(self, name) < 1.0:
                 raise ValueError(f"slam: {name} must lie between 0 and 1, got {getattr(self, name)}")
