@@ -106,6 +106,9 @@ class Harness:
         """Create a node in the harness's context with parameter overrides (and sim time)."""
         overrides = {"use_sim_time": self.use_sim_time, **parameters}
         node = node_cls(context=self.context, namespace=self.namespace, parameter_overrides=overrides)
+        if node.undeclared_parameters():
+            node.destroy_node()
+            raise ValueError(f"{node_cls.__name__} has no parameter(s) {', '.join(node.undeclared_parameters())}")
         if self.lockstep:
             node.attach_lockstep(self)
         self.nodes.append(node)

@@ -1,6 +1,7 @@
 """The in-process harness: lock-step delivery, determinism, message round trips."""
 
 import numpy as np
+import pytest
 from graph_nodes import EchoNode, TickerNode
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import String
@@ -65,6 +66,8 @@ def test_parameter_overrides_reach_the_typed_config():
         ticker = h.add(TickerNode, seed=9, ticks=3, period_s=0.5)
         assert ticker.config.seed == 9 and ticker.config.period_s == 0.5
         assert h.run() == 3
+        with pytest.raises(ValueError, match="TickerNode has no parameter.s. sed"):  # a typo is not run on the default
+            h.add(TickerNode, sed=9)
 
 
 def test_a_second_run_in_the_same_ros_domain_is_refused_not_listened_to(monkeypatch):

@@ -176,3 +176,12 @@ def test_a_node_started_with_a_bad_parameter_says_so_in_one_line_and_exits_2(tmp
     assert done.returncode == 2
     assert f"SimNode: error: [Errno 2] No such file or directory: '{missing}'" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_a_parameter_the_node_does_not_have_is_warned_about(tmp_path):
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    process = subprocess.Popen([BIN / "selector", "--ros-args", "-p", "source_timout_s:=0.3"], env=env,
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    time.sleep(3.0)  # started and spinning
+    output = stop(process)
+    assert "ignored parameter(s) this node does not have: source_timout_s" in output, output

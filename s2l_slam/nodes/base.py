@@ -160,6 +160,11 @@ class S2LNode(Node):
             values[field.name] = value
         return config_cls(**values)
 
+    def undeclared_parameters(self) -> list[str]:
+        """Parameters given (in a parameter file, with -p, by the harness) that the node has not
+        declared: ROS ignores them without a word, so a misspelt name would run on its default."""
+        return sorted(set(self._parameter_overrides) - set(self._parameters))
+
     def _integer_override_as_double(self, name: str, ptype: int) -> None:
         """`-p resolution:=5` (or `5` in a parameter file) for a double parameter means 5.0, as
         the user meant it; rclpy would refuse it as an integer."""
@@ -266,6 +271,10 @@ def run_node(node_cls, args: list[str] | None = None, *, until: Callable[[S2LNod
         rclpy.try_shutdown()
         print(f"{node_cls.__name__}: error: {err}", file=sys.stderr)
         raise SystemExit(2) from None
+    undeclared = node.undeclared_parameters()
+    if undeclared:  # a warning, not an error: a parameter file's `/**:` section is shared by every node
+        node.get_logger().warning(f"ignored parameter(s) this node does not have: {', '.join(undeclared)} "
+                                  "(misspelt? the node's parameters are listed in config/)")
     try:
         while rclpy.ok() and not (until and until(node)):
             rclpy.spin_once(node, timeout_sec=0.05)
