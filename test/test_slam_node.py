@@ -100,6 +100,25 @@ def test_slam_node_mirrors_an_upside_down_lidar_mounted_through_a_chain():
     assert occupied_at(maps[-1], 5.0, -1.4) and not occupied_at(maps[-1], 5.0, 1.4)
 
 
+class LateTfStaticCorridor(CorridorDriver):
+    """The LiDAR 0.3 m ahead of base_link, on /tf_static only from the tenth tick."""
+
+    mount = (0.3, 0.0, 0.0)
+
+    def before_scan(self, k, stamp):
+        if k == 10:
+            self.tf_static.publish(TFMessage(transforms=CorridorDriver.static_transforms(self, stamp)))
+
+    def static_transforms(self, stamp):
+        return []
+
+
+def test_a_mounting_that_arrives_after_the_fallback_is_said_and_used():
+    (slam,) = drive(LateTfStaticCorridor)
+    assert "no /tf_static chain from base_link to 'lidar_link': using sensor_x/y/yaw (0.0, 0.0, 0.0)" in slam._notes
+    assert "/tf_static now has the chain from base_link to 'lidar_link': using (0.3, 0.0, 0.0) instead of sensor_x/y/yaw" in slam._notes
+
+
 class SweepingCorridor(CorridorDriver):
     """The corridor drive with a LiDAR that sweeps its 181 beams over one 0.1 s tick (stamped
     with its first beam, as LaserScan says): each beam ray-cast from where the robot was then.

@@ -170,6 +170,7 @@ class SlamNode(S2LNode):
         self.default_mounting = Mounting((cfg.sensor_x, cfg.sensor_y, cfg.sensor_yaw))
         self.static_transforms = StaticTransforms()
         self._notes: set[str] = set()  # what has been said about the input
+        self._fallback_frames: set[str] = set()  # scan frames mounted by the parameters, for want of /tf_static
         self.map_to_odom = np.zeros(3)
         # since the last scan: (the pose ridden to, the odometry's pose there)
         self._dead_reckoning: tuple[np.ndarray, np.ndarray] | None = None
@@ -272,6 +273,11 @@ class SlamNode(S2LNode):
             mounting = self.default_mounting
             note = (f"no /tf_static chain from {self.config.base_frame} to {frame_id!r}: "
                     f"using sensor_x/y/yaw {mounting.pose}")
+            self._fallback_frames.add(frame_id)
+        elif frame_id in self._fallback_frames:  # a late /tf_static: say that the mounting changed
+            self._fallback_frames.discard(frame_id)
+            note = (f"/tf_static now has the chain from {self.config.base_frame} to {frame_id!r}: "
+                    f"using {tuple(round(float(v), 4) for v in mounting.pose)} instead of sensor_x/y/yaw")
         elif mounting.tilt > MAX_TILT:
             note = (f"{frame_id} is tilted {math.degrees(mounting.tilt):.0f} deg off the "
                     f"{self.config.base_frame} plane: its scans are used as if level")
