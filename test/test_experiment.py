@@ -26,7 +26,9 @@ def test_experiment_writes_metrics_per_configuration_and_seed_and_reuses_finishe
         for key in ("ate_rmse_m", "final_ate_rmse_m", "max_error_in_smoke_m", "map_f1", "scans_total"):
             cell = metrics[key]
             assert len(cell["per_seed"]) == 2
-            assert cell["mean"] == np.mean(cell["per_seed"]) and cell["max"] == np.max(cell["per_seed"])
+            per_seed, summary_cells = ([np.nan if v is None else v for v in values]  # null: nothing to measure
+                                       for values in (cell["per_seed"], [cell["mean"], cell["max"]]))
+            np.testing.assert_equal(summary_cells, [np.mean(per_seed), np.max(per_seed)])  # NaN equals NaN here
     assert (out / "figure.png").stat().st_size > 0
 
     runs = sorted(out.glob("*/seed*/run.json"))

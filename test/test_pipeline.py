@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from s2l_slam.bag.io import read_bag
+from s2l_slam.jsonio import to_json
 from s2l_slam.pipeline import replay, run, run_inputs
 from s2l_slam.sim.world import default_world_path
 
@@ -20,7 +21,7 @@ def test_replay_reproduces_the_live_run_exactly(tmp_path):
     assert live.scans == again.scans == STEPS
     assert np.array_equal(live.final_poses, again.final_poses)
     assert np.array_equal(live.online_poses, again.online_poses)
-    assert live.metrics == again.metrics
+    assert to_json(live.metrics) == to_json(again.metrics)  # NaN (undefined) equal to NaN
     topics = {m.topic for m in read_bag(tmp_path / "live" / "bag")}
     assert {"/lidar/scan", "/scan", "/odom", "/tf", "/tf_static", "/map", "/path", "/pose", "/clock"} <= topics
     assert again.bag_problems == []
@@ -29,7 +30,7 @@ def test_replay_reproduces_the_live_run_exactly(tmp_path):
         replay(tmp_path / "live" / "bag", configuration="lidar_clean", progress=False)
     other_world = tmp_path / "other.yaml"
     other_world.write_text(default_world_path().read_text().replace("name:", "# a comment\nname:", 1))
-    assert replay(tmp_path / "live" / "bag", world_path=other_world, progress=False).metrics == live.metrics
+    assert to_json(replay(tmp_path / "live" / "bag", world_path=other_world, progress=False).metrics) == to_json(live.metrics)
     other_world.write_text(default_world_path().read_text().replace("sigma: 2.0", "sigma: 1.0", 1))
     with pytest.raises(ValueError, match="is not the world .* was recorded in .*: its walls or smoke differ"):
         replay(tmp_path / "live" / "bag", world_path=other_world, progress=False)
@@ -71,7 +72,7 @@ def test_a_saved_run_loads_back_for_summaries_and_figures(tmp_path):
 
     live = run("odom_smoke", seed=1, out_dir=tmp_path / "run", max_steps=20, progress=False)
     loaded = RunResult.load(tmp_path / "run")
-    assert loaded.metrics == live.metrics and loaded.configuration == "odom_smoke" and loaded.smoke
+    assert to_json(loaded.metrics) == to_json(live.metrics) and loaded.configuration == "odom_smoke" and loaded.smoke
     assert np.array_equal(loaded.final_poses, live.final_poses)
     assert np.array_equal(loaded.grid.log_odds, live.grid.log_odds)
     assert {"scans_total", "scans_predicted", "switches"} <= set(loaded.metrics)
