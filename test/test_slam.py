@@ -826,3 +826,34 @@ def test_a_sparse_match_whose_search_peaked_on_the_window_s_edge_keeps_odometry_
     assert _front_end_pose_after((0.0, 0.0), 0.5, turn=0.01, inliers=0.3)[2] == pytest.approx(0.01, abs=0.002)
     assert _front_end_pose_after((0.0, 0.3), 0.5, turn=0.2, on_edge=True)[1] == pytest.approx(0.3, abs=0.01)
     assert _front_end_pose_after((0.0, 0.0), 0.5, turn=0.01, inliers=0.3, on_edge=True, odometry=False)[2] == pytest.approx(0.01, abs=0.002)
+
+
+def test_a_sparse_scan_needs_as_many_points_pinning_a_direction_as_a_full_one():
+    # Down the corridor, then a keyframe's match that moves the pose 0.1 m along its weakest
+    # direction, pinned by 12 % of the normals: of a sparse scan's 21 inliers that is 2.5 points'
+    # worth, no more than a full scan's noise, so the pose stays where odometry put it along the
+    # corridor and the keyframe's factor does not claim that direction; of a full scan's 150
+    # inliers it is 18, and the match stands.
+    truth = drive([(0, 0), (6, 0)], step=0.1)
+    for beams, inlier_fraction, sparse in ((26, 0.84, True), (181, 0.83, False)):
+        slam = Slam(dataclasses.replace(SlamConfig(), do_loop_closing=False))
+        run(slam, CORRIDOR, truth, truth, np.random.default_rng(5), stop=len(truth) - 1)
+        slam.config = dataclasses.replace(slam.config, minimum_travel_distance=0.05)  # the next scan is a keyframe
+        predictions, factors = [], []
+
+        def match(points, prediction, *args, **kwargs):
+            predictions.append(np.asarray(prediction, float))
+            return MatchResult(predictions[-1] + (0.1, 0.0, 0.0), 0.9, inlier_fraction, np.eye(3) * 1e-4,
+                               weakest_constraint=0.12, weakest_direction=np.array([1.0, 0.0]))
+
+        slam._local_matcher = lambda window: SimpleNamespace(match=match)
+        add_between = slam.graph.add_between
+        slam.graph.add_between = lambda kind, *args, **kwargs: (factors.append((kind, args[3])), add_between(kind, *args, **kwargs))
+        full = ray_cast(CORRIDOR, truth[-1])
+        ranges = full if beams == 181 else np.where(np.arange(len(full)) % 7 == 0, full, np.nan)  # 26 beams
+        result = slam.add_scan(0.1 * (len(truth) - 1), ranges, angle_min=AZIMUTH_MIN, angle_increment=AZIMUTH_INCREMENT,
+                               odom_pose=truth[-1], range_max=LIDAR_RANGE)
+        assert result.status == "keyframe"
+        assert result.pose[0] - predictions[0][0] == pytest.approx(0.0 if sparse else 0.1, abs=0.01)
+        (match_covariance,) = [covariance for kind, covariance in factors if kind == MATCH]
+        assert match_covariance[0, 0] == pytest.approx(1.0 if sparse else 0.0, abs=1e-3)  # the keyframe heads along x

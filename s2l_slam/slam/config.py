@@ -115,8 +115,10 @@ class SlamConfig:
     """A weakest direction pinned by under this share is not observed at all (about what the
     normals' noise alone gives along a flat wall: a normal tilted by 10 deg has 0.03 of it along
     the wall): scan matching leaves the pose along it where odometry predicts, and corrects the
-    rest. Without odometry to predict the scan (none for it or for the scan before), the match
-    stands."""
+    rest. A sparse scan (under match_independent_points inliers) needs as many points' worth of
+    normals as a full one: 3 of its 21 inliers pinning a direction leave it unobserved, and its
+    keyframe's factor 1 m more uncertain along it. Without
+    odometry to predict the scan (none for it or for the scan before), the match stands."""
 
     # --- odometry noise (factor covariance) -----------------------------------------------------
     odometry_translation_sigma: float = 0.05

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from itertools import islice
 from pathlib import Path
 
@@ -180,7 +180,8 @@ class Slam:
             matched = self._keeping(scan, ~moved)
             match = matcher.match(matched.points, prediction, *window, **search, search_points=matched.surface_points)
         trusted = match.response >= cfg.minimum_match_response
-        sparse = match.inlier_fraction * len(matched.points) < cfg.match_independent_points
+        inliers = match.inlier_fraction * len(matched.points)
+        sparse = inliers < cfg.match_independent_points
         if not trusted:
             log.info("scan at %.6f: weak match (response %.2f); using the prediction", stamp, match.response)
         elif odom is not None and sparse and match.on_window_edge:
@@ -215,8 +216,14 @@ class Slam:
         if trusted and odometry_covariance is not None:
             # Odometry since the last keyframe holds what the scan leaves open (along a corridor).
             pose = _fuse(prediction, odometry_covariance, match.pose, match.covariance)
-            if (predicted_by_odometry or odom is None) and match.weakest_constraint < cfg.match_unobserved_constraint:
+            if (predicted_by_odometry or odom is None) and match.weakest_constraint < _unobserved_share(inliers, cfg):
                 pose = _keep_along(match.weakest_direction, pose, prediction)
+                if sparse:
+                    # Its factor must not claim what the scan left open: the pose there is
+                    # odometry's, after what may have been a long stretch without matching, and a
+                    # run of such keyframes would hold the graph to it (for a full scan the loose
+                    # factor was measured and not adopted: docs/SLAM.md).
+                    match = replace(match, covariance=_loose_along_weakest(match))
         # Travel by the match or by odometry: a scan seeing too little to fix its pose along
         # a corridor must not keep the keyframes (and so the local map) from moving on.
         steps = [between(self.graph.poses[last], pose)]
@@ -754,11 +761,21 @@ def _loosened(match: MatchResult, cfg: SlamConfig) -> np.ndarray:
     match_minimum_constraint of its points pin: those few points may be aliased (a doorway
     along a corridor), yet the covariance, counting every point, would let such a loop closure
     and the revisit's next ones outweigh one that pins the direction well."""
-    if match.weakest_constraint >= cfg.match_minimum_constraint:
-        return match.covariance
+    return match.covariance if match.weakest_constraint >= cfg.match_minimum_constraint else _loose_along_weakest(match)
+
+
+def _loose_along_weakest(match: MatchResult) -> np.ndarray:
+    """The match's covariance, 1 m more uncertain along its weakest direction."""
     loose = match.covariance.copy()
     loose[:2, :2] += np.outer(match.weakest_direction, match.weakest_direction)
     return loose
+
+
+def _unobserved_share(inliers: float, cfg: SlamConfig) -> float:
+    """The share of the normals under which a direction counts as not observed: a full scan's
+    match_unobserved_constraint, as many points' worth of normals for a sparse scan (of 21
+    points, 3 that pin it are no more than a full scan's noise)."""
+    return cfg.match_unobserved_constraint * max(1.0, cfg.match_independent_points / max(inliers, 1.0))
 
 
 def _keep_along(direction: np.ndarray, pose: np.ndarray, prediction: np.ndarray) -> np.ndarray:
