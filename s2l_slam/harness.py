@@ -107,6 +107,7 @@ class Harness:
         overrides = {"use_sim_time": self.use_sim_time, **parameters}
         node = node_cls(context=self.context, namespace=self.namespace, parameter_overrides=overrides)
         if node.undeclared_parameters():
+            node.close()  # what its constructor opened (a recorder's bag, the simulator's sonar worker)
             node.destroy_node()
             raise ValueError(f"{node_cls.__name__} has no parameter(s) {', '.join(node.undeclared_parameters())}")
         if self.lockstep:

@@ -52,7 +52,7 @@ def run(args) -> int:
                   "configurations' results on it are not held out", file=sys.stderr)
     if any(CONFIGURATIONS[name].smoke for name in args.configs) and not route_meets_smoke(world):
         print(f"experiment: warning: the route of {world_path} never enters its smoke: the smoke configurations' "
-              "smoke metrics are 0 and say nothing", file=sys.stderr)
+              "largest error in smoke is null and their time to recover 0: they say nothing", file=sys.stderr)
     out = Path(args.out)
     per_config: dict[str, list[dict]] = {}
     first_seed = []
