@@ -106,10 +106,11 @@ class Harness:
         """Create a node in the harness's context with parameter overrides (and sim time)."""
         overrides = {"use_sim_time": self.use_sim_time, **parameters}
         node = node_cls(context=self.context, namespace=self.namespace, parameter_overrides=overrides)
-        if node.undeclared_parameters():
+        undeclared = node.undeclared_parameters()
+        if undeclared:
             node.close()  # what its constructor opened (a recorder's bag, the simulator's sonar worker)
             node.destroy_node()
-            raise ValueError(f"{node_cls.__name__} has no parameter(s) {', '.join(node.undeclared_parameters())}")
+            raise ValueError(f"{node_cls.__name__} has no parameter(s) {', '.join(undeclared)}")
         if self.lockstep:
             node.attach_lockstep(self)
         self.nodes.append(node)

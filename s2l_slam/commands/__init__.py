@@ -43,10 +43,15 @@ def seed_list(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(f"{err} in {text!r}") from None
     if not seeds:
         raise argparse.ArgumentTypeError(f"expected one or more comma-separated seeds, got {text!r}")
-    twice = sorted({s for s in seeds if seeds.count(s) > 1})
+    twice = given_twice(seeds)
     if twice:
         raise argparse.ArgumentTypeError(f"seed {twice[0]} is given twice in {text!r}")
     return seeds
+
+
+def given_twice(values: list) -> list:
+    """The values that appear more than once, sorted."""
+    return sorted({v for v in values if values.count(v) > 1})
 
 
 def world_file(text: str) -> str:

@@ -28,6 +28,7 @@ def run(args) -> int:
 
     import numpy as np
 
+    from s2l_slam.commands import given_twice
     from s2l_slam.configurations import CONFIGURATIONS
     from s2l_slam.evaluation.figures import plot_runs
     from s2l_slam.jsonio import to_json
@@ -37,7 +38,7 @@ def run(args) -> int:
     from s2l_slam.sim.world import default_world_path, load_world, route_meets_smoke, world_hash
 
     seeds = args.seeds  # parsed and checked by seed_list
-    twice = sorted({name for name in args.configs if args.configs.count(name) > 1})
+    twice = given_twice(args.configs)
     if twice:
         raise ValueError(f"--configs: {twice[0]} is given twice")
     world_path = args.world or str(default_world_path())

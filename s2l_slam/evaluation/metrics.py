@@ -108,8 +108,9 @@ def trajectory_metrics(
     """Online = what the robot believes at each stamp (map->odom as the SLAM had it then,
     composed with odometry); final = the optimised path at the end.
     max_error_in_smoke_m: largest online error while the robot is inside a smoke polygon (NaN if it
-    never is: a run without smoke, or a route that misses it, has nothing to measure); time_to_recover_s: after the robot last leaves smoke, the time until the online
-    error is back under 0.1 m (NaN if it never is, 0 if it never entered smoke)."""
+    never is: a run without smoke, or a route that misses it, has nothing to measure);
+    time_to_recover_s: after the robot last leaves smoke, the time until the online error is
+    back under 0.1 m (NaN if it never is, 0 if it never entered smoke)."""
     truth = anchor(start_pose, truth_world)
     truth_stamps = np.asarray(truth_stamps, float)
     io, it = match_by_stamp(online_stamps, truth_stamps)

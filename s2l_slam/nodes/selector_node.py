@@ -22,7 +22,7 @@ from s2l_interfaces.msg import SelectorState
 from s2l_slam import conventions
 from s2l_slam.nodes.base import RELIABLE_QOS, SENSOR_QOS, STATIC_TF_QOS, LatencyMeter, S2LNode, run_node
 from s2l_slam.frames import StaticTransforms
-from s2l_slam.nodes.messages import add_static_transforms, make_scan, ns_to_stamp, scan_from_message
+from s2l_slam.nodes.messages import add_static_transforms, make_scan, ns_to_stamp, scan_from_message, stamp_to_ns
 from s2l_slam.selection.selector import Decision, Selector, SelectorConfig
 
 DIAGNOSTICS_EVERY = 50  # decisions between two /diagnostics reports
@@ -76,7 +76,7 @@ class SelectorNode(S2LNode):
             self.selector.set_mount(frame_id, mounting)
 
     def on_clock(self, msg: ClockMsg) -> None:
-        self._publish(self.selector.clock(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec))
+        self._publish(self.selector.clock(stamp_to_ns(msg.clock)))
 
     def on_timer(self) -> None:
         self._publish(self.selector.clock(self.get_clock().now().nanoseconds))
@@ -100,7 +100,7 @@ class SelectorNode(S2LNode):
         if self.clock_checked or now_ns == 0:  # sim time before the first /clock: nothing to compare
             return
         self.clock_checked = True
-        behind = (now_ns - (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)) * 1e-9
+        behind = (now_ns - stamp_to_ns(msg.header.stamp)) * 1e-9
         if abs(behind) > CLOCK_MISMATCH_S:
             sim = self.get_parameter("use_sim_time").value
             self.get_logger().warning(

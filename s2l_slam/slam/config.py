@@ -117,8 +117,8 @@ class SlamConfig:
     the wall): scan matching leaves the pose along it where odometry predicts, and corrects the
     rest. A sparse scan (under match_independent_points inliers) needs as many points' worth of
     normals as a full one: 3 of its 21 inliers pinning a direction leave it unobserved, and its
-    keyframe's factor 1 m more uncertain along it. Without
-    odometry to predict the scan (none for it or for the scan before), the match stands."""
+    keyframe's factor 1 m more uncertain along it. Without odometry to predict the scan (none
+    for it or for the scan before), the match stands."""
 
     # --- odometry noise (factor covariance) -----------------------------------------------------
     odometry_translation_sigma: float = 0.05
