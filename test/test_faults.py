@@ -226,6 +226,9 @@ def test_sonar_stops_in_smoke_the_slam_pose_rides_on_odometry(sonar_stops):
     fresh = [c for c in corrections if c[0] >= last_scan + TIMEOUT - EPS]
     assert [c[0] for c in fresh] == pytest.approx(ride_stamps.tolist())
     odom = {round(_t(m.header.stamp) * 10): odometry_to_pose(m) for m in run["odom"]}
+    # (the simulator's /odom says how far its own dead reckoning may have drifted: test_sim_robot.py)
+    odom_variance = [np.array(m.pose.covariance).reshape(6, 6)[[0, 1], [0, 1]].sum() for m in run["odom"]]
+    assert 0.0 < odom_variance[0] < odom_variance[-1]
     ridden = [compose(map_to_odom, odom[round(_t(p.header.stamp) * 10)]) for p, (_, map_to_odom) in zip(ride, fresh)]
     for p, pose in zip(ride, ridden):
         assert (p.pose.pose.position.x, p.pose.pose.position.y) == pytest.approx(tuple(pose[:2]), abs=1e-9)
@@ -244,6 +247,11 @@ def test_sonar_stops_in_smoke_the_slam_pose_rides_on_odometry(sonar_stops):
     error = np.hypot(*(np.array([(p.pose.pose.position.x, p.pose.pose.position.y) for p in ride]) - truth).T)
     at_last_scan = float(np.hypot(*(xy[-1] - _truth_at(run, [stamps[-1]])[0, :2])))
     assert error.max() < at_last_scan + 0.25
+    # and says so: the position's variance on /pose grows with every step ridden, by the
+    # SLAM's odometry noise (0.2 m per metre, added in quadrature)
+    variance = np.array([np.array(p.pose.covariance).reshape(6, 6)[[0, 1], [0, 1]] for p in ride])
+    assert (np.diff(variance, axis=0) > 0).all()
+    assert (variance[-1] - variance[0] > (0.2 * 1.0) ** 2).all()
 
 
 # --- 3. malformed messages on every input ------------------------------------------------------

@@ -68,6 +68,23 @@ def test_random_walk_grows_with_the_square_root_of_distance():
     assert np.std(ends) == pytest.approx(config.distance_noise * math.sqrt(10.0), rel=0.15)
 
 
+def test_the_odometry_covariance_is_the_spread_of_its_random_errors():
+    # 400 drives of 10 m along an arc that turns 2 rad: the first-order covariance of the end
+    # pose against the spread of the end poses
+    config = RobotConfig(distance_scale_error=0.0, heading_bias=0.0)
+    ends, covariances = [], []
+    for seed in range(400):
+        odometry = Odometry(config, np.random.default_rng(seed))
+        for _ in range(250):
+            odometry.update(0.04, 0.008)
+        ends.append(odometry.pose)
+        covariances.append(odometry.covariance)
+    spread, model = np.cov(np.array(ends).T), np.mean(covariances, axis=0)
+    np.testing.assert_allclose(np.diag(model), np.diag(spread), rtol=0.2)
+    np.testing.assert_allclose(model[0, 1] / np.sqrt(model[0, 0] * model[1, 1]),
+                               spread[0, 1] / np.sqrt(spread[0, 0] * spread[1, 1]), atol=0.1)
+
+
 def test_odometry_is_deterministic_by_seed():
     a, b, c = (drive(OFFICE, RobotConfig(), s).odometry.pose for s in (4, 4, 5))
     np.testing.assert_array_equal(a, b)

@@ -156,6 +156,28 @@ def test_loop_closure_removes_the_drift():
     assert errors[True][revisit].mean() < 0.1
 
 
+def test_the_pose_covariance_grows_along_a_featureless_corridor_and_shrinks_at_a_loop_closure():
+    rng = np.random.default_rng(2)
+    walls = [((-2, -1), (40, -1)), ((-2, 1), (40, 1))]
+    truth = drive([(0, 0), (20, 0)], step=0.1)
+    results = run(Slam(), walls, truth, odometry(truth, rng, trans_sigma=0.005, rot_sigma=0.002), rng)
+    for r in results:
+        np.testing.assert_allclose(r.covariance, r.covariance.T, atol=1e-12)
+        assert np.linalg.eigvalsh(r.covariance).min() > 0.0
+    sigma_x = np.array([np.sqrt(r.covariance[0, 0]) for r in results])
+    assert sigma_x[-1] > 5 * sigma_x[10] and sigma_x[-1] > 0.1  # nothing pins the pose along the corridor
+    # around the ring: uncertain after the lap, pinned back to the start by the loop closure
+    rng = np.random.default_rng(3)
+    truth = drive([(1, 1), (19, 1), (19, 11), (1, 11), (1, 1), (12, 1)], step=0.25)
+    results = run(Slam(), RING, truth, odometry(truth, rng, trans_sigma=0.02, rot_sigma=0.01, rot_bias=0.01), np.random.default_rng(4))
+    first = next(k for k, r in enumerate(results) if r.loop_closures)
+    before, after = (np.sqrt(np.linalg.eigvalsh(results[k].covariance[:2, :2]).max()) for k in (first - 1, first))
+    assert before > 0.1 and after < 0.2 * before
+    # and honest: the position error stays within three standard deviations of its largest axis
+    errors = np.hypot(*(np.array([r.pose[:2] for r in results]) - truth[:, :2]).T)
+    assert (errors < 3 * np.array([np.sqrt(np.linalg.eigvalsh(r.covariance[:2, :2]).max()) for r in results])).all()
+
+
 def test_corrupted_scans_mixed_beam_counts_and_bad_stamps():
     rng = np.random.default_rng(5)
     truth = drive([(0, 0), (12, 0)], step=0.1)

@@ -2,10 +2,12 @@
 map->odom out; malformed scans dropped; without odometry, scans alone; a LiDAR mounted upside
 down through a chain of static transforms; a sweeping LiDAR deskewed."""
 
+import math
+
 import numpy as np
 import pytest
 from graph_nodes import CORRIDOR, CorridorDriver, UpsideDownCorridor, corridor_scan
-from geometry_msgs.msg import PoseWithCovarianceStamped
+from geometry_msgs.msg import PoseWithCovarianceStamped, Quaternion
 from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from tf2_msgs.msg import TFMessage
@@ -180,6 +182,12 @@ def test_map_to_odom_is_stamped_ahead_by_the_transform_timeout():
     stamps = [stamp_to_seconds(t.header.stamp) for m in tfs for t in m.transforms]
     np.testing.assert_allclose(stamps, [stamp_to_seconds(p.header.stamp) + 0.2 for p in poses])
     assert len(stamps) == ShortCorridor.ticks
+    # /pose carries the SLAM's covariance in the ROS layout: x, y and yaw of (x, y, z, roll, pitch, yaw)
+    planar = np.zeros((6, 6), dtype=bool)
+    planar[np.ix_([0, 1, 5], [0, 1, 5])] = True
+    for p in poses:
+        covariance = np.array(p.pose.covariance).reshape(6, 6)
+        assert not covariance[~planar].any() and (np.diag(covariance)[[0, 1, 5]] > 0).all()
 
 
 class FootprintCorridor(CorridorDriver):
@@ -226,6 +234,25 @@ def test_a_second_odometry_child_on_tf_is_said_once_and_ignored():
     assert "second odometry child imu_link" in slam._notes
     truth = np.column_stack([0.95 * 0.05 * np.arange(FootprintCorridor.ticks), np.zeros((FootprintCorridor.ticks, 2))])
     np.testing.assert_allclose(np.array(slam.odometry.poses), truth, atol=1e-12)
+
+
+class PitchedOdometryCorridor(CorridorDriver):
+    """The corridor drive up a 15 deg ramp, as a 3-D odometry source would report it."""
+
+    odometry = False
+
+    def before_scan(self, k, stamp):
+        msg = pose_to_odometry((0.95 * 0.05 * k, 0.0, 0.0), stamp, conventions.FRAME_ODOM, conventions.FRAME_BASE)
+        half = math.radians(15.0) / 2
+        msg.pose.pose.orientation = Quaternion(x=0.0, y=-math.sin(half), z=0.0, w=math.cos(half))
+        self.odom.publish(msg)
+
+
+def test_odometry_that_tips_the_base_is_said_once_and_used_in_the_plane():
+    (slam,) = drive(PitchedOdometryCorridor)
+    assert "tilted odometry of base_link" in slam._notes
+    assert slam.odometry_messages == PitchedOdometryCorridor.ticks
+    np.testing.assert_allclose(np.array(slam.odometry.poses)[:, 1:], 0.0, atol=1e-12)
 
 
 class NoOdometryCorridor(CorridorDriver):

@@ -49,13 +49,35 @@ def quaternion_to_yaw(q: Quaternion) -> float:
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
-def pose_to_odometry(pose, stamp: TimeMsg, frame_id: str, child_frame_id: str, twist=(0.0, 0.0)) -> Odometry:
+PLANAR = [0, 1, 5]  # x, y and yaw among a ROS covariance's (x, y, z, roll, pitch, yaw)
+
+
+def planar_covariance(covariance) -> array.array:
+    """A ROS 6 x 6 row-major covariance holding an (x, y, yaw) one; z, roll and pitch, which a
+    planar robot does not move in, 0 as in slam_toolbox."""
+    full = np.zeros((6, 6))
+    full[np.ix_(PLANAR, PLANAR)] = covariance
+    return array.array("d", full.ravel())
+
+
+def quaternion_tilt(q: Quaternion) -> float:
+    """How far (rad) the rotation q tips its frame's z axis off its parent's."""
+    return math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (q.x * q.x + q.y * q.y))))
+
+
+def pose_to_odometry(pose, stamp: TimeMsg, frame_id: str, child_frame_id: str, twist=(0.0, 0.0),
+                     pose_covariance=None, twist_variance=(0.0, 0.0)) -> Odometry:
+    """twist: (v, omega); pose_covariance: (x, y, yaw) 3 x 3 (None: 0); twist_variance: of v and
+    omega (a unicycle's sideways speed is exactly 0)."""
     x, y, yaw = (float(v) for v in pose)
     msg = Odometry()
     msg.header.stamp, msg.header.frame_id, msg.child_frame_id = stamp, frame_id, child_frame_id
     msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
     msg.pose.pose.orientation = yaw_to_quaternion(yaw)
     msg.twist.twist.linear.x, msg.twist.twist.angular.z = float(twist[0]), float(twist[1])
+    if pose_covariance is not None:
+        msg.pose.covariance = planar_covariance(pose_covariance)
+    msg.twist.covariance = planar_covariance(np.diag([twist_variance[0], 0.0, twist_variance[1]]))
     return msg
 
 

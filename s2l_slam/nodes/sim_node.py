@@ -1,8 +1,8 @@
 """`sim_node`: the simulator core (s2l_slam.sim) on ROS topics.
 
 Publishes /clock, /lidar/scan, /sonar/energyscape (and /sonar/energyscape_image for viewers),
-/smoke_detected, /odom with odom->base_link on /tf, /ground_truth/odom (for evaluation only) and
-the sensors' mountings on /tf_static. For fault tests, the LiDAR or the sonar can fall silent at
+/smoke_detected, /odom with odom->base_link on /tf (its covariances from the odometry's random
+errors), /ground_truth/odom (for evaluation only) and the sensors' mountings on /tf_static. For fault tests, the LiDAR or the sonar can fall silent at
 a given sim time (lidar_until, sonar_until); the robot, odometry and /clock go on. Under the
 lock-step harness every step() is one LiDAR tick; as its own process it runs at
 `realtime_factor` times real time and says in /diagnostics when it falls behind. Parameters:
@@ -167,7 +167,8 @@ class SimNode(S2LNode):
             TFMessage(transforms=[pose_to_transform(frame.odom_pose, stamp, conventions.FRAME_ODOM, conventions.FRAME_BASE)])
         )
         self.odom_pub.publish(
-            pose_to_odometry(frame.odom_pose, stamp, conventions.FRAME_ODOM, conventions.FRAME_BASE, frame.odom_velocity)
+            pose_to_odometry(frame.odom_pose, stamp, conventions.FRAME_ODOM, conventions.FRAME_BASE, frame.odom_velocity,
+                             frame.odom_covariance, frame.odom_velocity_variance)
         )
         if self.truth_pub is not None:
             self.truth_pub.publish(

@@ -5,7 +5,8 @@ arrives; odometry of another frame, base_footprint say, is carried to base_link 
 /tf_static); the LiDAR's mounting comes from /tf_static (the chain base_link -> ... -> the scan's
 frame; an upside-down LiDAR's scans are mirrored back, s2l_slam.frames) or parameters.
 Publishes /map and /map_metadata (reliable, transient_local), /path, /pose, map->odom on /tf
-and /diagnostics. While no scan comes (a silent LiDAR, a selector with nothing to send), the pose
+and /diagnostics; /pose carries the pose's covariance (x, y, yaw): the pose graph's marginal at
+a keyframe, grown by the match or odometry since (Slam's ScanResult.covariance). While no scan comes (a silent LiDAR, a selector with nothing to send), the pose
 rides on odometry, corrected as the SLAM corrects it (its estimate of the odometry's systematic
 errors): each odometry message republishes map->odom and the /pose it gives (map->odom is held
 if the last scan had no odometry). /path and /map grow with scans only: /path on each keyframe
@@ -38,6 +39,8 @@ from s2l_slam.nodes.messages import (
     add_static_transforms,
     ns_to_stamp,
     odometry_to_pose,
+    planar_covariance,
+    quaternion_tilt,
     pose_to_pose_stamped,
     pose_to_transform,
     scan_arrays,
@@ -54,7 +57,8 @@ from s2l_slam.slam.scan import deskewed
 from s2l_slam.slam.slam import Slam
 
 # A LiDAR tilted further than this off the base plane is reported: its scans, used as if level,
-# read distances in the plane up to 1 - cos(10 deg) = 1.5 % long and may see the floor.
+# read distances in the plane up to 1 - cos(10 deg) = 1.5 % long and may see the floor; so is
+# odometry that tips the base as far (only its yaw and planar position are used).
 MAX_TILT = math.radians(10.0)
 # A scan whose time_increment says its sweep took longer than this is no 2-D LiDAR's (the
 # slowest spin at 5 Hz or so): the field is wrong, and deskewing by it would smear the scan.
@@ -206,6 +210,7 @@ class SlamNode(S2LNode):
     def on_odom(self, msg: Odometry) -> None:
         pose = odometry_to_pose(msg)
         child = msg.child_frame_id or self.config.base_frame
+        self._check_level(msg.pose.pose.orientation, child)
         in_base = self._base_pose(child, pose)
         if in_base is None:
             self._note(f"odometry of {child!r} has no /tf_static chain to {self.config.base_frame} (yet): "
@@ -227,8 +232,16 @@ class SlamNode(S2LNode):
                 continue
             pose = self._base_pose(child, transform_to_pose(t))
             if pose is not None:
+                self._check_level(t.transform.rotation, child)
                 self._odom_child = child
                 self._add_odometry(t.header.stamp, pose, "odometry transform")
+
+    def _check_level(self, orientation, child: str) -> None:
+        """Says once if odometry tips `child` off the odom plane (a ramp, a 3-D odometry source)."""
+        tilt = quaternion_tilt(orientation)
+        if tilt > MAX_TILT:
+            self._note(f"odometry tips {child} {math.degrees(tilt):.0f} deg off the {self.config.odom_frame} plane: "
+                       "only its yaw and its position in the plane are used", kind=f"tilted odometry of {child}")
 
     def _base_pose(self, frame_id: str, pose: np.ndarray) -> np.ndarray | None:
         """base_frame's pose from the pose of `frame_id`, the frame odometry tracks
@@ -258,7 +271,8 @@ class SlamNode(S2LNode):
             if self._dead_reckoning is not None:  # else (no odometry at the last scan) map->odom is held
                 self.map_to_odom = compose(self._dead_reckoning[0], inverse(pose))
             self.odometry_poses += 1
-            self._publish_pose(compose(self.map_to_odom, pose), stamp_msg)
+            ridden = compose(self.map_to_odom, pose)
+            self._publish_pose(ridden, self.slam.covariance_by_odometry(ridden), stamp_msg)
 
     def on_tf_static(self, msg: TFMessage) -> None:
         for refused in add_static_transforms(self.static_transforms, msg):
@@ -346,7 +360,7 @@ class SlamNode(S2LNode):
         if odom is not None:
             self.map_to_odom = compose(result.pose, inverse(odom))
         self._dead_reckoning = None if odom is None else (result.pose, odom)
-        self._publish_pose(result.pose, msg.header.stamp)
+        self._publish_pose(result.pose, result.covariance, msg.header.stamp)
         rebuilt = self.slam.map_rebuilds != self._rebuilds_published
         if result.accepted or result.status == "too_few_points":
             # a keyframe moves the path; so does a run of scans too sparse to match, which
@@ -358,13 +372,14 @@ class SlamNode(S2LNode):
             self._publish_map(msg)
 
     # --- outputs ---------------------------------------------------------------------------------
-    def _publish_pose(self, pose: np.ndarray, stamp) -> None:
+    def _publish_pose(self, pose: np.ndarray, covariance: np.ndarray, stamp) -> None:
         valid_until = ns_to_stamp(stamp_to_ns(stamp) + round(self.config.transform_timeout * 1e9))
         self.tf_pub.publish(TFMessage(transforms=[
             pose_to_transform(self.map_to_odom, valid_until, self.config.map_frame, self.config.odom_frame)]))
         msg = PoseWithCovarianceStamped()
         msg.header.stamp, msg.header.frame_id = stamp, self.config.map_frame
         set_pose(msg.pose.pose, pose)
+        msg.pose.covariance = planar_covariance(covariance)
         self.pose_pub.publish(msg)
 
     def _publish_path(self) -> None:

@@ -71,6 +71,11 @@ class Odometry:
         self.config = config
         self.rng = rng
         self.pose = np.zeros(3)
+        self.covariance = np.zeros((3, 3))
+        """Of the pose, to first order in the random terms alone: the systematic ones are errors
+        a robot does not know it has."""
+        self.step_variance = (0.0, 0.0)
+        """Of the last measured increment (ds, dtheta)."""
 
     def measure(self, ds: float, dtheta: float) -> tuple[float, float]:
         """Measured (ds, dtheta) for a true increment, following the model in the module doc."""
@@ -84,6 +89,14 @@ class Odometry:
     def update(self, ds: float, dtheta: float) -> tuple[float, float]:
         """Take one true increment; returns the measured one and advances the odom pose."""
         ds_m, dtheta_m = self.measure(ds, dtheta)
+        c = self.config
+        self.step_variance = (c.distance_noise**2 * abs(ds_m), c.heading_noise**2 * abs(ds_m) + c.turn_noise**2 * abs(dtheta_m))
+        # integrate()'s Jacobians in the pose and in the increment
+        mid = self.pose[2] + 0.5 * dtheta_m
+        cos, sin = math.cos(mid), math.sin(mid)
+        by_pose = np.array([[1.0, 0.0, -ds_m * sin], [0.0, 1.0, ds_m * cos], [0.0, 0.0, 1.0]])
+        by_step = np.array([[cos, -0.5 * ds_m * sin], [sin, 0.5 * ds_m * cos], [0.0, 1.0]])
+        self.covariance = by_pose @ self.covariance @ by_pose.T + (by_step * self.step_variance) @ by_step.T
         self.pose = integrate(self.pose, ds_m, dtheta_m)
         return ds_m, dtheta_m
 
@@ -101,6 +114,7 @@ class Robot:
         self.target = 0  # index into route
         self.velocity = (0.0, 0.0)  # true (v, omega)
         self.odom_velocity = (0.0, 0.0)  # measured (v, omega)
+        self.odom_velocity_variance = (0.0, 0.0)  # of the measured (v, omega)
 
     @property
     def done(self) -> bool:
@@ -131,3 +145,4 @@ class Robot:
         ds_m, dtheta_m = self.odometry.update(ds, dtheta)
         self.velocity = (v, omega)
         self.odom_velocity = (ds_m / dt, dtheta_m / dt)
+        self.odom_velocity_variance = tuple(v / dt**2 for v in self.odometry.step_variance)

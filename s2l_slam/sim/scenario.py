@@ -78,6 +78,8 @@ class SimFrame:
     odom_pose: np.ndarray  # (3,) x, y, theta of base_link in odom (wheel odometry)
     true_velocity: tuple[float, float]  # (v m/s, omega rad/s), ground truth
     odom_velocity: tuple[float, float]  # (v m/s, omega rad/s), measured by odometry
+    odom_covariance: np.ndarray  # (3, 3) of odom_pose, from the odometry's random errors
+    odom_velocity_variance: tuple[float, float]  # of odom_velocity
     smoke_density: float  # extinction coefficient at the robot (1/m), ground truth
     smoke_detected: bool  # the smoke detector's output
     lap: int  # lap being driven (0-based)
@@ -130,6 +132,8 @@ class Scenario:
             odom_pose=self.robot.odometry.pose.copy(),
             true_velocity=self.robot.velocity,
             odom_velocity=self.robot.odom_velocity,
+            odom_covariance=self.robot.odometry.covariance.copy(),
+            odom_velocity_variance=self.robot.odom_velocity_variance,
             smoke_density=density,
             smoke_detected=self.detector.update(self.time, density),
             lap=self.robot.lap,

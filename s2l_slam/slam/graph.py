@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from s2l_slam.slam.pose import rotated_covariance
+
 PRIOR_SIGMAS = np.array([1e-3, 1e-3, 1e-4])  # pins the first keyframe (the map frame's anchor)
 
 # Factor kinds in the record.
@@ -46,6 +48,7 @@ class PoseGraph:
         self.node_initial: list[np.ndarray] = []
         self.factor_rows: list[tuple] = []
         self.extra_iterations: dict[int, int] = {}
+        self._covariances: dict[int, np.ndarray] = {}  # marginals asked for since the last update
 
     def __len__(self) -> int:
         return len(self.node_initial)
@@ -91,6 +94,7 @@ class PoseGraph:
         self._new_factors = gtsam.NonlinearFactorGraph()
         self._new_values = gtsam.Values()
         self._batch += 1
+        self._covariances = {}
         previous = self.poses
         self.poses = gtsam.utilities.extractPose2(self._isam.calculateEstimate())
         moved = np.linalg.norm(self.poses[: len(previous), :2] - previous[:, :2], axis=1)
@@ -99,6 +103,14 @@ class PoseGraph:
             time_ms=(time.perf_counter() - t0) * 1e3,
             max_correction_m=float(moved.max()) if len(moved) else 0.0,
         )
+
+    def covariance(self, index: int) -> np.ndarray:
+        """Marginal covariance (x, y, theta) of node `index` in the map frame, as of the last
+        update: how far the graph's evidence leaves it free relative to the first keyframe."""
+        if index not in self._covariances:
+            # gtsam's Pose2 tangent space is the node's own frame
+            self._covariances[index] = rotated_covariance(self._isam.marginalCovariance(index), self.poses[index, 2])
+        return self._covariances[index]
 
     def _refactor_by_qr(self) -> None:
         """Cholesky found the graph too poorly conditioned to solve: a long chain of loose links

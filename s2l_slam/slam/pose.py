@@ -57,6 +57,23 @@ def transform_points(pose, points: np.ndarray) -> np.ndarray:
     return np.stack([c * x - s * y + pose[:, 0], s * x + c * y + pose[:, 1]], axis=-1)
 
 
+def rotated_covariance(covariance: np.ndarray, theta: float) -> np.ndarray:
+    """An (x, y, theta) covariance given in the frame of a pose with heading theta, expressed in
+    the pose's parent frame (theta negated: the other way)."""
+    c, s = np.cos(theta), np.sin(theta)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return rot @ covariance @ rot.T
+
+
+def compose_covariance(a, covariance_a: np.ndarray, b, covariance_b: np.ndarray) -> np.ndarray:
+    """Covariance (x, y, theta; parent frame) of compose(a, b) to first order, from a's (parent
+    frame) and an independent b's (in the frame of a): a's heading error swings b's offset."""
+    ax, ay, at = (float(v) for v in a)
+    offset = compose(a, b)[:2] - (ax, ay)
+    swing = np.array([[1.0, 0.0, -offset[1]], [0.0, 1.0, offset[0]], [0.0, 0.0, 1.0]])
+    return swing @ covariance_a @ swing.T + rotated_covariance(covariance_b, at)
+
+
 def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper corner of the bounding box of points (N, 2); a column at a time, since
     numpy's axis-0 reduction over two columns is ten times slower."""

@@ -24,7 +24,7 @@ from s2l_slam.slam.graph import LOOP, MATCH, ODOMETRY, OptimizationInfo, PoseGra
 from s2l_slam.slam.grid import GridBuilder, OccupancyGrid
 from s2l_slam.slam.matcher import MatchResult, ScanMatcher
 from s2l_slam.slam.odometry import CalibratedOdometry
-from s2l_slam.slam.pose import between, compose, inverse, transform_points, wrap_angle
+from s2l_slam.slam.pose import between, compose, compose_covariance, inverse, rotated_covariance, transform_points, wrap_angle
 from s2l_slam.slam.scan import Scan, Seers, beam_angles, densify, make_scan, rays, seen_through, small_objects, surface_normals
 
 log = logging.getLogger(__name__)
@@ -62,6 +62,9 @@ class ScanResult:
     match_response: float | None = None
     loop_closures: tuple[LoopClosure, ...] = ()
     optimization: OptimizationInfo | None = None
+    covariance: np.ndarray | None = None
+    """(3, 3) covariance of the pose (x, y, theta) in the map frame: the pose graph's marginal for
+    a keyframe; from the last keyframe's, by the match or odometry since, otherwise."""
 
     @property
     def accepted(self) -> bool:
@@ -155,7 +158,7 @@ class Slam:
             self._odometry.break_chain()
             if odom is not None:
                 self._map_sparse(scan)
-            return ScanResult(stamp, "too_few_points", prediction)
+            return ScanResult(stamp, "too_few_points", prediction, covariance=self.covariance_by_odometry(prediction))
 
         if not self.keyframes:
             return self._add_keyframe(scan, prediction, odom, previous, match=None)
@@ -207,7 +210,7 @@ class Slam:
             step = between(self._keyframe_odom[last], odom) if self._keyframe_odom[last] is not None else None
         odometry_covariance = None
         if trusted and step is not None:
-            odometry_covariance = _world_covariance(self._odometry_covariance(step), prediction[2])
+            odometry_covariance = rotated_covariance(self._odometry_covariance(step), prediction[2])
         if (odometry_covariance is not None and sparse
                 and _mahalanobis2(match.pose, prediction, odometry_covariance + match.covariance) > cfg.match_sparse_gate):
             trusted = False
@@ -232,7 +235,13 @@ class Slam:
         if self._new_view(steps, stamp - self.keyframes[last].stamp):
             return self._add_keyframe(scan, pose, odom, previous, match if trusted else None, moved, movable)
         self._append_path(stamp, pose, previous)
-        return ScanResult(stamp, "tracked", pose, match_response=match.response)
+        if not trusted:
+            covariance = self.covariance_by_odometry(pose)
+        elif odometry_covariance is None:
+            covariance = self._covariance_from_keyframe(pose, match.covariance)
+        else:
+            covariance = self._covariance_from_keyframe(pose, np.linalg.inv(np.linalg.inv(odometry_covariance) + np.linalg.inv(match.covariance)))
+        return ScanResult(stamp, "tracked", pose, match_response=match.response, covariance=covariance)
 
     # --- accessors -----------------------------------------------------------------------------
     @property
@@ -315,7 +324,7 @@ class Slam:
             i = j - 1
             travel = self._keyframe_travel[i] + float(np.hypot(*between(self.graph.poses[i], pose)[:2]))
             if match is not None:
-                self.graph.add_between(MATCH, i, j, between(self.graph.poses[i], pose), _body_covariance(match.covariance, pose[2]))
+                self.graph.add_between(MATCH, i, j, between(self.graph.poses[i], pose), rotated_covariance(match.covariance, -pose[2]))
             if odom is not None and self._keyframe_odom[i] is not None:
                 step = between(self._keyframe_odom[i], odom)
                 self.graph.add_between(ODOMETRY, i, j, step, self._odometry_covariance(step))
@@ -358,6 +367,7 @@ class Slam:
         return ScanResult(
             scan.stamp, "keyframe", self.graph.poses[j].copy(), keyframe_index=j,
             match_response=None if match is None else match.response, loop_closures=closures, optimization=info,
+            covariance=self.graph.covariance(j).copy(),
         )
 
     def _map_sparse(self, scan: Scan) -> None:
@@ -391,6 +401,24 @@ class Slam:
                       + [np.repeat(o, len(s.free_ends), axis=0) for o, (_, s) in zip(origins, run)]),
         ))
         self._map_path_index.append(newest)
+
+    def covariance_by_odometry(self, pose) -> np.ndarray:
+        """Covariance (x, y, theta; map frame) of `pose` reached from the last keyframe by
+        odometry (or the motion so far): the keyframe's marginal, carried there, and the odometry
+        noise the SLAM assumes over the way."""
+        return self._covariance_from_keyframe(pose, None)
+
+    def _covariance_from_keyframe(self, pose, relative: np.ndarray | None) -> np.ndarray:
+        """The last keyframe's covariance carried to `pose` (the map frame's origin stands in
+        before the first), plus `relative` (map frame), how uncertain `pose` is given the
+        keyframe's; default: odometry's over the way."""
+        anchor, anchor_covariance = np.zeros(3), np.zeros((3, 3))
+        if self.keyframes:
+            last = len(self.keyframes) - 1
+            anchor, anchor_covariance = self.graph.poses[last], self.graph.covariance(last)
+        step = between(anchor, pose)
+        relative = self._odometry_covariance(step) if relative is None else rotated_covariance(relative, -anchor[2])
+        return compose_covariance(anchor, anchor_covariance, step, relative)
 
     def odometry_step(self, step) -> np.ndarray:
         """An odometry increment (between two of the odometry's poses) as the SLAM would use it:
@@ -570,7 +598,7 @@ class Slam:
         for p in accepted:
             m = p.match
             # The submap is in the anchor's frame: so are the match's pose and covariance.
-            self.graph.add_between(LOOP, p.anchor, p.keyframe, m.pose, _body_covariance(_loosened(m, cfg), m.pose[2]),
+            self.graph.add_between(LOOP, p.anchor, p.keyframe, m.pose, rotated_covariance(_loosened(m, cfg), -m.pose[2]),
                                    cfg.loop_robust_kernel_scale)
             closures.append(LoopClosure(p.keyframe, p.anchor, m.pose, m.response, float(np.hypot(*p.correction[:2]))))
         self._closure_travel = self._keyframe_travel[j]
@@ -740,11 +768,6 @@ def _outside(pose: np.ndarray, centre: np.ndarray, linear_window: float, angular
     return bool(d[0] > linear_window or d[1] > linear_window or d[2] > angular_window)
 
 
-def _world_covariance(covariance: np.ndarray, theta: float) -> np.ndarray:
-    """A covariance in the frame of a pose with heading theta, expressed in the map frame."""
-    return _body_covariance(covariance, -theta)
-
-
 def _moves_along_weak_direction(match: MatchResult, frame_heading: float, moved: np.ndarray, cfg: SlamConfig) -> bool:
     """Whether `match` moves a pose by `moved` (map frame) farther than
     match_maximum_weak_correction along its weakest direction, where that holds under
@@ -790,13 +813,6 @@ def _keep_along(direction: np.ndarray, pose: np.ndarray, prediction: np.ndarray)
 def _correction(matched: np.ndarray, estimated: np.ndarray) -> np.ndarray:
     """The map-frame transform that moves the estimated pose onto the matched one."""
     return compose(matched, inverse(estimated))
-
-
-def _body_covariance(covariance: np.ndarray, theta: float) -> np.ndarray:
-    """A map-frame (x, y, theta) covariance expressed in the frame of a pose with heading theta."""
-    c, s = np.cos(theta), np.sin(theta)
-    rot = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
-    return rot @ covariance @ rot.T
 
 
 def _scan_arrays(prefix: str, scans: list[Scan]) -> dict[str, np.ndarray]:
