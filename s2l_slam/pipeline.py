@@ -7,7 +7,9 @@ The nodes never see ground truth: /ground_truth/odom is collected here, by the e
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
+import importlib.metadata
 import json
 import time
 from dataclasses import dataclass
@@ -135,12 +137,26 @@ def _sha256(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+# the libraries whose arithmetic a run's numbers depend on
+NUMERIC_LIBRARIES = ("numpy", "scipy", "gtsam", "torch")
+
+
+@functools.cache
+def code_sha256() -> str:
+    """Of this package's Python source (paths and contents): a run made by other code is redone."""
+    root = Path(__file__).parent
+    digest = hashlib.sha256()
+    for source in sorted(root.rglob("*.py")):
+        digest.update(source.relative_to(root).as_posix().encode() + b"\0" + source.read_bytes())
+    return digest.hexdigest()
+
+
 def run_inputs(configuration: str, world_path: str | Path, seed: int,
                model: str | Path | None = None, max_steps: int | None = None) -> dict:
-    """What a run's result depends on besides the code: the world file's and (for the
-    configurations with S2L-Net) the weights' content and the inference precision, the seed and
-    the length. A finished run records it in run.json, and `s2l experiment` reuses a run only
-    when it is the same."""
+    """What a run's result depends on: the code and the numeric libraries' versions, the world
+    file's and (for the configurations with S2L-Net) the weights' content and the inference
+    precision, the seed and the length. A finished run records it in run.json, and `s2l
+    experiment` reuses a run only when it is the same."""
     uses_model = CONFIGURATIONS[configuration].predictor
     return {
         "configuration": configuration,
@@ -150,6 +166,8 @@ def run_inputs(configuration: str, world_path: str | Path, seed: int,
         "max_steps": max_steps,
         # the predictor node's default precision as this CPU resolves it (bfloat16 or float32)
         **({"precision": resolved_precision(PredictorConfig().precision)} if uses_model else {}),
+        "code_sha256": code_sha256(),
+        "libraries": {name: importlib.metadata.version(name) for name in NUMERIC_LIBRARIES},
     }
 
 

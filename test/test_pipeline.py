@@ -90,3 +90,5 @@ def test_run_inputs_name_the_weights_only_where_the_configuration_uses_them(tmp_
     assert run_inputs("lidar_clean", world, 0, other_weights) == lidar  # new weights: LiDAR runs stay valid
     assert run_inputs("s2l_smoke", world, 0, other_weights) != s2l
     assert run_inputs("s2l_smoke", world, 1) != s2l
+    # and by whose code and arithmetic: another package source or library version is another run
+    assert len(lidar["code_sha256"]) == 64 and {"numpy", "gtsam", "torch"} <= set(lidar["libraries"])

@@ -17,8 +17,9 @@ def register(sub) -> None:
     p.add_argument("--max-steps", type=positive_int, metavar="N",
                    help="end each run after N simulation steps (default: the whole route; a quick look at a world)")
     p.add_argument("--force", action="store_true",
-                   help="rerun every run (default: a complete run under --out is reused when its world file, "
-                        "weights (for the S2L configurations) and seed are the same; code changes need --force)")
+                   help="rerun every run (default: a complete run under --out is reused when it was made by the "
+                        "same code and numeric libraries, from the same world file, weights (for the S2L "
+                        "configurations), seed and --max-steps)")
     p.set_defaults(func=run)
 
 
