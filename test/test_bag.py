@@ -164,6 +164,12 @@ def test_a_file_that_is_no_mcap_is_refused_and_left_where_it_is(tmp_path, capsys
         assert s2l([*command, str(notes)]) == 2
         assert "not an MCAP file" in capsys.readouterr().err
     assert notes.read_text() == "not a bag\n" and sorted(tmp_path.iterdir()) == [notes]
+    empty = tmp_path / "killed" / "killed_0.mcap"  # a recorder killed before its first chunk
+    empty.parent.mkdir()
+    empty.touch()
+    assert s2l(["bag", "recover", str(empty.parent)]) == 2
+    assert "empty: its writer stopped before it wrote anything" in capsys.readouterr().err
+    assert empty.exists() and empty.stat().st_size == 0
 
 
 def test_a_free_running_recorder_waits_for_a_topic_s_publisher_and_takes_its_qos(tmp_path):

@@ -180,6 +180,7 @@ def test_slam_log_writes_trajectory_map_and_relations_metrics(tmp_path, capsys):
 def test_map_server_files_and_png(tmp_path):
     log_odds = np.zeros((3, 4), np.float32)
     log_odds[0, 0], log_odds[2, 3] = 5.0, -5.0  # occupied at the origin corner, free at the far one
+    log_odds[1, 2] = 0.3  # seen, undecided (p 0.57)
     observed = log_odds != 0
     grid = OccupancyGrid(log_odds, observed, np.array([-1.0, 2.0]), 0.05)
     pgm, meta = write_map_server(grid, tmp_path / "map")
@@ -190,10 +191,8 @@ def test_map_server_files_and_png(tmp_path):
     info = yaml.safe_load(meta.read_text())
     assert info["image"] == "map.pgm" and info["resolution"] == 0.05 and info["origin"] == [-1.0, 2.0, 0.0]
     assert write_map_png(grid, tmp_path / "map.png").stat().st_size > 0
-    values = grid.occupancy_values()
-    assert values[0, 0] == 99 or values[0, 0] == 100
-    assert values[2, 3] == 1 or values[2, 3] == 0
-    assert values[1, 1] == -1
+    # /map is trinary as map_server publishes it: Nav2's static layer takes only 100 for a wall
+    np.testing.assert_array_equal(grid.occupancy_values()[::-1], (image == 0) * 100 + (image == 205) * -1)
 
 
 def test_tum_round_trip(tmp_path):

@@ -124,8 +124,13 @@ def mcap_files(path: str | Path) -> list[Path]:
     files = [path] if path.is_file() else _listed_files(path)
     for file in files:
         with file.open("rb") as stream:
-            if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-                raise ValueError(f"{file}: not an MCAP file (it does not begin with the MCAP magic)")
+            start = stream.read(len(MCAP_MAGIC))
+        if not start:
+            # rosbags writes its first 1 MiB chunk, and the file's start with it, at once
+            raise ValueError(f"{file}: empty: its writer stopped before it wrote anything (a recorder killed "
+                             "within its first MiB of messages); there is nothing in it to read")
+        if start != MCAP_MAGIC:
+            raise ValueError(f"{file}: not an MCAP file (it does not begin with the MCAP magic)")
     return files
 
 

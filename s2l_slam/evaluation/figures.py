@@ -84,7 +84,8 @@ def plot_path_on_map(grid, poses: np.ndarray, path: str | Path, truth: np.ndarra
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    from s2l_slam.slam.io import OCCUPIED_THRESHOLD, PNG_CROP_MARGIN
+    from s2l_slam.slam.grid import OCCUPIED_THRESHOLD
+    from s2l_slam.slam.io import PNG_CROP_MARGIN
 
     extent = (grid.origin[0], grid.origin[0] + grid.log_odds.shape[1] * grid.resolution,
               grid.origin[1], grid.origin[1] + grid.log_odds.shape[0] * grid.resolution)

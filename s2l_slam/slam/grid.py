@@ -24,6 +24,11 @@ def log_odds(p: float) -> float:
     return math.log(p / (1.0 - p))
 
 
+# map_server's trinary convention (its default thresholds)
+OCCUPIED_THRESHOLD = 0.65
+FREE_THRESHOLD = 0.196
+
+
 @dataclass
 class OccupancyGrid:
     """log_odds[row, col]: row = y, col = x; cell (0, 0) has its lower-left corner at origin."""
@@ -38,9 +43,13 @@ class OccupancyGrid:
         return 1.0 / (1.0 + np.exp(-np.clip(self.log_odds, -LOG_ODDS_LIMIT, LOG_ODDS_LIMIT)))
 
     def occupancy_values(self) -> np.ndarray:
-        """nav_msgs/OccupancyGrid data: 0..100, -1 unknown, row-major from the origin."""
-        values = np.rint(self.probabilities() * 100.0).astype(np.int8)
-        values[~self.observed] = -1
+        """nav_msgs/OccupancyGrid data, row-major from the origin, trinary as map_server and
+        slam_toolbox publish it: 100 occupied, 0 free, -1 unknown or undecided. Nav2's static
+        layer (trinary_costmap, lethal at 100) would read a graded 51-99 as free space."""
+        p = self.probabilities()
+        values = np.full(p.shape, -1, dtype=np.int8)
+        values[self.observed & (p >= OCCUPIED_THRESHOLD)] = 100
+        values[self.observed & (p <= FREE_THRESHOLD)] = 0
         return values
 
 

@@ -7,11 +7,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from s2l_slam.slam.grid import OccupancyGrid
+from s2l_slam.slam.grid import FREE_THRESHOLD, OCCUPIED_THRESHOLD, OccupancyGrid
 
-# map_server's trinary convention.
-OCCUPIED_THRESHOLD = 0.65
-FREE_THRESHOLD = 0.196
 PGM_OCCUPIED, PGM_FREE, PGM_UNKNOWN = 0, 254, 205
 PNG_CROP_MARGIN = 1.0  # metres of map kept around the obstacles
 
