@@ -71,6 +71,7 @@ slam_node:
     sensor_y: 0.0
     sensor_yaw: 0.0
     deskew: true                   # undo the motion during a sweep (scans with a time_increment)
+    publish_tf: true               # map->odom on /tf; false where robot_localization owns it
     transform_timeout: 0.0         # s added to map->odom's stamp (0.2 for nav2, as slam_toolbox)
     odom_max_age_s: 0.5
     scan_timeout_s: 0.5            # no scan this long: map->odom and /pose ride on odometry; 0 = off

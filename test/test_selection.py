@@ -300,6 +300,34 @@ def test_odom_mode_publishes_nothing_while_degraded():
     assert not any(t in sources for t in range(500, 1200, 100)) and sources[1200] == "lidar"
 
 
+def test_a_lidar_whose_beam_count_wanders_is_resampled_onto_its_first_grid():
+    s = Selector()
+    first = AngleGrid(-math.pi, 2 * math.pi / 1440, 1440)  # an RPLIDAR's turn, 1439 to 1442 beams
+    s.predicted(predicted_scan(50, CLEAN))
+    s.lidar(Scan(50 * MS, conventions.FRAME_LIDAR, np.full(1440, 3.0), first, 0.05, 10.0))
+    for t, count in ((150, 1442), (250, 1439)):
+        wandered = AngleGrid(-math.pi, 2 * math.pi / count, count)
+        s.predicted(predicted_scan(t, CLEAN))
+        (d,) = s.lidar(Scan(t * MS, conventions.FRAME_LIDAR, 3.0 + 1e-3 * np.arange(count), wandered, 0.05, 10.0))
+        assert d.scan.grid == first
+        covered = np.isfinite(d.scan.ranges)
+        source = np.rint((d.scan.ranges[covered] - 3.0) / 1e-3).astype(int)  # each range names its beam
+        assert covered.sum() >= 1439 and np.abs(wandered.angles()[source] - first.angles()[covered]).max() <= 0.5 * wandered.angle_increment + 1e-9
+    assert s.resampled_lidar_scans == 2
+    with pytest.raises(ValueError, match="differs from the LiDAR"):  # another LiDAR altogether
+        s.lidar(Scan(350 * MS, conventions.FRAME_LIDAR, np.full(720, 3.0), AngleGrid(-math.pi, 2 * math.pi / 720, 720), 0.05, 10.0))
+
+
+def test_intensities_all_alike_are_taken_for_none():
+    # a driver that sends 0 (or one constant) for every beam tells no echo strength: without
+    # this, every return would be a weak echo, dropped, and the LiDAR judged degraded
+    s = Selector()
+    s.predicted(predicted_scan(50, CLEAN))
+    (d,) = s.lidar(Scan(50 * MS, conventions.FRAME_LIDAR, CLEAN, DEFAULT_GRID, 0.05, 10.0, np.zeros(N)))
+    assert d.state.source == "lidar" and np.array_equal(d.scan.ranges, CLEAN) and d.scan.intensities is None
+    assert s.flat_intensity_scans == 1
+
+
 def test_fusion_takes_each_beam_from_the_source_it_trusts():
     s = Selector(SelectorConfig(mode="fusion"))
     truth = np.full(N, 3.0)
@@ -320,7 +348,7 @@ def test_fusion_takes_each_beam_from_the_source_it_trusts():
     np.testing.assert_array_equal(d.scan.ranges[10:], 3.0)
     # where the echoes' strength is known, it alone judges a clean beam: a strong echo in front
     # of the predicted wall is an obstacle the network missed, not smoke
-    strong_in_front = Scan(170 * MS, conventions.FRAME_LIDAR, pseudo_wall, DEFAULT_GRID, 0.05, 10.0, np.full(N, 600.0))
+    strong_in_front = Scan(170 * MS, conventions.FRAME_LIDAR, pseudo_wall, DEFAULT_GRID, 0.05, 10.0, np.linspace(500.0, 700.0, N))
     s.predicted(predicted_scan(170, truth + 0.1))
     (d,) = s.lidar(strong_in_front)
     np.testing.assert_array_equal(d.scan.ranges, pseudo_wall)

@@ -5,6 +5,7 @@ a /tf_static tree."""
 import math
 
 import numpy as np
+from rclpy.qos import QoSCompatibility, QoSProfile, ReliabilityPolicy, qos_check_compatible
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Bool
@@ -122,6 +123,15 @@ def test_without_sim_time_silence_is_judged_on_a_timer_of_the_node_clock():
         node.selector.lidar(scan_from_message(make_scan(np.full(181, 3.0), ns_to_stamp(now - 300_000_000), "lidar_link", range_min=0.05, range_max=10.0)))
         node.on_timer()
     assert node.selector.source == "none" and node.selector.reason.startswith("lidar and predictor silent")
+
+
+def test_the_selector_hears_a_best_effort_clock_as_ros2_bag_play_publishes_it():
+    clock_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # rclcpp's ClockQoS
+    with Harness() as h:
+        node = h.add(SelectorNode)
+        clocks = [s for s in node.subscriptions if s.topic_name == conventions.TOPIC_CLOCK]
+        assert len(clocks) == 2  # the selector's and its time source's
+        assert all(qos_check_compatible(clock_qos, s.qos_profile)[0] != QoSCompatibility.ERROR for s in clocks)
 
 
 def test_scans_stamped_on_another_clock_are_warned_about_once(capfd):

@@ -28,6 +28,14 @@ class CorridorWithBadScans(CorridorDriver):
         return corridor_scan(ranges, stamp, angle_increment=0.0 if k % 7 == 3 else conventions.AZIMUTH_INCREMENT)
 
 
+class ReplayedCorridor(CorridorDriver):
+    """The corridor drive whose scans from the 30th on are stamped 3 s earlier, as when a bag is
+    played again into a running slam_node."""
+
+    def scan_message(self, k, ranges, stamp):
+        return corridor_scan(ranges, seconds_to_stamp(stamp_to_seconds(stamp) - (3.0 if k >= 30 else 0.0)))
+
+
 def drive(driver, *topics, **parameters):
     """slam_node (with `parameters`) fed by `driver` to its end, lock-step: (the node, the
     messages on each of `topics`, (name, type) pairs)."""
@@ -190,6 +198,14 @@ def test_map_to_odom_is_stamped_ahead_by_the_transform_timeout():
         assert not covariance[~planar].any() and (np.diag(covariance)[[0, 1, 5]] > 0).all()
 
 
+def test_map_to_odom_can_be_left_to_another_node_and_a_mismatched_odom_frame_is_said():
+    slam, tfs, poses = drive(ShortCorridor, (conventions.TOPIC_TF, TFMessage),
+                             (conventions.TOPIC_POSE, PoseWithCovarianceStamped), publish_tf=False, odom_frame="wheel_odom")
+    assert not [t for m in tfs for t in m.transforms if t.header.frame_id == conventions.FRAME_MAP]
+    assert len(poses) == ShortCorridor.ticks  # /pose still goes out
+    assert "odometry frame" in slam._notes  # /odom says "odom"
+
+
 class FootprintCorridor(CorridorDriver):
     """The corridor drive with its odometry on /tf only, for base_footprint, which sits behind
     and beside base_link, turned (/tf_static base_footprint -> base_link)."""
@@ -263,9 +279,21 @@ class ShortNoOdometryCorridor(NoOdometryCorridor):
     ticks = 10
 
 
+def test_scans_back_in_time_are_said_once_and_the_core_s_warning_reaches_the_ros_log(capfd):
+    (slam,) = drive(ReplayedCorridor)
+    assert slam.rejected > 0 and "time jumped back" in slam._notes
+    err = capfd.readouterr().err
+    assert err.count("went 2.9 s back in time") == 1 and "restart slam_node" in err
+    assert err.count("rejected: not after the previous scan") == 1  # through the node's logger, throttled
+
+
 def test_scans_without_any_odometry_are_said_once_to_have_none():
     (slam,) = drive(NoOdometryCorridor)
     assert "no odometry" in slam._notes and slam.odometry_messages == 0
+    (slam,) = drive(CorridorDriver, scan_topic="/scan_misspelt")  # 6 s of odometry, nothing on that topic
+    assert "no scan" in slam._notes and slam.scans_received == 0
+    (slam,) = drive(CorridorDriver)
+    assert "no scan" not in slam._notes
     (slam,) = drive(ShortNoOdometryCorridor)  # 1 s of scans: it may yet come
     assert "no odometry" not in slam._notes
     (slam,) = drive(ShortCorridor)

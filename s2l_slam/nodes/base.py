@@ -4,6 +4,8 @@ diagnostics, and the hooks that let the in-process harness run a graph in lock-s
 from __future__ import annotations
 
 import dataclasses
+import logging
+import math
 import os
 import sys
 import time
@@ -19,6 +21,7 @@ import numpy as np
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
+from rclpy.logging import LoggingSeverity
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.node import Node
@@ -36,6 +39,9 @@ from s2l_slam import conventions
 # QoS profiles, as slam_toolbox and the sensor drivers users know use them.
 SENSOR_QOS = qos_profile_sensor_data  # best effort, keep last 5
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+# Listening to /clock best effort, as rclcpp's ClockQoS and rclpy's time source do: a reliable
+# subscription never hears `ros2 bag play`'s best-effort /clock (depth 10: lock-step runs lose none).
+CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 LATCHED_QOS = QoSProfile(  # /map, /map_metadata, /tf_static: late joiners still get them
     depth=1,
     history=HistoryPolicy.KEEP_LAST,
@@ -66,6 +72,31 @@ class CountingPublisher(Publisher):
 class LockStepHook(typing.Protocol):
     def published(self, topic: str) -> None: ...
     def deliver(self, node: Node, subscription, callback: Callable, msg) -> None: ...
+
+
+class RosLogHandler(logging.Handler):
+    """Passes `logging` records to a ROS logger: warnings and errors as such, each line of code
+    at most once per `throttle_s` (a per-scan warning would flood the console); the core's
+    per-scan detail (INFO, DEBUG) as DEBUG, shown with `--ros-args --log-level <node>:=debug`."""
+
+    def __init__(self, ros_logger, throttle_s: float = 5.0) -> None:
+        super().__init__()
+        self.ros_logger = ros_logger
+        self.throttle_s = throttle_s
+        self._last: dict[tuple[str, int], float] = {}
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if record.levelno < logging.WARNING:
+            self.ros_logger.debug(record.getMessage())
+            return
+        now, site = time.monotonic(), (record.pathname, record.lineno)
+        if now - self._last.get(site, -math.inf) < self.throttle_s:
+            return
+        self._last[site] = now
+        if record.levelno >= logging.ERROR:  # (rclpy ties a severity to each line that logs)
+            self.ros_logger.error(record.getMessage())
+        else:
+            self.ros_logger.warning(record.getMessage())
 
 
 class S2LNode(Node):
@@ -136,6 +167,21 @@ class S2LNode(Node):
 
     def close(self) -> None:
         """Release what the node holds (files, bags) before it is destroyed."""
+
+    def destroy_node(self) -> None:
+        for logger, handler, level in getattr(self, "_forwarded_logs", ()):
+            logger.removeHandler(handler)
+            logger.setLevel(level)
+        super().destroy_node()
+
+    def forward_core_log(self, name: str) -> None:
+        """Let the ROS-free core's `logging` records under `name` reach this node's ROS logger
+        (the console and /rosout), as RosLogHandler passes them."""
+        logger, handler = logging.getLogger(name), RosLogHandler(self.get_logger())
+        self._forwarded_logs = [*getattr(self, "_forwarded_logs", ()), (logger, handler, logger.level)]
+        logger.addHandler(handler)
+        if self.get_logger().is_enabled_for(LoggingSeverity.DEBUG):
+            logger.setLevel(logging.DEBUG)  # else the records below WARNING are never made
 
     # --- typed configs as parameters ---------------------------------------------------------
     def declare_config(self, config_cls, prefix: str = ""):

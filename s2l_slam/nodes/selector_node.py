@@ -20,7 +20,7 @@ from tf2_msgs.msg import TFMessage
 
 from s2l_interfaces.msg import SelectorState
 from s2l_slam import conventions
-from s2l_slam.nodes.base import RELIABLE_QOS, SENSOR_QOS, STATIC_TF_QOS, LatencyMeter, S2LNode, run_node
+from s2l_slam.nodes.base import CLOCK_QOS, RELIABLE_QOS, SENSOR_QOS, STATIC_TF_QOS, LatencyMeter, S2LNode, run_node
 from s2l_slam.frames import StaticTransforms
 from s2l_slam.nodes.messages import add_static_transforms, make_scan, ns_to_stamp, scan_from_message, stamp_to_ns
 from s2l_slam.selection.selector import Decision, Selector, SelectorConfig
@@ -39,6 +39,7 @@ class SelectorNode(S2LNode):
         self.rejected = {"lidar": 0, "predicted": 0}
         self.decisions = 0
         self.clock_checked = False
+        self._said: set[str] = set()  # what has been said about the LiDAR's scans
         self.scan_pub = self.create_publisher(LaserScan, conventions.TOPIC_SCAN, SENSOR_QOS)
         self.state_pub = self.create_publisher(SelectorState, conventions.TOPIC_SELECTOR_STATE, RELIABLE_QOS)
         self.create_subscription(LaserScan, conventions.TOPIC_LIDAR_SCAN, self.on_lidar, SENSOR_QOS)
@@ -48,7 +49,7 @@ class SelectorNode(S2LNode):
         # Silence is noticed on the clock: on every /clock message in simulation (deterministic
         # in lock-step), else on a timer of the node's clock.
         if self.get_parameter("use_sim_time").value:
-            self.create_subscription(ClockMsg, conventions.TOPIC_CLOCK, self.on_clock, RELIABLE_QOS)
+            self.create_subscription(ClockMsg, conventions.TOPIC_CLOCK, self.on_clock, CLOCK_QOS)
         else:
             self.create_timer(self.config.source_timeout_s / 5.0, self.on_timer)
 
@@ -92,6 +93,19 @@ class SelectorNode(S2LNode):
             self.get_logger().warning(f"dropped a {source} scan: {err}", throttle_duration_sec=5.0)
             return
         self._publish(decisions)
+        if source == "lidar":
+            self._say_once_how_lidar_scans_were_taken()
+
+    def _say_once_how_lidar_scans_were_taken(self) -> None:
+        said, selector = self._said, self.selector
+        if selector.resampled_lidar_scans and "resampled" not in said:
+            said.add("resampled")
+            self.get_logger().info("the LiDAR's beam count or angles vary from scan to scan: its scans are resampled "
+                                   "onto the first one's grid (nearest beam), so that /scan keeps one grid")
+        if selector.flat_intensity_scans and "flat intensities" not in said:
+            said.add("flat intensities")
+            self.get_logger().info("the LiDAR's intensities are all alike (a driver without them?): taken as none, "
+                                   "so its echoes are not judged weak or strong (quality.weak_echo_level)")
 
     def _check_clock(self, msg: LaserScan, source: str) -> None:
         """Warn once if the scans are stamped on another clock than the node's: the timeouts

@@ -60,12 +60,16 @@ from s2l_slam.slam.slam import Slam
 # read distances in the plane up to 1 - cos(10 deg) = 1.5 % long and may see the floor; so is
 # odometry that tips the base as far (only its yaw and planar position are used).
 MAX_TILT = math.radians(10.0)
+# Scans stamped this much before the last one mean that time went back (a bag replayed, looped).
+TIME_JUMP_BACK_S = 1.0
 # A scan whose time_increment says its sweep took longer than this is no 2-D LiDAR's (the
 # slowest spin at 5 Hz or so): the field is wrong, and deskewing by it would smear the scan.
 MAX_SWEEP_S = 1.0
 # Scans this long without any odometry are said to have none (a wrong topic, say), not merely
 # to have come before it.
 NO_ODOMETRY_NOTE_S = 2.0
+# ... and of odometry without a scan (a misspelt scan_topic)
+NO_SCAN_WARNING_S = 5.0
 
 
 @dataclass
@@ -83,6 +87,9 @@ class SlamNodeConfig:
     deskew: bool = True
     """Undo the motion during a scan's sweep (a LaserScan with a time_increment): each beam
     moved, by odometry, to where the LiDAR was at the scan's stamp (its first beam's time)."""
+    publish_tf: bool = True
+    """Publish map->odom on /tf; off where another node owns that transform (robot_localization
+    in the map frame, fusing /pose and its covariance)."""
     transform_timeout: float = 0.0
     """s added to the stamp of the map->odom transform (slam_toolbox's transform_timeout, AMCL's
     transform_tolerance): tf2 then finds base_link in map up to this long after the last scan,
@@ -202,6 +209,7 @@ class SlamNode(S2LNode):
         self.create_subscription(Odometry, cfg.odom_topic, self.on_odom, SENSOR_QOS)
         self.create_subscription(TFMessage, conventions.TOPIC_TF, self.on_tf, SENSOR_QOS)
         self.create_subscription(TFMessage, conventions.TOPIC_TF_STATIC, self.on_tf_static, STATIC_TF_QOS)
+        self.forward_core_log("s2l_slam.slam")
         self.create_service(Trigger, "~/save_map", self._service(self.save_map))
         self.create_service(Trigger, "~/save_trajectory", self._service(self.save_trajectory))
         self.create_service(Trigger, "~/save_state", self._service(self.save_state))
@@ -210,6 +218,12 @@ class SlamNode(S2LNode):
     def on_odom(self, msg: Odometry) -> None:
         pose = odometry_to_pose(msg)
         child = msg.child_frame_id or self.config.base_frame
+        parent = msg.header.frame_id.lstrip("/")
+        if parent and parent != self.config.odom_frame.lstrip("/"):
+            self._note(f"{self.resolve_topic_name(self.config.odom_topic)} is odometry in {parent!r}, not in odom_frame "
+                       f"{self.config.odom_frame!r}: map->odom is published to {self.config.odom_frame!r}, which "
+                       f"may not be the frame of the odometry's transforms; set odom_frame to {parent!r}",
+                       kind="odometry frame", warn=True)
         self._check_level(msg.pose.pose.orientation, child)
         in_base = self._base_pose(child, pose)
         if in_base is None:
@@ -261,6 +275,10 @@ class SlamNode(S2LNode):
             return
         self.odometry.add(stamp, pose)
         self.odometry_messages += 1
+        if not self.scans_received and stamp - self.odometry.stamps[0] >= NO_SCAN_WARNING_S:
+            self._note(f"{NO_SCAN_WARNING_S:g} s of odometry and no scan on {self.resolve_topic_name(self.config.scan_topic)}: "
+                       "is scan_topic right, and the LiDAR's QoS (best effort is heard, so is reliable)?",
+                       kind="no scan", warn=True)
         if self._last_scan_stamp is None or stamp <= self._last_scan_stamp:
             return
         if self._dead_reckoning is not None:
@@ -301,11 +319,15 @@ class SlamNode(S2LNode):
             self._note(note)
         return mounting
 
-    def _note(self, note: str, kind: str | None = None) -> None:
-        """Log a remark about the input, once (once of each `kind`, where given)."""
+    def _note(self, note: str, kind: str | None = None, warn: bool = False) -> None:
+        """Log a remark about the input, once (once of each `kind`, where given); a warning where
+        nothing would work without a fix."""
         if (kind or note) not in self._notes:
             self._notes.add(kind or note)
-            self.get_logger().info(note)
+            if warn:  # (rclpy ties a severity to each line that logs)
+                self.get_logger().warning(note)
+            else:
+                self.get_logger().info(note)
 
     def _sweep_plausible(self, scan) -> bool:
         """Whether the scan's time_increment describes a LiDAR's sweep (says once if not)."""
@@ -355,6 +377,10 @@ class SlamNode(S2LNode):
             )
         if result.pose is None:
             self.rejected += 1
+            if self._last_scan_stamp is not None and stamp < self._last_scan_stamp - TIME_JUMP_BACK_S:
+                self._note(f"the scans went {self._last_scan_stamp - stamp:.1f} s back in time (a bag played again?): "
+                           "every scan older than the last is rejected; restart slam_node for a new map",
+                           kind="time jumped back")
             return
         self._last_scan_stamp = stamp
         if odom is not None:
@@ -373,9 +399,10 @@ class SlamNode(S2LNode):
 
     # --- outputs ---------------------------------------------------------------------------------
     def _publish_pose(self, pose: np.ndarray, covariance: np.ndarray, stamp) -> None:
-        valid_until = ns_to_stamp(stamp_to_ns(stamp) + round(self.config.transform_timeout * 1e9))
-        self.tf_pub.publish(TFMessage(transforms=[
-            pose_to_transform(self.map_to_odom, valid_until, self.config.map_frame, self.config.odom_frame)]))
+        if self.config.publish_tf:
+            valid_until = ns_to_stamp(stamp_to_ns(stamp) + round(self.config.transform_timeout * 1e9))
+            self.tf_pub.publish(TFMessage(transforms=[
+                pose_to_transform(self.map_to_odom, valid_until, self.config.map_frame, self.config.odom_frame)]))
         msg = PoseWithCovarianceStamped()
         msg.header.stamp, msg.header.frame_id = stamp, self.config.map_frame
         set_pose(msg.pose.pose, pose)

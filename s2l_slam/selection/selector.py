@@ -165,6 +165,31 @@ def check_scan(scan: Scan, what: str) -> None:
         raise ValueError(f"{what}: {len(scan.ranges)} ranges but {len(scan.intensities)} intensities")
 
 
+# How far a LiDAR scan's grid may wander from the first scan's and be resampled onto it.
+GRID_DRIFT = 0.02  # of the increment, and of the beam count
+GRID_SHIFT_BEAMS = 2.0  # of angle_min, in beams
+
+
+def _onto_grid(scan: Scan, grid: AngleGrid) -> Scan:
+    """A LiDAR scan on `grid`, the first scan's, so that /scan keeps one grid: drivers without
+    angle compensation (RPLIDAR, YDLIDAR) give 1439 to 1442 beams a turn. Each beam takes the
+    nearest of the scan's (at most half a beam off); one it does not cover is NaN (invalid). A
+    scan of another field of view or resolution is refused (ValueError)."""
+    inc, other = grid.angle_increment, scan.grid
+    if not (abs(other.angle_increment - inc) <= GRID_DRIFT * abs(inc)
+            and abs(other.angle_min - grid.angle_min) <= GRID_SHIFT_BEAMS * abs(inc)
+            and abs(other.count - grid.count) <= GRID_DRIFT * grid.count):
+        raise ValueError(f"lidar scan: grid {other} differs from the LiDAR's {grid}")
+    source = other.beam_of(grid.angles())
+    covered = source >= 0
+
+    def resampled(values: np.ndarray) -> np.ndarray:
+        return np.where(covered, values[np.maximum(source, 0)], np.nan)
+
+    intensities = None if scan.intensities is None else resampled(scan.intensities)
+    return dataclasses.replace(scan, ranges=resampled(scan.ranges), grid=grid, intensities=intensities)
+
+
 @dataclass
 class _PendingLidar:
     scan: Scan
@@ -194,6 +219,8 @@ class Selector:
         self.switches = 0
         self.last_switch_delay = 0.0
         self.degraded_published = 0
+        self.resampled_lidar_scans = 0  # taken onto the first scan's grid (_onto_grid)
+        self.flat_intensity_scans = 0  # whose intensities, all alike, were taken for none
 
     # --- inputs ----------------------------------------------------------------------------------
     def set_mount(self, frame_id: str, mounting: Mounting) -> None:
@@ -207,7 +234,12 @@ class Selector:
         """A LiDAR scan; raises ValueError (and changes nothing) for one it cannot use."""
         check_scan(scan, "lidar scan")
         if self._grid is not None and scan.grid != self._grid:
-            raise ValueError(f"lidar scan: grid {scan.grid} differs from the LiDAR's {self._grid}")
+            scan = _onto_grid(scan, self._grid)
+            self.resampled_lidar_scans += 1
+        if scan.intensities is not None and np.ptp(np.nan_to_num(scan.intensities)) == 0.0:
+            # all alike (0 from a driver without them, or a constant): no echo strength to judge
+            scan = dataclasses.replace(scan, intensities=None)
+            self.flat_intensity_scans += 1
         self._check_order(scan.stamp_ns, self._last_lidar_ns, "lidar scan")
         self._grid, self._lidar_frame, self._lidar_range_min = scan.grid, scan.frame_id, scan.range_min
         self._last_lidar_ns = scan.stamp_ns

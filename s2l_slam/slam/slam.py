@@ -55,7 +55,7 @@ class ScanResult:
     stamp: float
     status: str
     """'keyframe', 'tracked' (matched, not a keyframe), 'too_few_points' (pose from odometry)
-    or 'rejected_stamp' (not older than the last scan; no pose)."""
+    or 'rejected_stamp' (not after the last scan; no pose)."""
     pose: np.ndarray | None
     """Pose of the robot in the map frame when the scan was added."""
     keyframe_index: int | None = None
