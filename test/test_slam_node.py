@@ -15,7 +15,8 @@ from tf2_msgs.msg import TFMessage
 from s2l_slam import conventions
 from s2l_slam.harness import Harness
 from s2l_slam.nodes.base import RELIABLE_QOS
-from s2l_slam.nodes.messages import pose_to_odometry, pose_to_transform, quaternion_to_yaw, seconds_to_stamp, stamp_to_seconds
+from s2l_slam.nodes.messages import (odometry_to_pose, pose_to_odometry, pose_to_transform, quaternion_to_yaw, seconds_to_stamp,
+                                     stamp_to_seconds, transform_to_pose)
 from s2l_slam.nodes.slam_node import OdometryBuffer, SlamNode
 from s2l_slam.slam.pose import compose, inverse
 from s2l_slam.sim.geometry import ray_cast
@@ -90,6 +91,13 @@ def test_slam_node_without_odometry_tracks_by_the_scans_alone():
     assert slam.rejected == 0 and paths
     final = paths[-1].poses[-1].pose.position
     assert abs((final.x + 1.0) - (1.0 + 0.05 * 79)) < 0.1  # the truth, in the start frame
+    # odom_frame = base_frame (as hector_mapping has it): map -> base_link on /tf is the SLAM's pose
+    slam, poses, tfs = drive(CorridorWithoutOdometry, (conventions.TOPIC_POSE, PoseWithCovarianceStamped),
+                             (conventions.TOPIC_TF, TFMessage), odom_frame=conventions.FRAME_BASE)
+    placed = [t for m in tfs for t in m.transforms if t.child_frame_id == conventions.FRAME_BASE]
+    assert len(placed) == len(poses) > 0 and all(t.header.frame_id == conventions.FRAME_MAP for t in placed)
+    np.testing.assert_allclose([transform_to_pose(t) for t in placed], [odometry_to_pose(p) for p in poses], atol=1e-6)
+    assert "no odometry" not in slam._notes
 
 
 def occupied_at(grid_msg: OccupancyGrid, x: float, y: float) -> bool:

@@ -76,6 +76,8 @@ NO_SCAN_WARNING_S = 5.0
 class SlamNodeConfig:
     map_frame: str = conventions.FRAME_MAP
     odom_frame: str = conventions.FRAME_ODOM
+    """The odometry's frame, whose parent the node makes map (map->odom on /tf); set it to
+    base_frame on a robot without odometry: the node then publishes map->base_frame."""
     base_frame: str = conventions.FRAME_BASE
     scan_topic: str = conventions.TOPIC_SCAN
     odom_topic: str = conventions.TOPIC_ODOM
@@ -206,8 +208,12 @@ class SlamNode(S2LNode):
         self.pose_pub = self.create_publisher(PoseWithCovarianceStamped, conventions.TOPIC_POSE, RELIABLE_QOS)
         self.tf_pub = self.create_publisher(TFMessage, conventions.TOPIC_TF, RELIABLE_QOS)
         self.create_subscription(LaserScan, cfg.scan_topic, self.on_scan, SENSOR_QOS)
-        self.create_subscription(Odometry, cfg.odom_topic, self.on_odom, SENSOR_QOS)
-        self.create_subscription(TFMessage, conventions.TOPIC_TF, self.on_tf, SENSOR_QOS)
+        # odom_frame = base_frame: a robot without odometry (as hector_mapping has it), whose
+        # base_frame the node places in the map itself
+        self.without_odometry = cfg.odom_frame.lstrip("/") == cfg.base_frame.lstrip("/")
+        if not self.without_odometry:
+            self.create_subscription(Odometry, cfg.odom_topic, self.on_odom, SENSOR_QOS)
+            self.create_subscription(TFMessage, conventions.TOPIC_TF, self.on_tf, SENSOR_QOS)
         self.create_subscription(TFMessage, conventions.TOPIC_TF_STATIC, self.on_tf_static, STATIC_TF_QOS)
         self.forward_core_log("s2l_slam.slam")
         self.create_service(Trigger, "~/save_map", self._service(self.save_map))
@@ -349,9 +355,11 @@ class SlamNode(S2LNode):
         stamp = scan.stamp_ns * 1e-9
         odom = self.odometry.at(stamp, self.config.odom_max_age_s)
         self._first_scan_stamp = stamp if self._first_scan_stamp is None else self._first_scan_stamp
-        if not self.odometry.stamps and stamp - self._first_scan_stamp >= NO_ODOMETRY_NOTE_S:
+        if not self.without_odometry and not self.odometry.stamps and stamp - self._first_scan_stamp >= NO_ODOMETRY_NOTE_S:
             self._note(f"no odometry in {NO_ODOMETRY_NOTE_S:g} s of scans, on {self.config.odom_topic} or /tf "
-                       f"{self.config.odom_frame} -> {self.config.base_frame}: the scans are matched without it",
+                       f"{self.config.odom_frame} -> {self.config.base_frame}: the scans are matched without it, "
+                       f"and nothing places {self.config.base_frame} under {self.config.odom_frame} (on a robot "
+                       f"without odometry, set odom_frame to {self.config.base_frame})",
                        kind="no odometry")
         if odom is None and self.odometry.stamps:
             self._note(f"a scan at {stamp:.3f} s has no odometry within odom_max_age_s of it (odometry "
@@ -385,6 +393,8 @@ class SlamNode(S2LNode):
         self._last_scan_stamp = stamp
         if odom is not None:
             self.map_to_odom = compose(result.pose, inverse(odom))
+        elif self.without_odometry:
+            self.map_to_odom = result.pose  # map -> base_frame
         self._dead_reckoning = None if odom is None else (result.pose, odom)
         self._publish_pose(result.pose, result.covariance, msg.header.stamp)
         rebuilt = self.slam.map_rebuilds != self._rebuilds_published
