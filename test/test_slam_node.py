@@ -3,6 +3,7 @@ map->odom out; malformed scans dropped; without odometry, scans alone; a LiDAR m
 down through a chain of static transforms; a sweeping LiDAR deskewed."""
 
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -186,6 +187,28 @@ def test_slam_node_deskews_a_sweeping_lidar():
     # scans are as swept, not worse
     lagging = (sweeping_corridor_error(LaggingOdometryCorridor, deskew) for deskew in (True, False))
     assert next(lagging) == pytest.approx(next(lagging), abs=1e-4)
+
+
+def test_outside_the_lock_step_the_map_is_drawn_in_a_worker_that_skips_to_the_newest_request():
+    # a redraw after a loop closure takes seconds on a large map: scans (and so map->odom and
+    # /pose) must not wait for it; here the worker is held inside its first drawing
+    with Harness(use_sim_time=False, lockstep=False) as h:
+        node = h.add(SlamNode, map_update_interval=0.0)
+        draw, release, drawn = node.slam.occupancy_grid, threading.Event(), []
+
+        def held_drawing(map_scans=None):
+            release.wait(timeout=60.0)
+            drawn.append(len(map_scans[0]))
+            return draw(map_scans)
+
+        node.slam.occupancy_grid = held_drawing
+        for k in range(10):
+            ranges, _ = ray_cast(CORRIDOR, np.array([1.0 + 0.05 * k, 2.0]), conventions.azimuths(), 10.0)
+            node.on_scan(corridor_scan(ranges, seconds_to_stamp(0.1 * (k + 1))))
+        assert not drawn and node.scans_received == 10 and len(node.slam.path()[0]) == 10  # none waited
+        release.set()
+        node.close()  # the worker finishes what was asked
+    assert drawn == [1, len(node.slam.map_scans()[0])]  # the first request, then the newest: none between
 
 
 class ShortCorridor(CorridorDriver):

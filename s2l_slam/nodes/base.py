@@ -39,6 +39,10 @@ from s2l_slam import conventions
 # QoS profiles, as slam_toolbox and the sensor drivers users know use them.
 SENSOR_QOS = qos_profile_sensor_data  # best effort, keep last 5
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+# Listening to odometry and /tf: best effort (hears reliable and best-effort publishers alike),
+# with tf2's depth of 100, so that a 50 Hz stream queued while the node is busy (a map redraw
+# after a loop closure) is not cut to its last five.
+ODOMETRY_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 # Listening to /clock best effort, as rclcpp's ClockQoS and rclpy's time source do: a reliable
 # subscription never hears `ros2 bag play`'s best-effort /clock (depth 10: lock-step runs lose none).
 CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import bisect
 import math
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,7 +36,7 @@ from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
 from s2l_slam.frames import Mounting, StaticTransforms
-from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, STATIC_TF_QOS, LatencyMeter, S2LNode, run_node
+from s2l_slam.nodes.base import LATCHED_QOS, ODOMETRY_QOS, RELIABLE_QOS, SENSOR_QOS, STATIC_TF_QOS, LatencyMeter, S2LNode, run_node
 from s2l_slam.nodes.messages import (
     add_static_transforms,
     ns_to_stamp,
@@ -198,6 +200,11 @@ class SlamNode(S2LNode):
         self._last_scan_stamp: float | None = None
         self._last_map_stamp = -math.inf
         self._rebuilds_published = self.slam.map_rebuilds
+        self._grid_lock = threading.Lock()  # the grid: drawn by the map worker, saved by the services
+        self._map_requests = threading.Lock()  # _map_due and _map_drawing
+        self._map_due: tuple | None = None  # the newest map requested and not drawn yet
+        self._map_drawing = False
+        self._map_worker: ThreadPoolExecutor | None = None
 
         self.map_pub = self.create_publisher(OccupancyGrid, conventions.TOPIC_MAP, LATCHED_QOS)
         self.map_meta_pub = self.create_publisher(MapMetaData, conventions.TOPIC_MAP_METADATA, LATCHED_QOS)
@@ -212,8 +219,8 @@ class SlamNode(S2LNode):
         # base_frame the node places in the map itself
         self.without_odometry = cfg.odom_frame.lstrip("/") == cfg.base_frame.lstrip("/")
         if not self.without_odometry:
-            self.create_subscription(Odometry, cfg.odom_topic, self.on_odom, SENSOR_QOS)
-            self.create_subscription(TFMessage, conventions.TOPIC_TF, self.on_tf, SENSOR_QOS)
+            self.create_subscription(Odometry, cfg.odom_topic, self.on_odom, ODOMETRY_QOS)
+            self.create_subscription(TFMessage, conventions.TOPIC_TF, self.on_tf, ODOMETRY_QOS)
         self.create_subscription(TFMessage, conventions.TOPIC_TF_STATIC, self.on_tf_static, STATIC_TF_QOS)
         self.forward_core_log("s2l_slam.slam")
         self.create_service(Trigger, "~/save_map", self._service(self.save_map))
@@ -405,7 +412,7 @@ class SlamNode(S2LNode):
         if rebuilt or stamp - self._last_map_stamp >= self.slam_config.map_update_interval:
             self._last_map_stamp = stamp
             self._rebuilds_published = self.slam.map_rebuilds
-            self._publish_map(msg)
+            self._request_map(msg.header.stamp)
 
     # --- outputs ---------------------------------------------------------------------------------
     def _publish_pose(self, pose: np.ndarray, covariance: np.ndarray, stamp) -> None:
@@ -433,17 +440,50 @@ class SlamNode(S2LNode):
         self._path_msg.header.stamp = seconds_to_stamp(float(stamps[-1]))
         self.path_pub.publish(self._path_msg)
 
-    def _publish_map(self, scan_msg: LaserScan) -> None:
-        grid = self.slam.occupancy_grid()
+    def _request_map(self, stamp) -> None:
+        """Draw and publish the map as of now. Running on its own, in a worker thread: a redraw
+        after a loop closure takes a second or more on a large map, which would hold up map->odom
+        and /pose, and every scan and odometry message behind it. The worker draws the newest
+        request when it is free, skipping any it had no time for. Under the lock-step harness,
+        here and now, so that a run is reproducible."""
+        job = (self.slam.map_scans(), stamp)
+        if self._lockstep is not None:
+            self._publish_map(*job)
+            return
+        with self._map_requests:
+            idle = self._map_due is None and not self._map_drawing
+            self._map_due = job
+            if idle:
+                self._map_drawing = True
+                if self._map_worker is None:
+                    self._map_worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="slam_map")
+                self._map_worker.submit(self._draw_requested_maps)
+
+    def _draw_requested_maps(self) -> None:
+        while True:
+            with self._map_requests:
+                job, self._map_due = self._map_due, None
+                if job is None:
+                    self._map_drawing = False
+                    return
+            try:
+                self._publish_map(*job)
+            except Exception as err:  # a worker's exception would vanish into its future
+                self.get_logger().error(f"drawing the map failed: {err!r}")
+
+    def _publish_map(self, map_scans, stamp) -> None:
+        with self._grid_lock:
+            grid = self.slam.occupancy_grid(map_scans)
+            data = grid.occupancy_values().ravel()
         msg = OccupancyGrid()
-        msg.header.stamp, msg.header.frame_id = scan_msg.header.stamp, self.config.map_frame
+        msg.header.stamp, msg.header.frame_id = stamp, self.config.map_frame
         info = msg.info
-        info.map_load_time = scan_msg.header.stamp
+        info.map_load_time = stamp
         info.resolution = float(grid.resolution)
         info.height, info.width = (int(n) for n in grid.log_odds.shape)
         info.origin.position.x, info.origin.position.y = float(grid.origin[0]), float(grid.origin[1])
         info.origin.orientation.w = 1.0
-        msg.data = grid.occupancy_values().ravel()
+        msg.data = data
         self.map_pub.publish(msg)
         self.map_meta_pub.publish(info)
         level, message = health(self.scans_received - self._reported[0], self.rejected - self._reported[1],
@@ -480,7 +520,9 @@ class SlamNode(S2LNode):
         return out / name
 
     def save_map(self) -> Path:
-        _, meta = write_map_server(self.slam.occupancy_grid(), self._output("map"))
+        map_scans = self.slam.map_scans()
+        with self._grid_lock:
+            _, meta = write_map_server(self.slam.occupancy_grid(map_scans), self._output("map"))
         return meta
 
     def save_trajectory(self) -> Path:
@@ -489,8 +531,13 @@ class SlamNode(S2LNode):
 
     def save_state(self) -> Path:
         path = self._output("state.npz")
-        self.slam.save_state(path)
+        with self._grid_lock:
+            self.slam.save_state(path)
         return path
+
+    def close(self) -> None:
+        if self._map_worker is not None:
+            self._map_worker.shutdown(wait=True)  # the last map requested is drawn and published
 
 
 def main(args=None) -> None:

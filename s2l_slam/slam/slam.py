@@ -264,13 +264,15 @@ class Slam:
 
     def map_scans(self) -> tuple[list[Scan], np.ndarray]:
         """What the grid is drawn from: the keyframes and the runs of sparse scans, with their
-        optimised poses."""
+        optimised poses (a snapshot: later scans change neither)."""
         _, path = self.path()
-        return self._map_scans, path[self._map_path_index]
+        return list(self._map_scans), path[self._map_path_index]
 
-    def occupancy_grid(self) -> OccupancyGrid:
-        """The grid of map_scans() (redrawn when they have moved)."""
-        return self._grid.update(*self.map_scans())
+    def occupancy_grid(self, map_scans: tuple[list[Scan], np.ndarray] | None = None) -> OccupancyGrid:
+        """The grid of map_scans() (redrawn when they have moved), or of a snapshot of it taken
+        earlier: drawing touches nothing add_scan does, so a node may draw in another thread
+        while scans come in, one drawing at a time."""
+        return self._grid.update(*(map_scans or self.map_scans()))
 
     @property
     def map_rebuilds(self) -> int:
