@@ -14,7 +14,7 @@ from s2l_slam.frames import Mounting
 from s2l_slam.selection.policy import Hysteresis
 from s2l_slam.selection.quality import QualityConfig, measure
 from s2l_slam.selection.reprojection import AngleGrid, reproject
-from s2l_slam.selection.selector import DEFAULT_GRID, Scan, Selector, SelectorConfig
+from s2l_slam.selection.selector import DEFAULT_GRID, Scan, Selector, SelectorConfig, _intensities_all_alike
 
 N = conventions.AZIMUTH_COUNT
 MS = 1_000_000  # ns
@@ -257,11 +257,12 @@ def test_lidar_scan_waits_for_the_prediction_of_its_stamp():
     assert published(s.lidar(lidar_scan(600, CLEAN))) == [(200, "lidar"), (600, "lidar")]
 
 
-def test_the_lidar_s_sweep_time_goes_out_with_its_own_scans_only():
+def test_the_lidar_s_sweep_and_scan_time_go_out_with_its_own_scans_only():
     s = Selector(SelectorConfig(min_dwell_s=0.0))
-    sweep = dataclasses.replace(lidar_scan(100, CLEAN), time_increment=1e-4)
+    sweep = dataclasses.replace(lidar_scan(100, CLEAN), time_increment=1e-4, scan_time=0.1)
     (d,) = s.lidar(sweep) + s.predicted(predicted_scan(100, CLEAN))
     assert d.state.source == "lidar" and d.scan.time_increment == 1e-4  # for slam_node's deskewing
+    assert d.scan.scan_time == 0.1
     # while the LiDAR is silent the prediction goes out: its beams are not a sweep
     (d,) = [d for d in s.clock(700 * MS) + s.predicted(predicted_scan(700, CLEAN)) if d.scan is not None]
     assert d.state.source == "predicted" and d.scan.time_increment == 0.0
@@ -316,16 +317,33 @@ def test_a_lidar_whose_beam_count_wanders_is_resampled_onto_its_first_grid():
     assert s.resampled_lidar_scans == 2
     with pytest.raises(ValueError, match="differs from the LiDAR"):  # another LiDAR altogether
         s.lidar(Scan(350 * MS, conventions.FRAME_LIDAR, np.full(720, 3.0), AngleGrid(-math.pi, 2 * math.pi / 720, 720), 0.05, 10.0))
+    with pytest.raises(ValueError, match="not after the previous"):  # refused: counts nothing
+        s.lidar(Scan(250 * MS, conventions.FRAME_LIDAR, np.full(1442, 3.0), AngleGrid(-math.pi, 2 * math.pi / 1442, 1442), 0.05, 10.0))
+    assert s.resampled_lidar_scans == 2
+    # a turn that starts at +pi is the turn that starts at -pi
+    s.predicted(predicted_scan(350, CLEAN))
+    (d,) = s.lidar(Scan(350 * MS, conventions.FRAME_LIDAR, np.full(1441, 3.0), AngleGrid(math.pi, 2 * math.pi / 1441, 1441), 0.05, 10.0))
+    assert d.scan.grid == first and np.isfinite(d.scan.ranges).sum() >= 1439
 
 
 def test_intensities_all_alike_are_taken_for_none():
     # a driver that sends 0 (or one constant) for every beam tells no echo strength: without
     # this, every return would be a weak echo, dropped, and the LiDAR judged degraded
     s = Selector()
-    s.predicted(predicted_scan(50, CLEAN))
-    (d,) = s.lidar(Scan(50 * MS, conventions.FRAME_LIDAR, CLEAN, DEFAULT_GRID, 0.05, 10.0, np.zeros(N)))
+    s.lidar(Scan(50 * MS, conventions.FRAME_LIDAR, np.full(N, np.inf), DEFAULT_GRID, 0.05, 10.0, np.zeros(N)))
+    assert s.flat_intensities is None  # no return: nothing to tell by
+    s = Selector()
+    s.predicted(predicted_scan(100, CLEAN))
+    (d,) = s.lidar(Scan(100 * MS, conventions.FRAME_LIDAR, CLEAN, DEFAULT_GRID, 0.05, 10.0, np.zeros(N)))
     assert d.state.source == "lidar" and np.array_equal(d.scan.ranges, CLEAN) and d.scan.intensities is None
-    assert s.flat_intensity_scans == 1
+    assert s.flat_intensities is True
+    # decided once for the LiDAR: a later scan whose few returns differ by chance does not undo it
+    varied = np.zeros(N)
+    varied[:3] = (0.0, 1.0, np.nan)
+    s.predicted(predicted_scan(150, CLEAN))
+    (d,) = s.lidar(Scan(150 * MS, conventions.FRAME_LIDAR, CLEAN, DEFAULT_GRID, 0.05, 10.0, varied))
+    assert d.scan.intensities is None
+    assert _intensities_all_alike(Scan(0, "l", CLEAN, DEFAULT_GRID, 0.05, 10.0, np.linspace(1.0, 2.0, N))) is False
 
 
 def test_fusion_takes_each_beam_from_the_source_it_trusts():

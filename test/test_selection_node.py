@@ -134,6 +134,12 @@ def test_the_selector_hears_a_best_effort_clock_as_ros2_bag_play_publishes_it():
         assert all(qos_check_compatible(clock_qos, s.qos_profile)[0] != QoSCompatibility.ERROR for s in clocks)
 
 
+def test_a_scan_message_s_timing_reaches_the_selector():
+    msg = make_scan(np.full(181, 3.0), ns_to_stamp(1), "lidar_link", range_min=0.05, range_max=10.0, scan_time=0.1, time_increment=1e-4)
+    scan = scan_from_message(msg)
+    np.testing.assert_allclose([scan.scan_time, scan.time_increment], [0.1, 1e-4], rtol=1e-6)  # float32 in the message
+
+
 def test_scans_stamped_on_another_clock_are_warned_about_once(capfd):
     with Harness(use_sim_time=False, lockstep=False) as h:
         node = h.add(SelectorNode)

@@ -156,6 +156,19 @@ def test_loop_closure_removes_the_drift():
     assert errors[True][revisit].mean() < 0.1
 
 
+def test_the_graph_s_marginal_covariance_is_given_in_the_map_frame():
+    graph = PoseGraph()
+    graph.add_node((0.0, 0.0, 0.0))
+    graph.add_node((0.0, 1.0, np.pi / 4))  # facing north-east
+    # the step measured in the second pose's frame: sure along its x (north-east), loose across
+    # it (north-west): in the map frame x and y vary together, against each other
+    graph.add_between(ODOMETRY, 0, 1, (0.0, 1.0, np.pi / 4), np.diag([0.01, 0.5, 0.001]) ** 2)
+    graph.update()
+    along, across = np.array([1.0, 1.0]) / np.sqrt(2.0), np.array([-1.0, 1.0]) / np.sqrt(2.0)
+    expected = 0.01**2 * np.outer(along, along) + 0.5**2 * np.outer(across, across)
+    np.testing.assert_allclose(graph.covariance(1)[:2, :2], expected, atol=2e-5)
+
+
 def test_the_pose_covariance_grows_along_a_featureless_corridor_and_shrinks_at_a_loop_closure():
     rng = np.random.default_rng(2)
     walls = [((-2, -1), (40, -1)), ((-2, 1), (40, 1))]

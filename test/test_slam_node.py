@@ -211,6 +211,24 @@ def test_outside_the_lock_step_the_map_is_drawn_in_a_worker_that_skips_to_the_ne
     assert drawn == [1, len(node.slam.map_scans()[0])]  # the first request, then the newest: none between
 
 
+def test_a_map_request_older_than_the_grid_drawn_is_skipped(tmp_path):
+    # the worker may wait for the grid while a save service draws a newer snapshot: drawing the
+    # older one after it would take the grid back (or fail: the grid only ever grows)
+    with Harness(use_sim_time=False, lockstep=False) as h:
+        node = h.add(SlamNode, map_update_interval=1e9, output_directory=str(tmp_path))
+        for k in range(10):
+            if k == 5:
+                older = node._map_snapshot()
+            ranges, _ = ray_cast(CORRIDOR, np.array([1.0 + 0.05 * k, 2.0]), conventions.azimuths(), 10.0)
+            node.on_scan(corridor_scan(ranges, seconds_to_stamp(0.1 * (k + 1))))
+        node.close()
+        assert node.save_map().exists()
+        draw, drawn = node.slam.occupancy_grid, []
+        node.slam.occupancy_grid = lambda map_scans=None: drawn.append(map_scans) or draw(map_scans)
+        node._publish_map(older, seconds_to_stamp(0.6))
+    assert not drawn
+
+
 class ShortCorridor(CorridorDriver):
     ticks = 10
 

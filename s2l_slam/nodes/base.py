@@ -78,6 +78,10 @@ class LockStepHook(typing.Protocol):
     def deliver(self, node: Node, subscription, callback: Callable, msg) -> None: ...
 
 
+# The level of each forwarded logger before the first node forwarded it, restored after the last.
+_LEVELS_BEFORE_FORWARDING: dict[str, int] = {}
+
+
 class RosLogHandler(logging.Handler):
     """Passes `logging` records to a ROS logger: warnings and errors as such, each line of code
     at most once per `throttle_s` (a per-scan warning would flood the console); the core's
@@ -90,6 +94,12 @@ class RosLogHandler(logging.Handler):
         self._last: dict[tuple[str, int], float] = {}
 
     def emit(self, record: logging.LogRecord) -> None:
+        try:
+            self._pass(record)
+        except Exception:  # a log line must never break the code that logs it
+            self.handleError(record)
+
+    def _pass(self, record: logging.LogRecord) -> None:
         if record.levelno < logging.WARNING:
             self.ros_logger.debug(record.getMessage())
             return
@@ -173,17 +183,19 @@ class S2LNode(Node):
         """Release what the node holds (files, bags) before it is destroyed."""
 
     def destroy_node(self) -> None:
-        for logger, handler, level in getattr(self, "_forwarded_logs", ()):
+        for logger, handler in getattr(self, "_forwarded_logs", ()):
             logger.removeHandler(handler)
-            logger.setLevel(level)
+            if not any(isinstance(h, RosLogHandler) for h in logger.handlers):  # the last node to forward it
+                logger.setLevel(_LEVELS_BEFORE_FORWARDING.pop(logger.name, logger.level))
         super().destroy_node()
 
     def forward_core_log(self, name: str) -> None:
         """Let the ROS-free core's `logging` records under `name` reach this node's ROS logger
         (the console and /rosout), as RosLogHandler passes them."""
         logger, handler = logging.getLogger(name), RosLogHandler(self.get_logger())
-        self._forwarded_logs = [*getattr(self, "_forwarded_logs", ()), (logger, handler, logger.level)]
+        _LEVELS_BEFORE_FORWARDING.setdefault(name, logger.level)
         logger.addHandler(handler)
+        self._forwarded_logs = [*getattr(self, "_forwarded_logs", ()), (logger, handler)]
         if self.get_logger().is_enabled_for(LoggingSeverity.DEBUG):
             logger.setLevel(logging.DEBUG)  # else the records below WARNING are never made
 

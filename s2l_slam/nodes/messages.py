@@ -165,6 +165,8 @@ class ScanArrays:
     time_increment: float = 0.0
     """s between beams (the sweep of a spinning LiDAR, for slam_node's deskewing); 0 where
     unknown, also for a non-finite value (the scan is still readable without it)."""
+    scan_time: float = 0.0
+    """s between scans; 0 where unknown or not finite, as time_increment."""
 
 
 def scan_arrays(msg: LaserScan) -> ScanArrays:
@@ -200,6 +202,7 @@ def scan_arrays(msg: LaserScan) -> ScanArrays:
         range_max=float(msg.range_max),
         intensities=np.asarray(msg.intensities, dtype=np.float64) if len(msg.intensities) else None,
         time_increment=float(msg.time_increment) if math.isfinite(msg.time_increment) else 0.0,
+        scan_time=float(msg.scan_time) if math.isfinite(msg.scan_time) else 0.0,
     )
 
 
@@ -213,7 +216,7 @@ def scan_from_message(msg: LaserScan) -> Scan:
     arrays = scan_arrays(msg)
     grid = AngleGrid(float(msg.angle_min), float(msg.angle_increment), len(arrays.ranges))
     return Scan(arrays.stamp_ns, arrays.frame_id, arrays.ranges, grid, arrays.range_min, arrays.range_max,
-                arrays.intensities, arrays.time_increment)
+                arrays.intensities, arrays.time_increment, arrays.scan_time)
 
 
 # --- Energyscape ---------------------------------------------------------------------------------

@@ -102,7 +102,7 @@ class SelectorNode(S2LNode):
             said.add("resampled")
             self.get_logger().info("the LiDAR's beam count or angles vary from scan to scan: its scans are resampled "
                                    "onto the first one's grid (nearest beam), so that /scan keeps one grid")
-        if selector.flat_intensity_scans and "flat intensities" not in said:
+        if selector.flat_intensities and "flat intensities" not in said:
             said.add("flat intensities")
             self.get_logger().info("the LiDAR's intensities are all alike (a driver without them?): taken as none, "
                                    "so its echoes are not judged weak or strong (quality.weak_echo_level)")
@@ -139,6 +139,7 @@ class SelectorNode(S2LNode):
                         angle_min=s.grid.angle_min,
                         angle_increment=s.grid.angle_increment,
                         time_increment=s.time_increment,
+                        scan_time=s.scan_time,
                     )
                 )
             self.state_pub.publish(state_message(decision))

@@ -205,6 +205,8 @@ class SlamNode(S2LNode):
         self._map_due: tuple | None = None  # the newest map requested and not drawn yet
         self._map_drawing = False
         self._map_worker: ThreadPoolExecutor | None = None
+        self._snapshots = 0  # map snapshots taken ...
+        self._drawn_snapshot = 0  # ... and the newest drawn
 
         self.map_pub = self.create_publisher(OccupancyGrid, conventions.TOPIC_MAP, LATCHED_QOS)
         self.map_meta_pub = self.create_publisher(MapMetaData, conventions.TOPIC_MAP_METADATA, LATCHED_QOS)
@@ -446,7 +448,7 @@ class SlamNode(S2LNode):
         and /pose, and every scan and odometry message behind it. The worker draws the newest
         request when it is free, skipping any it had no time for. Under the lock-step harness,
         here and now, so that a run is reproducible."""
-        job = (self.slam.map_scans(), stamp)
+        job = (self._map_snapshot(), stamp)
         if self._lockstep is not None:
             self._publish_map(*job)
             return
@@ -471,9 +473,26 @@ class SlamNode(S2LNode):
             except Exception as err:  # a worker's exception would vanish into its future
                 self.get_logger().error(f"drawing the map failed: {err!r}")
 
-    def _publish_map(self, map_scans, stamp) -> None:
+    def _map_snapshot(self) -> tuple[int, tuple]:
+        """What the map is drawn from now (Slam.map_scans()), numbered: taken on the executor's
+        thread, in order."""
+        self._snapshots += 1
+        return self._snapshots, self.slam.map_scans()
+
+    def _grid_of(self, snapshot: tuple[int, tuple]):
+        """The grid of a snapshot, under _grid_lock; None where a newer one was drawn already (a
+        save service's, while the worker waited): the grid only ever moves forward."""
+        number, map_scans = snapshot
+        if number <= self._drawn_snapshot:
+            return None
+        self._drawn_snapshot = number
+        return self.slam.occupancy_grid(map_scans)
+
+    def _publish_map(self, snapshot, stamp) -> None:
         with self._grid_lock:
-            grid = self.slam.occupancy_grid(map_scans)
+            grid = self._grid_of(snapshot)
+            if grid is None:
+                return
             data = grid.occupancy_values().ravel()
         msg = OccupancyGrid()
         msg.header.stamp, msg.header.frame_id = stamp, self.config.map_frame
@@ -520,9 +539,9 @@ class SlamNode(S2LNode):
         return out / name
 
     def save_map(self) -> Path:
-        map_scans = self.slam.map_scans()
+        snapshot = self._map_snapshot()  # the newest: every worker's request was taken before it
         with self._grid_lock:
-            _, meta = write_map_server(self.slam.occupancy_grid(map_scans), self._output("map"))
+            _, meta = write_map_server(self._grid_of(snapshot), self._output("map"))
         return meta
 
     def save_trajectory(self) -> Path:

@@ -121,6 +121,8 @@ class Scan:
     time_increment: float = 0.0
     """s between beams (a spinning LiDAR's sweep, for the SLAM's deskewing); the selector's own
     predicted and fused scans have 0: their beams are not a sweep."""
+    scan_time: float = 0.0
+    """s between scans, as LaserScan gives it; passed on with the LiDAR's scans and fused ones."""
 
 
 @dataclass(frozen=True)
@@ -165,6 +167,20 @@ def check_scan(scan: Scan, what: str) -> None:
         raise ValueError(f"{what}: {len(scan.ranges)} ranges but {len(scan.intensities)} intensities")
 
 
+# Returns a scan needs for its intensities to tell whether they are all alike.
+ALIKE_MIN_RETURNS = 10
+
+
+def _intensities_all_alike(scan: Scan) -> bool | None:
+    """Whether the scan's returns all carry one intensity (0 from a driver that has none, or a
+    constant): no echo strength to judge. None with too few returns to tell."""
+    returns = np.isfinite(scan.ranges) & np.isfinite(scan.intensities)
+    if returns.sum() < ALIKE_MIN_RETURNS:
+        return None
+    values = scan.intensities[returns]
+    return bool(values.min() == values.max())
+
+
 # How far a LiDAR scan's grid may wander from the first scan's and be resampled onto it.
 GRID_DRIFT = 0.02  # of the increment, and of the beam count
 GRID_SHIFT_BEAMS = 2.0  # of angle_min, in beams
@@ -177,7 +193,7 @@ def _onto_grid(scan: Scan, grid: AngleGrid) -> Scan:
     scan of another field of view or resolution is refused (ValueError)."""
     inc, other = grid.angle_increment, scan.grid
     if not (abs(other.angle_increment - inc) <= GRID_DRIFT * abs(inc)
-            and abs(other.angle_min - grid.angle_min) <= GRID_SHIFT_BEAMS * abs(inc)
+            and abs(math.remainder(other.angle_min - grid.angle_min, 2.0 * math.pi)) <= GRID_SHIFT_BEAMS * abs(inc)
             and abs(other.count - grid.count) <= GRID_DRIFT * grid.count):
         raise ValueError(f"lidar scan: grid {other} differs from the LiDAR's {grid}")
     source = other.beam_of(grid.angles())
@@ -220,7 +236,9 @@ class Selector:
         self.last_switch_delay = 0.0
         self.degraded_published = 0
         self.resampled_lidar_scans = 0  # taken onto the first scan's grid (_onto_grid)
-        self.flat_intensity_scans = 0  # whose intensities, all alike, were taken for none
+        self.flat_intensities: bool | None = None
+        """Whether the LiDAR's intensities are all alike, and so taken for none; None until a
+        scan with enough returns has told."""
 
     # --- inputs ----------------------------------------------------------------------------------
     def set_mount(self, frame_id: str, mounting: Mounting) -> None:
@@ -233,14 +251,16 @@ class Selector:
     def lidar(self, scan: Scan) -> list[Decision]:
         """A LiDAR scan; raises ValueError (and changes nothing) for one it cannot use."""
         check_scan(scan, "lidar scan")
-        if self._grid is not None and scan.grid != self._grid:
+        resampled = self._grid is not None and scan.grid != self._grid
+        if resampled:
             scan = _onto_grid(scan, self._grid)
-            self.resampled_lidar_scans += 1
-        if scan.intensities is not None and np.ptp(np.nan_to_num(scan.intensities)) == 0.0:
-            # all alike (0 from a driver without them, or a constant): no echo strength to judge
-            scan = dataclasses.replace(scan, intensities=None)
-            self.flat_intensity_scans += 1
         self._check_order(scan.stamp_ns, self._last_lidar_ns, "lidar scan")
+        self.resampled_lidar_scans += resampled
+        if scan.intensities is not None:
+            if self.flat_intensities is None:  # decided once for the LiDAR, by its first scan that can tell
+                self.flat_intensities = _intensities_all_alike(scan)
+            if self.flat_intensities:
+                scan = dataclasses.replace(scan, intensities=None)
         self._grid, self._lidar_frame, self._lidar_range_min = scan.grid, scan.frame_id, scan.range_min
         self._last_lidar_ns = scan.stamp_ns
         decisions = self._resolve(lambda p: True)  # their predictions will not come now
@@ -449,7 +469,8 @@ class Selector:
             fused[use_lidar & self._smoke_shadow(lidar, weak)] = np.nan
             range_max = lidar.range_max
         intensities = None if lidar.intensities is None else np.where(use_lidar, lidar.intensities, confidences)
-        return Scan(lidar.stamp_ns, lidar.frame_id, fused, lidar.grid, lidar.range_min, range_max, intensities)
+        return Scan(lidar.stamp_ns, lidar.frame_id, fused, lidar.grid, lidar.range_min, range_max, intensities,
+                    scan_time=lidar.scan_time)
 
     def _publishable(self, out: Scan | None) -> Scan | None:
         """Stamps on /scan only go forward (a prediction may serve two LiDAR stamps)."""
