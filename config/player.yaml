@@ -3,10 +3,10 @@ player:
   ros__parameters:
     bag: ''
     rate: 1.0
-    fast: false
+    fast: false                      # as fast as the subscribers acknowledge (reliable ones lose nothing)
     topics: []
     exclude: []
     publish_clock: true
     exclude_transforms_from: []
-    start_delay_s: 0.5
+    start_delay_s: 2.0               # at most; playback starts once every topic has a subscriber
     static_first: false              # every /tf_static message before anything else

@@ -1,6 +1,7 @@
 """Recording to rosbag2 MCAP, independent readers, replay, recovery and damaged bags."""
 
 import json
+import time
 from collections import Counter
 
 import pytest
@@ -10,15 +11,21 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.interfaces import QosDurability
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import String
 
 from s2l_slam import conventions
-from s2l_slam.bag.io import read_bag
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+
+from s2l_slam.bag.io import BagContents, BagWriter, read_bag
 from s2l_slam.bag.recover import recover_bag
 from s2l_slam.cli import main as s2l
 from s2l_slam.harness import Harness
+from s2l_slam.nodes.base import RELIABLE_QOS
 from s2l_slam.nodes.player_node import PlayerNode
+from s2l_slam.nodes.qos import to_bag_qos
 from s2l_slam.nodes.recorder_node import RecorderNode
 
 TICKS = 12
@@ -109,6 +116,44 @@ def test_recover_after_the_recorder_died(tmp_path):
     assert (tmp_path / "run.damaged" / "run.mcap").exists()  # the original is kept
 
 
+def test_recover_keeps_a_topic_of_a_type_known_only_from_the_bag_s_schema(tmp_path):
+    store = get_typestore(Stores.ROS2_JAZZY)  # the robot's machine, where my_robot_msgs is installed
+    store.register(get_types_from_msg("std_msgs/Header header\nfloat32 level", "my_robot_msgs/msg/Status"))
+    Status, Header, Time = (store.types[name] for name in ("my_robot_msgs/msg/Status", "std_msgs/msg/Header", "builtin_interfaces/msg/Time"))
+    bag = tmp_path / "robot"
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        status = writer.add_connection("/status", "my_robot_msgs/msg/Status", typestore=store)
+        for k in range(3):
+            message = Status(header=Header(stamp=Time(sec=k, nanosec=0), frame_id="base_link"), level=0.5 * k)
+            writer.write(status, k * 10**9, store.serialize_cdr(message, "my_robot_msgs/msg/Status"))
+    (bag / "metadata.yaml").unlink()  # as a killed recorder leaves it
+    report = recover_bag(bag)
+    assert report.skipped_topics == [] and report.per_topic == {"/status": 3}
+    with Reader(bag) as reader:
+        (connection,) = reader.connections
+        levels = [store.deserialize_cdr(raw, connection.msgtype).level for _, _, raw in reader.messages()]
+    assert connection.msgtype == "my_robot_msgs/msg/Status" and levels == [0.0, 0.5, 1.0]
+
+
+def test_play_starts_once_its_subscribers_match_and_fast_play_loses_nothing_to_one_that_keeps_up(tmp_path):
+    writer = BagWriter(tmp_path / "scans")
+    writer.add_topic("/scan", "sensor_msgs/msg/LaserScan", [to_bag_qos(RELIABLE_QOS)])
+    for k in range(1000):  # a 360 deg LiDAR's 1440 beams
+        scan = LaserScan(angle_min=-3.14159, angle_increment=0.004363, angle_max=-3.14159 + 1439 * 0.004363, range_max=10.0,
+                         ranges=[float(k)] * 1440)
+        writer.write("/scan", (k + 1) * 10**8, serialize_message(scan))
+    writer.close()
+    with Harness(use_sim_time=False, lockstep=False) as h:
+        received = h.collect("/scan", LaserScan, qos=QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE))
+        player = h.add(PlayerNode, bag=str(tmp_path / "scans"), fast=True, publish_clock=False, start_delay_s=600.0)
+        deadline = time.monotonic() + 60.0
+        while not player.finished and time.monotonic() < deadline:
+            h.spin_for(0.05)
+        h.spin_for(0.5)
+    # started once the subscriber matched, long before the 600 s delay; every scan, in order
+    assert player.finished and [m.ranges[0] for m in received] == [float(k) for k in range(1000)]
+
+
 def test_player_reports_a_truncated_bag_and_replays_what_is_readable(tmp_path):
     bag = record(tmp_path / "run")
     data = (bag / "run.mcap").read_bytes()
@@ -170,6 +215,28 @@ def test_a_file_that_is_no_mcap_is_refused_and_left_where_it_is(tmp_path, capsys
     assert s2l(["bag", "recover", str(empty.parent)]) == 2
     assert "empty: its writer stopped before it wrote anything" in capsys.readouterr().err
     assert empty.exists() and empty.stat().st_size == 0
+
+
+def test_a_split_bag_without_metadata_reads_in_split_order_past_an_empty_last_file(tmp_path, capsys):
+    # as a killed `ros2 bag record` leaves one: b_0 ... b_11, and an empty b_12 begun just before
+    split = tmp_path / "b"
+    split.mkdir()
+    for i in range(12):
+        writer = BagWriter(tmp_path / f"part{i}")
+        writer.add_topic("/n", "std_msgs/msg/String")
+        writer.write("/n", (i + 1) * 10**9, serialize_message(String(data=str(i))))
+        writer.close()
+        (tmp_path / f"part{i}" / f"part{i}.mcap").rename(split / f"b_{i}.mcap")
+    (split / "b_12.mcap").touch()
+    contents = BagContents(files=[])
+    assert [deserialize_message(m.data, String).data for m in read_bag(split, contents)] == [str(i) for i in range(12)]
+    assert len(contents.problems) == 1 and "b_12.mcap: empty" in contents.problems[0]
+    assert s2l(["bag", "info", str(split)]) == 1  # damaged, and said so
+    assert "b_12.mcap: empty" in capsys.readouterr().out
+    # a bag of another storage is named as such
+    (tmp_path / "old.db3").write_bytes(b"SQLite format 3\x00" + bytes(100))
+    assert s2l(["bag", "info", str(tmp_path / "old.db3")]) == 2
+    assert "a sqlite3 bag file, not MCAP: convert the bag with `rosbags-convert" in capsys.readouterr().err
 
 
 def test_a_free_running_recorder_waits_for_a_topic_s_publisher_and_takes_its_qos(tmp_path):

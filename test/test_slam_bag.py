@@ -61,6 +61,12 @@ def test_slam_bag_maps_a_recorded_robot_and_scores_it_against_its_truth(tmp_path
     late = write_tum(tmp_path / "late.tum", 1000.0 + 0.1 * (k + 1), np.zeros((len(k), 3)))
     assert s2l(["slam-bag", str(bag), "--truth", str(late), "--out", str(elsewhere), "--json", str(elsewhere / "m.json")]) == 2
     assert "are the clocks the same?" in capsys.readouterr().err and not elsewhere.exists()
+    # a scan topic with no message at all is said to be empty
+    empty = BagWriter(tmp_path / "empty")
+    empty.add_topic("/scan", "sensor_msgs/msg/LaserScan")
+    empty.close()
+    assert s2l(["slam-bag", str(tmp_path / "empty"), "--out", str(elsewhere), "--json", str(elsewhere / "m.json")]) == 2
+    assert "took none of its /scan scans (the bag holds no message on it)" in capsys.readouterr().err
 
 
 class LateTreeCorridor(UpsideDownCorridor):

@@ -280,6 +280,8 @@ def test_odometry_of_a_frame_below_base_link_is_carried_up_the_static_tree():
     assert len(slam.odometry.stamps) == FootprintCorridor.ticks
     truth = np.column_stack([0.95 * 0.05 * np.arange(FootprintCorridor.ticks), np.zeros((FootprintCorridor.ticks, 2))])
     np.testing.assert_allclose(np.array(slam.odometry.poses), truth, atol=1e-12)
+    (slam,) = drive(FootprintCorridor, odom_frame="odom_combined")  # set for another robot: said, with the fix
+    assert slam.odometry_messages == 0 and "odometry in odom" in slam._notes
 
 
 class TwoOdometryChildrenCorridor(FootprintCorridor):

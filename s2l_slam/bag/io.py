@@ -64,11 +64,12 @@ class BagWriter:
         self._writer.open()
         self._connections: dict[str, object] = {}
 
-    def add_topic(self, topic: str, msgtype: str, qos: Sequence[Qos] = ()) -> bool:
-        """Add a topic; False (and nothing added) if its type has no known definition."""
+    def add_topic(self, topic: str, msgtype: str, qos: Sequence[Qos] = (), definition: str = "") -> bool:
+        """Add a topic; False (and nothing added) if its type has no known definition (neither
+        installed nor `definition`, the ros2msg schema a bag carries)."""
         if topic in self._connections:
             return True
-        if not ensure_known(msgtype):
+        if not ensure_known(msgtype, definition):
             return False
         self._connections[topic] = self._writer.add_connection(
             topic, msgtype, typestore=typestore(), offered_qos_profiles=list(qos)
@@ -112,26 +113,61 @@ class BagContents:
 
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"  # how every MCAP file begins (the format's specification)
+ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"  # ... and every zstd frame
 
 
-def mcap_files(path: str | Path) -> list[Path]:
-    """The MCAP files of a bag: those listed in metadata.yaml, else every *.mcap in the folder;
-    a path to one .mcap file is that file. A file without the MCAP magic at its start (which a
-    damaged bag still has) is a ValueError naming it: there is nothing in it to read."""
+def mcap_files(path: str | Path, problems: list[str] | None = None) -> list[Path]:
+    """The MCAP files of a bag, in recording order: those listed in metadata.yaml, else every
+    *.mcap in the folder by its split number (b_2 before b_10); a path to one .mcap file is that
+    file. A file with nothing readable in it (empty, or no MCAP at all: a sqlite3 bag, a bag
+    compressed file by file) is left out, the reason appended to `problems` (logged once where
+    none is given); a ValueError, naming why, where no file is left."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"bag not found: {path}")
-    files = [path] if path.is_file() else _listed_files(path)
-    for file in files:
-        with file.open("rb") as stream:
-            start = stream.read(len(MCAP_MAGIC))
-        if not start:
-            # rosbags writes its first 1 MiB chunk, and the file's start with it, at once
-            raise ValueError(f"{file}: empty: its writer stopped before it wrote anything (a recorder killed "
-                             "within its first MiB of messages); there is nothing in it to read")
-        if start != MCAP_MAGIC:
-            raise ValueError(f"{file}: not an MCAP file (it does not begin with the MCAP magic)")
+    files, unreadable = [], []
+    for file in [path] if path.is_file() else _listed_files(path):
+        why = _unreadable(file)
+        if why is None:
+            files.append(file)
+        else:
+            unreadable.append(f"{file}: {why}")
+    if not files:
+        raise ValueError(unreadable[0] if len(unreadable) == 1 else "no readable MCAP file: " + "; ".join(unreadable))
+    for problem in unreadable:
+        if problems is not None:
+            problems.append(problem)
+        elif problem not in _SAID:
+            _SAID.add(problem)
+            log.warning("%s; the bag's other files are read", problem)
     return files
+
+
+_SAID: set[str] = set()  # the unreadable files logged so far
+
+
+def _unreadable(file: Path) -> str | None:
+    """Why nothing can be read from `file`, or None where it is an MCAP file."""
+    with file.open("rb") as stream:
+        start = stream.read(16)
+    if start.startswith(MCAP_MAGIC):
+        return None
+    if not start:
+        # rosbags writes its first 1 MiB chunk, and the file's start with it, at once
+        return ("empty: its writer stopped before it wrote anything (a recorder killed within its first MiB "
+                "of messages, or just after it split the bag); there is nothing in it to read")
+    convert = "convert the bag with `rosbags-convert --src IN --dst OUT --dst-storage mcap` (in the venv)"
+    if start.startswith(b"SQLite format 3"):
+        return f"a sqlite3 bag file, not MCAP: {convert}"
+    if start.startswith(ZSTD_MAGIC):
+        return f"compressed file by file (zstd; rosbag2's compression_mode FILE), not MCAP: decompress it (zstd -d) or {convert}"
+    return "not an MCAP file (it does not begin with the MCAP magic)"
+
+
+def _split_order(file: Path) -> tuple:
+    """Sort key of a bag's files: rosbag2 numbers its splits b_0, b_1, ..., b_10."""
+    stem, _, number = file.stem.rpartition("_")
+    return (stem, int(number), "") if number.isdigit() else (file.stem, -1, file.name)
 
 
 def _listed_files(path: Path) -> list[Path]:
@@ -144,9 +180,11 @@ def _listed_files(path: Path) -> list[Path]:
                 return files
         except (yaml.YAMLError, KeyError, TypeError):
             pass
-    files = sorted(path.glob("*.mcap"))
+    files = sorted(path.glob("*.mcap"), key=_split_order)
     if not files:
-        raise FileNotFoundError(f"no .mcap file in bag folder {path}")
+        other = sorted(p.name for p in path.glob("*.db3")) + sorted(p.name for p in path.glob("*.mcap.zstd"))
+        raise FileNotFoundError(f"no .mcap file in bag folder {path}" + (
+            f" ({', '.join(other)}: convert the bag with `rosbags-convert --src IN --dst OUT --dst-storage mcap`)" if other else ""))
     return files
 
 
@@ -156,7 +194,7 @@ def read_bag(path: str | Path, contents: BagContents | None = None) -> Iterator[
     report, or logged where the caller passes no `contents`."""
     quiet = contents is not None
     contents = contents if contents is not None else BagContents(files=[])
-    contents.files = mcap_files(path)
+    contents.files = mcap_files(path, contents.problems)
     for file in contents.files:
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}

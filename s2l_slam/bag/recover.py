@@ -45,15 +45,14 @@ def recover_bag(path: str | Path) -> RecoveryReport:
         for msg in read_bag(original, contents):
             if msg.topic in skipped:
                 continue
-            if msg.topic not in writer.topics and not writer.add_topic(
-                msg.topic, msg.msgtype, contents.topics[msg.topic].qos
-            ):
+            info = contents.topics[msg.topic]
+            if msg.topic not in writer.topics and not writer.add_topic(msg.topic, msg.msgtype, info.qos, info.msgdef):
                 skipped.add(msg.topic)
                 continue
             writer.write(msg.topic, msg.timestamp_ns, msg.data)
             counts[msg.topic] += 1
         for info in contents.topics.values():  # topics that never got a message stay in the bag
-            if info.topic not in writer.topics and not writer.add_topic(info.topic, info.msgtype, info.qos):
+            if info.topic not in writer.topics and not writer.add_topic(info.topic, info.msgtype, info.qos, info.msgdef):
                 skipped.add(info.topic)
     finally:
         writer.close()

@@ -10,7 +10,7 @@ import sys
 from functools import lru_cache
 from pathlib import Path
 
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 
 
 def import_message_class(msgtype: str):
@@ -32,12 +32,21 @@ def typestore():
     return get_typestore(Stores.ROS2_JAZZY)
 
 
-def ensure_known(msgtype: str) -> bool:
+def ensure_known(msgtype: str, definition: str = "") -> bool:
     """Make sure the typestore knows msgtype, registering its package's .msg files from the
-    ament share directories if needed. False if no definition can be found."""
+    ament share directories if needed, else its `definition` (a bag's ros2msg schema: the type's
+    .msg text and those of the types it uses). False if no definition can be found."""
     store = typestore()
     if msgtype in store.types:
         return True
+    if definition and not definition.startswith("=" * 80 + "\nIDL: "):
+        try:
+            types = get_types_from_msg(definition, msgtype)
+        except TypesysError:  # a schema rosbags cannot read: as good as none
+            types = {}
+        store.register({name: t for name, t in types.items() if name not in store.types})
+        if msgtype in store.types:
+            return True
     pkg = msgtype.split("/")[0]
     for share in _share_dirs():
         msg_dir = share / pkg / "msg"

@@ -20,7 +20,7 @@ def register(sub) -> None:
     play = verbs.add_parser("play", help="publish a bag (the `player` node)")
     play.add_argument("bag")
     play.add_argument("--rate", type=float, default=1.0, help="speed factor on the recorded timing")
-    play.add_argument("--fast", action="store_true", help="as fast as possible")
+    play.add_argument("--fast", action="store_true", help="as fast as reliable subscribers acknowledge (a slow one may still lose messages: use --rate)")
     play.add_argument("--topics", nargs="*", default=[], help="publish only these topics")
     play.add_argument("--exclude", nargs="*", default=[], help="never publish these topics")
     play.add_argument("--no-clock", action="store_true", help="do not publish the bag's time on /clock")

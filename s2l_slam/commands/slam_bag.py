@@ -25,6 +25,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    import sys
     from pathlib import Path
 
     from s2l_slam.commands import SLAM_OUTPUTS, check_outputs
@@ -53,8 +54,11 @@ def run(args) -> int:
     result = slam_on_bag(args.bag, parameters)
     stamps, poses = result.slam.path()  # a pose for every scan slam_node took
     if not len(stamps):
-        raise ValueError(f"{args.bag}: slam_node took none of its {parameters['scan_topic']} scans "
-                         f"({result.rejected} dropped: see the warnings above)")
+        why = f"{result.rejected} dropped: see the warnings above" if result.rejected else "the bag holds no message on it"
+        raise ValueError(f"{args.bag}: slam_node took none of its {parameters['scan_topic']} scans ({why})")
+    if result.rejected > len(stamps):
+        print(f"slam-bag: warning: {result.rejected} of the bag's {result.rejected + len(stamps)} scans dropped "
+              "(see the warnings above); the results stand on the rest", file=sys.stderr)
     report = {
         "scans": len(stamps),
         "scans_dropped": result.rejected,

@@ -16,6 +16,8 @@ import time
 from dataclasses import dataclass
 
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.qos import ReliabilityPolicy
 from rclpy.time import Time
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -35,7 +37,11 @@ class PlayerConfig:
     rate: float = 1.0
     """Playback speed factor on the recorded timing (2.0 = twice as fast)."""
     fast: bool = False
-    """Publish as fast as possible, ignoring the recorded timing."""
+    """Publish as fast as possible, ignoring the recorded timing: in batches, each waiting until
+    every reliable subscriber has acknowledged it (measured: all of 2,000 1440-beam scans reached
+    a subscriber process, where 1,852 did before). A subscriber that takes messages more slowly
+    than they come (a recorder compressing them) still loses the oldest from its history; for
+    it, play at a `rate`."""
     topics: tuple[str, ...] = ()
     """Publish only these topics; empty: every topic in the bag."""
     exclude: tuple[str, ...] = ()
@@ -45,12 +51,17 @@ class PlayerConfig:
     exclude_transforms_from: tuple[str, ...] = ()
     """Drop /tf transforms whose parent frame is one of these (e.g. map: the old SLAM's
     map->odom), keeping the rest (odom->base_link)."""
-    start_delay_s: float = 0.5
-    """Wall-clock wait before the first message, so that subscribers can match."""
+    start_delay_s: float = 2.0
+    """Wall-clock wait before the first message, so that subscribers can match (a recorder
+    looks for new topics every 0.5 s); cut short once every topic has a subscriber."""
     static_first: bool = False
     """Publish every /tf_static message of the bag before anything else (a static transform
     holds for the whole recording; a bag converted from ROS 1 may hold it after the first
     scans of its stamp)."""
+
+
+FAST_BATCH = 64  # messages published per timer tick with `fast`
+FAST_ACK_TIMEOUT_S = 1.0  # how long a batch waits for a subscriber that does not acknowledge
 
 
 class PlayerNode(S2LNode):
@@ -103,7 +114,9 @@ class PlayerNode(S2LNode):
             self._skipped.add(topic)
             return None
         # /tf_static is latched by convention, whatever the bag recorded (rosbags' writer records no QoS)
-        qos = STATIC_TF_QOS if topic == conventions.TOPIC_TF_STATIC else from_bag_qos(info.qos)
+        # fast: deep enough for a whole batch before the subscribers have acknowledged it
+        qos = STATIC_TF_QOS if topic == conventions.TOPIC_TF_STATIC else from_bag_qos(
+            info.qos, FAST_BATCH if self.config.fast else 10)
         self._topic_publishers[topic] = self.create_publisher(msg_class, topic, qos)
         return self._topic_publishers[topic]
 
@@ -156,13 +169,13 @@ class PlayerNode(S2LNode):
         """Free-running: publish what the recorded timing (times the rate) says is due."""
         if self._lockstep is not None or self._next is None:
             return
-        if time.monotonic() - self._created < self.config.start_delay_s:
+        if self._first_stamp is None and not self._subscribers_ready():
             return
         now = time.monotonic()
         if self._first_stamp is None:
             self._first_stamp, self._wall_start = self._next.timestamp_ns, now
         elapsed_ns = (now - self._wall_start) * self.config.rate * 1e9
-        batch = itertools.count() if not self.config.fast else range(64)
+        batch = itertools.count() if not self.config.fast else range(FAST_BATCH)
         for _ in batch:
             if self._next is None:
                 break
@@ -173,6 +186,16 @@ class PlayerNode(S2LNode):
                 self._last_clock = self._next.timestamp_ns
             self._publish(self._next)
             self._peek()
+        if self.config.fast:  # as fast as the subscribers take it: a reliable one loses nothing
+            for pub in self._topic_publishers.values():
+                if pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+                    pub.wait_for_all_acked(Duration(seconds=FAST_ACK_TIMEOUT_S))
+
+    def _subscribers_ready(self) -> bool:
+        """Whether playback may start: start_delay_s gone by, or every topic matched."""
+        if time.monotonic() - self._created >= self.config.start_delay_s:
+            return True
+        return all(pub.get_subscription_count() > 0 for pub in self._topic_publishers.values())
 
 
 def main(args=None) -> None:

@@ -252,6 +252,7 @@ class SlamNode(S2LNode):
             return
         for t in msg.transforms:
             if t.header.frame_id.lstrip("/") != self.config.odom_frame.lstrip("/"):
+                self._check_odometry_elsewhere(t)
                 continue
             child = t.child_frame_id.lstrip("/")
             if self._odom_child not in (None, child):
@@ -264,6 +265,16 @@ class SlamNode(S2LNode):
                 self._check_level(t.transform.rotation, child)
                 self._odom_child = child
                 self._add_odometry(t.header.stamp, pose, "odometry transform")
+
+    def _check_odometry_elsewhere(self, t) -> None:
+        """Says once if /tf tracks base_frame from a frame other than odom_frame (odometry in
+        odom_combined, say) while no odometry has come: it is not used as it is set."""
+        parent, child = t.header.frame_id.lstrip("/"), t.child_frame_id.lstrip("/")
+        if self.odometry.stamps or parent in (self.config.map_frame.lstrip("/"), self.config.base_frame.lstrip("/")):
+            return
+        if child == self.config.base_frame.lstrip("/") or self.static_transforms.mounting(self.config.base_frame, child) is not None:
+            self._note(f"/tf has {parent} -> {child}, odometry of the robot, but odom_frame is {self.config.odom_frame!r}: "
+                       f"it is not used; set odom_frame to {parent!r}", kind=f"odometry in {parent}", warn=True)
 
     def _check_level(self, orientation, child: str) -> None:
         """Says once if odometry tips `child` off the odom plane (a ramp, a 3-D odometry source)."""
