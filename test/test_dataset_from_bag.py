@@ -9,7 +9,7 @@ from s2l_slam.pipeline import run
 from s2l_slam.sim.dataset import load_sample
 
 
-def test_dataset_from_a_recorded_bag_pairs_energyscapes_with_reprojected_scans(tmp_path):
+def test_dataset_from_a_recorded_bag_pairs_energyscapes_with_reprojected_scans(tmp_path, capsys):
     run("odom_smoke", seed=1, out_dir=tmp_path / "live", record=True, max_steps=12, progress=False)
     assert s2l(["dataset", "--from-bag", str(tmp_path / "live" / "bag"), "--out", str(tmp_path / "ds")]) == 0
     manifest = json.loads((tmp_path / "ds" / "manifest.json").read_text())
@@ -18,3 +18,11 @@ def test_dataset_from_a_recorded_bag_pairs_energyscapes_with_reprojected_scans(t
     assert sample["energyscape"].shape == (181, 500) and sample["ranges"].shape == (181,)
     ranges = sample["ranges"]
     assert np.all(np.isinf(ranges) | (ranges < 5.0)) and np.isfinite(ranges).sum() > 50
+    # a dataset is never written over
+    assert s2l(["dataset", "--from-bag", str(tmp_path / "live" / "bag"), "--out", str(tmp_path / "ds")]) == 2
+    assert "is not empty" in capsys.readouterr().err
+    assert json.loads((tmp_path / "ds" / "manifest.json").read_text()) == manifest
+    # another robot's topics and frames, named
+    assert s2l(["dataset", "--from-bag", str(tmp_path / "live" / "bag"), "--out", str(tmp_path / "other"),
+                "--lidar-topic", "/scan_front"]) == 2
+    assert "no LaserScan on /scan_front" in capsys.readouterr().err

@@ -35,6 +35,11 @@ def test_manifest_problems_name_the_file(tmp_path, toy):
     (tmp_path / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(ValueError, match="manifest.json.*range_count"):
         read_manifest(tmp_path)
+    manifest["energyscape"]["range_count"] = 500
+    manifest["energyscape"]["azimuth_min"] = -1.047  # a sonar imaged over +-60 deg
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match="manifest.json.*azimuth_min"):
+        read_manifest(tmp_path)
     (tmp_path / "manifest.json").write_text(json.dumps({"format": "other"}))
     with pytest.raises(ValueError, match="manifest.json.*format"):
         read_manifest(tmp_path)
@@ -91,6 +96,26 @@ def test_short_training_lowers_the_loss_and_resumes(tmp_path, toy):
                     log=lambda *_: None)
     assert [e["train_loss"] for e in resumed["history"][:2]] == losses
     assert len(resumed["history"]) == 3
+    # a second run onto the same weights (forgetting --resume) replaces nothing unless told to
+    kept = out.read_bytes()
+    with pytest.raises(FileExistsError, match="--resume to continue that run, --force to start over"):
+        train(toy, out, TINY, log=lambda *_: None)
+    with pytest.raises(ValueError, match="would overwrite what it starts from"):
+        train(toy, out, TINY, init=out, force=True, log=lambda *_: None)
+    assert out.read_bytes() == kept and not list(tmp_path.glob("*.partial"))
+    # a checkpoint cut short is one clear error
+    ckpt = out.with_name(out.name + ".ckpt")
+    ckpt.write_bytes(ckpt.read_bytes()[:1000])
+    with pytest.raises(ValueError, match="not a readable checkpoint"):
+        train(toy, out, TINY, resume=True, log=lambda *_: None)
+
+
+def test_training_settings_that_cannot_work_are_refused_and_a_zero_fraction_holds_out_none(toy):
+    for bad in ({"epochs": 0}, {"validation_fraction": 1.5}, {"batch_size": 0}, {"lr": 0.0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            TrainConfig(**{**TINY.__dict__, **bad})
+    _, held_out = split_worlds(read_manifest(toy), 0.0, seed=0)
+    assert held_out == set()
 
 
 @pytest.mark.parametrize("precision", ["float32", "bfloat16"])

@@ -2,14 +2,18 @@
 
 Every energyscape is paired with the LiDAR scan of the nearest stamp (within max_dt). The scan
 is reprojected from the LiDAR's mounting into the sonar's (both from the chains of /tf_static
-from base_link: s2l_slam.frames) on the shared azimuth grid, and clipped to the network's 5 m. Scans taken
-while /smoke_detected was true are skipped: a smoke-blinded LiDAR is no teacher. The samples
-are written in `s2l dataset`'s format, the whole bag counting as one "world" (its hash is the
-hash of its files), so training on several bags holds some out for validation.
+from base_link to the frames the messages name: s2l_slam.frames) on the shared azimuth grid,
+which the energyscapes must be on too, and clipped to the network's 5 m. Energyscapes that
+arrived while the last /smoke_detected said true are skipped: a smoke-blinded LiDAR is no
+teacher. The samples are written in `s2l dataset`'s format into a folder of their own, the
+whole bag counting as one "world" (its hash is the hash of its files): one bag's dataset has
+no world to hold out for validation, so training on it picks its best epoch by the training
+loss and fits no return threshold.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -23,7 +27,8 @@ from tf2_msgs.msg import TFMessage
 
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
-from s2l_slam.bag.io import mcap_files, read_bag
+from s2l_slam.conventions import EnergyscapeAxes
+from s2l_slam.bag.io import bag_topics, mcap_files, read_bag
 from s2l_slam.frames import StaticTransforms
 from s2l_slam.nodes.messages import add_static_transforms, energyscape_arrays, scan_from_message, stamp_to_ns
 from s2l_slam.selection.reprojection import AngleGrid, reproject
@@ -49,31 +54,46 @@ def dataset_from_bag(
     *,
     lidar_topic: str = "/" + conventions.TOPIC_LIDAR_SCAN,
     energyscape_topic: str = "/" + conventions.TOPIC_ENERGYSCAPE,
+    smoke_topic: str = "/" + conventions.TOPIC_SMOKE,
+    base_frame: str = conventions.FRAME_BASE,
     max_dt: float = 0.05,
     shard_size: int = 500,
 ) -> dict:
-    """Write the bag's paired samples to `out`; returns the manifest."""
-    scans, mounts, smoke = _scans_mounts_and_smoke(bag, lidar_topic)
+    """Write the bag's paired samples to `out` (a new folder, or an empty one); returns the
+    manifest. The sensors' frames are those their messages name."""
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"{out} is not empty: a bag's dataset goes into a folder of its own")
+    scans, mounts, smoke = _scans_mounts_and_smoke(bag, lidar_topic, smoke_topic)
     if not scans:
         raise ValueError(f"{bag}: no LaserScan on {lidar_topic}")
+    if smoke is None:
+        log.warning("%s: no %s topic: every scan is taken as clean (a smoke-blinded one would teach the network "
+                    "its blindness)", bag, smoke_topic)
     frame = next(iter(scans.values()))[2]
-    base = conventions.FRAME_BASE
-    lidar_mount, sonar_mount = (mounts.mounting(base, child) for child in (frame, conventions.FRAME_SONAR))
-    for child, mount in ((frame, lidar_mount), (conventions.FRAME_SONAR, sonar_mount)):
-        if mount is None:
-            raise ValueError(f"{bag}: /tf_static has no chain {base} -> {child} to pair the sensors with")
+    lidar_mount = mounts.mounting(base_frame, frame)
+    if lidar_mount is None:
+        raise ValueError(f"{bag}: /tf_static has no chain {base_frame} -> {frame} to pair the sensors with")
     stamps = np.array(sorted(scans))
-    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    energyscapes, targets, shards, axes = [], [], [], None
+    energyscapes, targets, shards, axes, sonar_mount = [], [], [], None, None
     skipped = {"no_scan_near": 0, "smoke": 0, "malformed": 0}
     for msg in read_bag(bag):
         if msg.topic != energyscape_topic:
             continue
         energyscape = deserialize_message(msg.data, Energyscape)
         try:
-            image, axes = energyscape_arrays(energyscape)
+            image, these = energyscape_arrays(energyscape)
         except ValueError:
+            skipped["malformed"] += 1
+            continue
+        if axes is None:
+            axes, sonar_frame = these, energyscape.header.frame_id or conventions.FRAME_SONAR
+            _check_shared_grid(bag, axes)
+            sonar_mount = mounts.mounting(base_frame, sonar_frame)
+            if sonar_mount is None:
+                raise ValueError(f"{bag}: /tf_static has no chain {base_frame} -> {sonar_frame} to pair the sensors with")
+        elif axes.mismatch(these) is not None:  # one sonar, one layout and scale: another is no sample of it
             skipped["malformed"] += 1
             continue
         t = stamp_to_ns(energyscape.header.stamp)
@@ -83,7 +103,8 @@ def dataset_from_bag(
         if abs(nearest - t) > max_dt * 1e9:
             skipped["no_scan_near"] += 1
             continue
-        if _smoke_at(smoke, t):
+        # the flag has no stamp of its own: judged at the energyscape's arrival in the bag
+        if smoke is not None and _smoke_at(smoke, msg.timestamp_ns):
             skipped["smoke"] += 1
             continue
         ranges, grid, _ = scans[nearest]
@@ -114,7 +135,20 @@ def dataset_from_bag(
     return manifest
 
 
-def _scans_mounts_and_smoke(bag, lidar_topic):
+def _check_shared_grid(bag, axes: EnergyscapeAxes) -> None:
+    """S2L-Net predicts, and the selector reads, scans on the shared azimuth grid: a sonar
+    imaged over another span would be paired with targets on the wrong bearings."""
+    shared = dataclasses.replace(axes, azimuth_min=conventions.AZIMUTH_MIN, azimuth_max=conventions.AZIMUTH_MAX,
+                                 azimuth_count=conventions.AZIMUTH_COUNT)
+    mismatch = shared.mismatch(axes)
+    if mismatch is not None:
+        raise ValueError(f"{bag}: its energyscapes are not on the shared azimuth grid ({conventions.AZIMUTH_COUNT} "
+                         f"azimuths, -90 to +90 deg) S2L-Net predicts on: {mismatch}")
+
+
+def _scans_mounts_and_smoke(bag, lidar_topic, smoke_topic):
+    """The bag's scans by stamp, its static tree, and its smoke flags by arrival (None where it
+    has no smoke topic)."""
     scans: dict[int, tuple] = {}
     mounts = StaticTransforms()
     smoke: list[tuple[int, bool]] = []
@@ -125,8 +159,10 @@ def _scans_mounts_and_smoke(bag, lidar_topic):
         elif msg.topic == conventions.TOPIC_TF_STATIC:
             for refused in add_static_transforms(mounts, deserialize_message(msg.data, TFMessage)):
                 log.warning("%s: ignored a static transform: %s", bag, refused)
-        elif msg.topic == "/" + conventions.TOPIC_SMOKE:
+        elif msg.topic == smoke_topic:
             smoke.append((msg.timestamp_ns, deserialize_message(msg.data, Bool).data))
+    if smoke_topic not in bag_topics(bag):
+        return scans, mounts, None
     order = sorted(smoke)
     return scans, mounts, (np.array([s for s, _ in order], dtype=np.int64), np.array([f for _, f in order], dtype=bool))
 

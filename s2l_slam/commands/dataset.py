@@ -3,7 +3,8 @@
   s2l dataset --worlds N --samples-per-world M --seed S --out DIR [--workers 2] [--sim-config FILE]
               [--extra-noise-db DB]
   s2l dataset --draw DIR --index I --out PNG
-  s2l dataset --from-bag BAG --out DIR
+  s2l dataset --from-bag BAG --out DIR [--lidar-topic T] [--energyscape-topic T] [--smoke-topic T]
+              [--base-frame F] [--max-dt S]
 """
 
 from __future__ import annotations
@@ -23,6 +24,12 @@ def register(sub) -> None:
                    help="half the worlds get a sonar noisier by a uniform random 0 to DB dB (default 0: all nominal)")
     p.add_argument("--draw", metavar="DIR", help="draw sample --index of this dataset to --out")
     p.add_argument("--from-bag", metavar="BAG", help="pair the energyscapes and LiDAR scans of a recorded bag instead")
+    bag = p.add_argument_group("with --from-bag")
+    bag.add_argument("--lidar-topic", default="/lidar/scan", help="LaserScan topic (default /lidar/scan)")
+    bag.add_argument("--energyscape-topic", default="/sonar/energyscape", help="Energyscape topic (default /sonar/energyscape)")
+    bag.add_argument("--smoke-topic", default="/smoke_detected", help="std_msgs/Bool smoke flag (default /smoke_detected)")
+    bag.add_argument("--base-frame", default="base_link", help="frame the /tf_static chains to both sensors start from")
+    bag.add_argument("--max-dt", type=float, default=0.05, help="largest stamp gap of an energyscape and its scan (s)")
     p.add_argument("--index", type=int, default=0, help="sample to draw")
     p.set_defaults(func=run)
 
@@ -37,7 +44,11 @@ def run(args) -> int:
     if args.from_bag:
         from s2l_slam.bag.to_dataset import dataset_from_bag
 
-        manifest = dataset_from_bag(args.from_bag, args.out)
+        if not args.max_dt > 0:
+            raise ValueError(f"--max-dt must be > 0 s, got {args.max_dt}")
+        manifest = dataset_from_bag(args.from_bag, args.out, lidar_topic=args.lidar_topic,
+                                    energyscape_topic=args.energyscape_topic, smoke_topic=args.smoke_topic,
+                                    base_frame=args.base_frame, max_dt=args.max_dt)
         total = sum(s["n"] for s in manifest["shards"])
         print(f"dataset: {total} samples from {args.from_bag} in {args.out} (skipped: {manifest['skipped']})")
         return 0

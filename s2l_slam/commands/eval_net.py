@@ -44,7 +44,7 @@ def run(args) -> int:
     from s2l_slam.net.weights import SHIPPED_WEIGHTS, convert_config_of, load_weights, seen_world_hashes
     from s2l_slam.sim.dataset import make_samples, random_poses, world_seed
     from s2l_slam.sim.generator import generate_world
-    from s2l_slam.sim.scenario import SimConfig
+    from s2l_slam.nodes.predictor_node import expected_axes
     from s2l_slam.sim.sonar import Sonar
     from s2l_slam.sim.world import load_world, world_hash
 
@@ -63,7 +63,10 @@ def run(args) -> int:
                 "(its hash is in the training record): evaluate on a world the model never saw"
             )
     per_world = np.diff(np.linspace(0, args.samples, len(worlds) + 1).round().astype(int))
-    sonar_config = SimConfig().sonar
+    sonar_config = _trained_sonar(training, model_path)
+    mismatch = training.get("energyscape") and expected_axes(training).mismatch(Sonar(sonar_config).metadata.axes)
+    if mismatch:
+        raise ValueError(f"{model_path} was trained on energyscapes other than its sonar makes here: {mismatch}")
 
     def samples(config):
         rng = np.random.default_rng(args.seed)  # the same poses and noise for every physics
@@ -93,3 +96,21 @@ def run(args) -> int:
             "chamfer_m", "latency_ms_p50", "precision")
     print(to_json({k: report.get(k) for k in keys}, indent=2))
     return 0
+
+
+def _trained_sonar(training: dict, model_path):
+    """The simulated sonar the model's dataset was made with (its training record), so that it
+    is scored on the energyscapes it learnt; the default one where the record has none (a
+    model trained on a recording, said so)."""
+    import sys
+
+    from s2l_slam.config import from_dict
+    from s2l_slam.sim.scenario import SimConfig
+    from s2l_slam.sim.sonar import SonarConfig
+
+    recorded = training.get("sonar") or {}
+    if not recorded:
+        print(f"eval-net: {model_path} records no simulated sonar (trained on a recording?): scored with the "
+              "default one", file=sys.stderr)
+        return SimConfig().sonar
+    return from_dict(SonarConfig, recorded, source=f"{model_path}: its training record's sonar")

@@ -24,6 +24,7 @@ def register(sub) -> None:
         p.add_argument("--" + field.replace("_", "-"), dest=field, type=kind,
                        choices=choices.get(field), help=f"default: TrainConfig.{field}")
     p.add_argument("--resume", action="store_true", help="continue from FILE.ckpt")
+    p.add_argument("--force", action="store_true", help="start over where FILE (or FILE.ckpt) exists, replacing it")
     p.add_argument("--init", metavar="WEIGHTS", help="fine-tune these weights (their model config "
                    "and normalisation) instead of starting from random ones")
     p.set_defaults(func=run)
@@ -37,7 +38,7 @@ def run(args) -> int:
 
     given = {f: getattr(args, f) for f in OPTIONS if getattr(args, f) is not None}
     record = train(args.data, args.out, dataclasses.replace(TrainConfig(), **given),
-                   resume=args.resume, init=args.init)
+                   resume=args.resume, init=args.init, force=args.force)
     if record["history"]:
         print(json.dumps(record["history"][-1]))
     return 0

@@ -29,6 +29,8 @@ from torch.utils.data import Dataset, Sampler
 
 from s2l_slam.conventions import (
     AZIMUTH_COUNT,
+    AZIMUTH_MAX,
+    AZIMUTH_MIN,
     ENERGYSCAPE_RANGE_BINS,
     ENERGYSCAPE_RANGE_MAX,
     ENERGYSCAPE_RANGE_MIN,
@@ -70,19 +72,27 @@ def read_manifest(data_dir: str | Path) -> Manifest:
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
         raise ValueError(f"{path}: not a valid {DATASET_FORMAT} manifest: {err}") from None
     expected = {
+        "azimuth_min": AZIMUTH_MIN,  # the shared grid S2L-Net's scans are published on
+        "azimuth_max": AZIMUTH_MAX,
         "azimuth_count": AZIMUTH_COUNT,
         "range_count": ENERGYSCAPE_RANGE_BINS,
         "range_min": ENERGYSCAPE_RANGE_MIN,
         "range_max": ENERGYSCAPE_RANGE_MAX,
         "energy_scale": ENERGYSCAPE_SCALE_DB,
     }
-    wrong = {k: manifest.energyscape.get(k) for k, v in expected.items()
-             if manifest.energyscape.get(k) != v}
+    wrong = {k: manifest.energyscape.get(k) for k, v in expected.items() if not _same(manifest.energyscape.get(k), v)}
     if wrong:
         raise ValueError(f"{path}: energyscape {wrong} does not match what S2L-Net takes {expected}")
     if not manifest.shards:
         raise ValueError(f"{path}: the dataset has no shards")
     return manifest
+
+
+def _same(value, expected) -> bool:
+    """A manifest's value is the expected one (floats as float32 messages carry them)."""
+    if isinstance(expected, float):
+        return isinstance(value, (int, float)) and math.isclose(value, expected, rel_tol=1e-6, abs_tol=1e-9)
+    return value == expected
 
 
 def load_shard(path: Path) -> dict[str, np.ndarray]:
@@ -107,10 +117,10 @@ def load_shard(path: Path) -> dict[str, np.ndarray]:
 def split_worlds(manifest: Manifest, validation_fraction: float, seed: int) -> tuple[set, set]:
     """(training, validation) seeds of the worlds in the shards: whole worlds are held out, so
     validation measures generalisation to unseen worlds. At least one world is held out when
-    there are two."""
+    there are two, unless validation_fraction is 0."""
     present = {int(seed) for shard in manifest.shards for seed in shard["world_seeds"]}
     seeds = np.array(sorted(present), dtype=np.int64)
-    n_val = min(len(seeds) - 1, max(int(round(validation_fraction * len(seeds))), 1))
+    n_val = 0 if validation_fraction == 0 else min(len(seeds) - 1, max(int(round(validation_fraction * len(seeds))), 1))
     held_out = np.random.default_rng(seed).permutation(seeds)[:max(n_val, 0)]
     return set(seeds.tolist()) - set(held_out.tolist()), set(held_out.tolist())
 

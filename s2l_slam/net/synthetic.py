@@ -9,6 +9,7 @@ other's echoes), on a noisy floor, in dB. Nothing here is the real sonar model.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -16,12 +17,11 @@ import numpy as np
 from scipy.ndimage import convolve1d
 
 from s2l_slam.conventions import (
-    AZIMUTH_COUNT,
     ENERGYSCAPE_RANGE_BINS,
     ENERGYSCAPE_RANGE_MAX,
     ENERGYSCAPE_RANGE_MIN,
-    ENERGYSCAPE_SCALE_DB,
     RANGE_CLASS_MAX,
+    EnergyscapeAxes,
     azimuths,
 )
 from s2l_slam.net.data import DATASET_FORMAT
@@ -80,11 +80,7 @@ def write_toy_dataset(directory: str | Path, worlds: int, samples_per_world: int
         "seed": seed,
         "worlds": [{"seed": int(s), "hash": f"toy-{s}"} for s in sorted(set(world_seeds.tolist()))],
         "sonar": {"model": "toy"},
-        "energyscape": {
-            "azimuth_count": AZIMUTH_COUNT, "range_count": ENERGYSCAPE_RANGE_BINS,
-            "range_min": ENERGYSCAPE_RANGE_MIN, "range_max": ENERGYSCAPE_RANGE_MAX,
-            "energy_scale": ENERGYSCAPE_SCALE_DB, "scale_reference": 1.0, "scale_floor": FLOOR_DB,
-        },
+        "energyscape": dataclasses.asdict(EnergyscapeAxes(scale_floor=FLOOR_DB)),  # the shared layout, in dB
         "shards": shards,
     }
     (directory / "manifest.json").write_text(json.dumps(manifest, indent=2))

@@ -41,6 +41,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from s2l_slam.conventions import EnergyscapeAxes
 from s2l_slam.evaluation.net_metrics import best_threshold, scan_metrics
 from s2l_slam.net.convert import ConvertConfig, range_image_to_scan
 from s2l_slam.net.data import (
@@ -74,7 +75,8 @@ class TrainConfig:
     seed: int = 0
     """Seeds the model's initialisation, the world split and the sample order."""
     validation_fraction: float = 0.1
-    """Fraction of the dataset's worlds held out for validation."""
+    """Fraction of the dataset's worlds held out for validation (at least one where there are
+    two, unless 0: none)."""
     shard_window: int = 8
     """Shards shuffled together (more mixing, more memory: about 90 MB per 500-sample shard)."""
     device: str = "auto"
@@ -84,6 +86,15 @@ class TrainConfig:
     torch.autocast, with the weights, the optimiser, the loss and validation in float32) or
     "auto": bfloat16 where the device computes it natively (a CPU with AVX512-BF16 or AMX, as
     for inference; a GPU that supports it), float32 elsewhere."""
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "threads", "shard_window"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"train: {name} must be at least 1, got {getattr(self, name)}")
+        if not 0.0 <= self.validation_fraction < 1.0:
+            raise ValueError(f"train: validation_fraction must be at least 0 and under 1, got {self.validation_fraction}")
+        if not self.lr > 0.0:
+            raise ValueError(f"train: lr must be > 0, got {self.lr}")
 
 
 # The loss and scan rule that go with each model preset: the paper trains on one-hot targets
@@ -145,7 +156,9 @@ def _init_process_group(backend: str) -> None:
         dist.init_process_group(backend)
         return
     os.environ.setdefault("GLOO_SOCKET_IFNAME", "lo")
-    rendezvous = Path(tempfile.gettempdir()) / f"s2l-train-rendezvous-{os.environ['MASTER_PORT']}"
+    # one file per launch (torchrun's run id): a killed run's file must not trip the next one
+    launch = os.environ.get("TORCHELASTIC_RUN_ID", "none")
+    rendezvous = Path(tempfile.gettempdir()) / f"s2l-train-rendezvous-{os.environ['MASTER_PORT']}-{launch}"
     dist.init_process_group(backend, init_method=rendezvous.as_uri(),
                             rank=int(os.environ["RANK"]), world_size=int(os.environ["WORLD_SIZE"]))
 
@@ -221,10 +234,12 @@ def train(
     resume: bool = False,
     init: str | Path | None = None,
     log=print,
+    force: bool = False,
 ) -> dict:
     """Train on the dataset in data_dir, write the best weights to `out`; returns the record.
     The loss and convert configs default to those of the model preset (PRESET_RULES); `init`:
-    weights to fine-tune (see the module's docstring)."""
+    weights to fine-tune (see the module's docstring). An `out` (or its checkpoint) that exists
+    is refused unless `resume` continues its run or `force` replaces it."""
     if config.model not in MODEL_NAMES:
         raise ValueError(f"train: unknown model {config.model!r}; choose {', '.join(MODEL_NAMES)}")
     if config.precision not in PRECISIONS:
@@ -243,12 +258,22 @@ def train(
     manifest = read_manifest(data_dir)
     train_worlds, val_worlds = split_worlds(manifest, config.validation_fraction, config.seed)
     ckpt_file = checkpoint_path(out)
+    if init and Path(init).resolve() == out.resolve():
+        raise ValueError(f"train: --out {out} is the --init weights: training would overwrite what it starts from")
+    if not resume and not force and (existing := [f for f in (out, ckpt_file) if f.exists()]):
+        raise FileExistsError(f"train: {', '.join(map(str, existing))} exist(s): --resume to continue that run, "
+                              "--force to start over and replace it, or another --out")
     checkpoint = None
     if resume:
         if not ckpt_file.is_file():
             raise FileNotFoundError(f"{ckpt_file}: no checkpoint to resume from")
-        checkpoint = torch.load(ckpt_file, map_location="cpu", weights_only=True)
+        try:
+            checkpoint = torch.load(ckpt_file, map_location="cpu", weights_only=True)
+        except (RuntimeError, EOFError, OSError) as err:  # a run killed while it wrote one, before 30fa015+
+            raise ValueError(f"{ckpt_file}: not a readable checkpoint ({err}); start over with --force") from None
     init_model, init_record = _load_init(init, config) if init and checkpoint is None else (None, {})
+    if init_record:
+        _check_same_energyscape(init, init_record.get("energyscape", {}), manifest)
     if checkpoint is not None:  # a resumed fine-tuning keeps the worlds of the weights it started from
         init_record = json.loads(checkpoint.get("init", "{}"))
     init_trained = {int(w["seed"]) for w in init_record.get("training_worlds", [])}
@@ -272,6 +297,10 @@ def train(
     model = model.to(device)
     sampler = ShardWindowSampler(train_set, config.shard_window, config.seed, rank=rank,
                                  world_size=world_size)
+    if len(sampler) == 0:  # every process takes as many samples as the one with the fewest shards
+        shards = sum(1 for samples in sampler.by_shard if len(samples))
+        raise ValueError(f"train: {shards} shard(s) of training samples for {world_size} process(es): each process "
+                         "needs one; run fewer processes, or make the dataset with more shards")
     loader = DataLoader(train_set, batch_size=config.batch_size, sampler=sampler)
     # an upper bound: with several processes a rank's share of the shards varies by epoch
     steps_per_epoch = math.ceil(len(train_set) / (world_size * config.batch_size))
@@ -318,6 +347,9 @@ def train(
                         leave=False)
         entry = {"epoch": epoch + 1, "train_loss": train_epoch(
             net, progress, optimizer, schedule, device, loss_config, autocast_dtype)}
+        if not math.isfinite(entry["train_loss"]):
+            raise RuntimeError(f"train: epoch {epoch + 1} ended with a training loss of {entry['train_loss']}: "
+                               "nothing saved from it")
         if lead:
             fitted = convert
             if val_loader is not None:
@@ -331,12 +363,14 @@ def train(
                 best = score
                 save_weights(out, model, {**record, "epoch": epoch + 1, "history": history,
                                           "convert_config": dataclasses.asdict(fitted)})
+            partial = ckpt_file.with_name(ckpt_file.name + ".partial")  # a kill mid-write leaves the last one whole
             torch.save({
                 "model": model.state_dict(), "optimizer": optimizer.state_dict(),
                 "schedule": schedule.state_dict(), "epoch": epoch + 1, "best": best,
                 "elapsed_s": elapsed, "history": json.dumps(history),
                 "model_config": model_config.to_json(), "init": json.dumps(init_record),
-            }, ckpt_file)
+            }, partial)
+            os.replace(partial, ckpt_file)
             say("train: " + " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                      for k, v in entry.items()))
         if distributed:
@@ -354,6 +388,17 @@ def _load_init(path: str | Path, config: TrainConfig):
         raise ValueError(f"train: {path} is a {preset!r} model, not the {config.model!r} asked for "
                          "(--model must match the weights being fine-tuned)")
     return model, {**record, "weights": str(Path(path).resolve())}
+
+
+def _check_same_energyscape(weights, trained_on: dict, manifest) -> None:
+    """Fine-tuning goes on from the same sonar: the energyscapes' layout and energy scale (its
+    reference and floor: another sweep or gain is another input) must be the starting weights'."""
+    if not trained_on:
+        return
+    mismatch = EnergyscapeAxes(**trained_on).mismatch(EnergyscapeAxes(**manifest.energyscape))
+    if mismatch:
+        raise ValueError(f"train: the energyscapes of {manifest.path.parent} do not match those {weights} was trained "
+                         f"on: {mismatch}")
 
 
 def _union(*world_lists: list[dict]) -> list[dict]:

@@ -6,6 +6,7 @@ file; a missing, unreadable or incompatible file is one ValueError / FileNotFoun
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 from safetensors import SafetensorError, safe_open
@@ -40,7 +41,9 @@ def save_weights(path: str | Path, model: S2LNet, training: dict | None = None) 
         "model_config": model.config.to_json(),
         "training": json.dumps(training or {}),
     }
-    save_file(state, str(path), metadata=metadata)
+    partial = path.with_name(path.name + ".partial")  # a kill mid-write leaves the file before it whole
+    save_file(state, str(partial), metadata=metadata)
+    os.replace(partial, path)
 
 
 def load_weights(path: str | Path) -> tuple[S2LNet, dict]:
