@@ -18,6 +18,11 @@ def test_dataset_from_a_recorded_bag_pairs_energyscapes_with_reprojected_scans(t
     assert sample["energyscape"].shape == (181, 500) and sample["ranges"].shape == (181,)
     ranges = sample["ranges"]
     assert np.all(np.isinf(ranges) | (ranges < 5.0)) and np.isfinite(ranges).sum() > 50
+    # the shipped model scored on it, as on a held-out recording of one's own
+    report = tmp_path / "eval.json"
+    assert s2l(["eval-net", "--data", str(tmp_path / "ds"), "--samples", "5", "--json", str(report)]) == 0
+    scored = json.loads(report.read_text())
+    assert scored["samples"] == 5 and scored["dataset"] == str(tmp_path / "ds") and 0.0 <= scored["within_10cm"] <= 1.0
     # a dataset is never written over
     assert s2l(["dataset", "--from-bag", str(tmp_path / "live" / "bag"), "--out", str(tmp_path / "ds")]) == 2
     assert "is not empty" in capsys.readouterr().err

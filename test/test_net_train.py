@@ -103,6 +103,8 @@ def test_short_training_lowers_the_loss_and_resumes(tmp_path, toy):
     with pytest.raises(ValueError, match="would overwrite what it starts from"):
         train(toy, out, TINY, init=out, force=True, log=lambda *_: None)
     assert out.read_bytes() == kept and not list(tmp_path.glob("*.partial"))
+    with pytest.raises(ValueError, match="resume it with --model improved"):
+        train(toy, out, TrainConfig(**{**TINY.__dict__, "model": "paper"}), resume=True, log=lambda *_: None)
     # a checkpoint cut short is one clear error
     ckpt = out.with_name(out.name + ".ckpt")
     ckpt.write_bytes(ckpt.read_bytes()[:1000])

@@ -20,6 +20,8 @@ def register(sub) -> None:
     where.add_argument("--world", type=world_file, help="a world YAML (refused if the model was trained on it)")
     where.add_argument("--random-worlds", type=positive_int, default=10, metavar="N",
                        help="N freshly generated worlds (default 10)")
+    where.add_argument("--data", metavar="DIR", help="a dataset from `s2l dataset` instead (say --from-bag of a "
+                       "recording held out from training; refused if the model was trained on it)")
     p.add_argument("--perturb", action="store_true", help="also evaluate with shifted sonar physics")
     p.add_argument("--samples", type=positive_int, default=500, help="samples in all (default 500)")
     p.add_argument("--seed", type=seed, default=12345, help="seed of the worlds, poses and noise")
@@ -38,13 +40,12 @@ def run(args) -> int:
     import torch
     from tqdm import tqdm
 
-    from s2l_slam.jsonio import to_json
     from s2l_slam.net.evaluate import evaluate
     from s2l_slam.net.predict import DEFAULT_THREADS
     from s2l_slam.net.weights import SHIPPED_WEIGHTS, convert_config_of, load_weights, seen_world_hashes
+    from s2l_slam.nodes.predictor_node import expected_axes
     from s2l_slam.sim.dataset import make_samples, random_poses, world_seed
     from s2l_slam.sim.generator import generate_world
-    from s2l_slam.nodes.predictor_node import expected_axes
     from s2l_slam.sim.sonar import Sonar
     from s2l_slam.sim.world import load_world, world_hash
 
@@ -52,6 +53,13 @@ def run(args) -> int:
     torch.set_num_threads(DEFAULT_THREADS)  # as the predictor node runs it
     model, training = load_weights(model_path)
     seen = seen_world_hashes(training)
+    if args.data:
+        if args.perturb:
+            raise ValueError("--perturb shifts the simulated sonar's physics: it needs worlds, not --data")
+        energyscapes, ranges, worlds = _dataset_samples(args.data, args.samples, seen, training, model_path)
+        report = {"model": str(model_path), "dataset": str(args.data), "worlds": worlds, "samples": int(len(ranges)),
+                  **evaluate(model, energyscapes, ranges, convert_config_of(training), precision=args.precision)}
+        return _write(report, args.json)
     if args.world:
         worlds = [load_world(args.world)]
     else:
@@ -89,13 +97,44 @@ def run(args) -> int:
             es, r = samples(dataclasses.replace(sonar_config, **change))
             report["perturbed"][name] = evaluate(model, es, r, convert_config_of(training), latency_repeats=5,
                                                      precision=args.precision)
-    out = Path(args.json)
+    return _write(report, args.json)
+
+
+def _write(report: dict, path) -> int:
+    from pathlib import Path
+
+    from s2l_slam.jsonio import to_json
+
+    out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(to_json(report, indent=2) + "\n")
     keys = ("within_10cm", "baseline_within_10cm", "within_10cm_by_range", "detect_f1", "no_return_recall",
             "chamfer_m", "latency_ms_p50", "precision")
     print(to_json({k: report.get(k) for k in keys}, indent=2))
     return 0
+
+
+def _dataset_samples(data_dir, limit: int, seen: set, training: dict, model_path):
+    """The first `limit` samples of a dataset the model never trained on, checked against the
+    energyscapes it was trained on: (energyscapes (n, A, R) dB, ranges (n, A), its worlds)."""
+    import numpy as np
+
+    from s2l_slam.conventions import EnergyscapeAxes
+    from s2l_slam.net.data import ShardDataset, read_manifest
+    from s2l_slam.nodes.predictor_node import expected_axes
+
+    manifest = read_manifest(data_dir)
+    trained = [w for w in manifest.worlds if w["hash"] in seen]
+    if trained:
+        raise ValueError(f"{data_dir}: {len(trained)} of its worlds were used to train {model_path} (their hashes are "
+                         "in the training record): evaluate on data the model never saw")
+    mismatch = training.get("energyscape") and expected_axes(training).mismatch(EnergyscapeAxes(**manifest.energyscape))
+    if mismatch:
+        raise ValueError(f"{data_dir}: its energyscapes are not those {model_path} was trained on: {mismatch}")
+    dataset = ShardDataset(manifest)
+    picked = [dataset[i] for i in range(min(limit, len(dataset)))]
+    energyscapes = np.stack([e.numpy().astype(np.float32) for e, _, _ in picked])
+    return energyscapes, np.stack([r.numpy() for _, _, r in picked]), manifest.worlds
 
 
 def _trained_sonar(training: dict, model_path):

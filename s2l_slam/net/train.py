@@ -269,8 +269,11 @@ def train(
             raise FileNotFoundError(f"{ckpt_file}: no checkpoint to resume from")
         try:
             checkpoint = torch.load(ckpt_file, map_location="cpu", weights_only=True)
-        except (RuntimeError, EOFError, OSError) as err:  # a run killed while it wrote one, before 30fa015+
+        except (RuntimeError, EOFError, OSError) as err:  # a run killed while it wrote one (before 77818af)
             raise ValueError(f"{ckpt_file}: not a readable checkpoint ({err}); start over with --force") from None
+        preset = load_weights(out)[1].get("train_config", {}).get("model") if out.is_file() else None
+        if preset not in (None, config.model):  # another preset's loss and scan rule on its weights
+            raise ValueError(f"train: {out} is a run of the {preset!r} model: resume it with --model {preset}")
     init_model, init_record = _load_init(init, config) if init and checkpoint is None else (None, {})
     if init_record:
         _check_same_energyscape(init, init_record.get("energyscape", {}), manifest)
