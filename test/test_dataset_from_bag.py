@@ -1,10 +1,12 @@
 """s2l dataset --from-bag: paired samples from a recording, as a user with a real sonar makes them."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 
 from s2l_slam.cli import main as s2l
+from s2l_slam.net.data import read_manifest, split_worlds
 from s2l_slam.pipeline import run
 from s2l_slam.sim.dataset import load_sample
 
@@ -23,6 +25,16 @@ def test_dataset_from_a_recorded_bag_pairs_energyscapes_with_reprojected_scans(t
     assert s2l(["eval-net", "--data", str(tmp_path / "ds"), "--samples", "5", "--json", str(report)]) == 0
     scored = json.loads(report.read_text())
     assert scored["samples"] == 5 and scored["dataset"] == str(tmp_path / "ds") and 0.0 <= scored["within_10cm"] <= 1.0
+    # two recordings: two worlds, one of which training holds out
+    run("odom_smoke", seed=2, out_dir=tmp_path / "live2", record=True, max_steps=12, progress=False)
+    bags = [str(tmp_path / "live" / "bag"), str(tmp_path / "live2" / "bag")]
+    assert s2l(["dataset", "--from-bag", *bags, "--out", str(tmp_path / "both")]) == 0
+    both = read_manifest(tmp_path / "both")
+    assert [w["source"] for w in both.worlds] == [str(Path(b).resolve()) for b in bags]
+    assert both.worlds[0]["hash"] == manifest["worlds"][0]["hash"] and len({w["seed"] for w in both.worlds}) == 2
+    assert [s["world_seeds"] for s in both.shards] == [[w["seed"]] for w in both.worlds]
+    training, validation = split_worlds(both, 0.1, seed=0)
+    assert len(training) == len(validation) == 1
     # a dataset is never written over
     assert s2l(["dataset", "--from-bag", str(tmp_path / "live" / "bag"), "--out", str(tmp_path / "ds")]) == 2
     assert "is not empty" in capsys.readouterr().err

@@ -5,10 +5,10 @@ is reprojected from the LiDAR's mounting into the sonar's (both from the chains 
 from base_link to the frames the messages name: s2l_slam.frames) on the shared azimuth grid,
 which the energyscapes must be on too, and clipped to the network's 5 m. Energyscapes that
 arrived while the last /smoke_detected said true are skipped: a smoke-blinded LiDAR is no
-teacher. The samples are written in `s2l dataset`'s format into a folder of their own, the
-whole bag counting as one "world" (its hash is the hash of its files): one bag's dataset has
-no world to hold out for validation, so training on it picks its best epoch by the training
-loss and fits no return threshold.
+teacher. The samples are written in `s2l dataset`'s format into a folder of their own, each
+bag counting as one "world" (its hash is the hash of its files, its seed taken from the hash),
+so training holds whole bags out for validation; one bag alone has none to hold out, and
+training on it picks its best epoch by the training loss and fits no return threshold.
 """
 
 from __future__ import annotations
@@ -48,8 +48,13 @@ def bag_hash(path: str | Path) -> str:
     return digest.hexdigest()
 
 
-def dataset_from_bag(
-    bag: str | Path,
+def bag_world_seed(digest: str) -> int:
+    """A bag's "world" seed, from its hash: the same bag is the same world in every dataset."""
+    return int(digest[:15], 16)
+
+
+def dataset_from_bags(
+    bags: list,
     out: str | Path,
     *,
     lidar_topic: str = "/" + conventions.TOPIC_LIDAR_SCAN,
@@ -59,11 +64,51 @@ def dataset_from_bag(
     max_dt: float = 0.05,
     shard_size: int = 500,
 ) -> dict:
-    """Write the bag's paired samples to `out` (a new folder, or an empty one); returns the
-    manifest. The sensors' frames are those their messages name."""
+    """Write the bags' paired samples to `out` (a new folder, or an empty one), each bag one
+    world (so training holds whole bags out for validation); returns the manifest. The
+    sensors' frames are those their messages name; every bag's energyscapes must be alike."""
     out = Path(out)
     if out.exists() and any(out.iterdir()):
-        raise FileExistsError(f"{out} is not empty: a bag's dataset goes into a folder of its own")
+        raise FileExistsError(f"{out} is not empty: a dataset goes into a folder of its own")
+    if len({Path(b).resolve() for b in bags}) != len(bags):
+        raise ValueError("a bag is given twice")
+    out.mkdir(parents=True, exist_ok=True)
+    shards, worlds, axes, skipped = [], [], None, {"no_scan_near": 0, "smoke": 0, "malformed": 0}
+    for bag in bags:
+        digest = bag_hash(bag)
+        seed, energyscapes, targets, first_shard = bag_world_seed(digest), [], [], len(shards)
+        for image, target, these in _paired_samples(bag, lidar_topic, energyscape_topic, smoke_topic, base_frame,
+                                                    max_dt, skipped):
+            if axes is None:
+                axes = these
+            elif (mismatch := axes.mismatch(these)) is not None:
+                raise ValueError(f"{bag}: its energyscapes are not those of {bags[0]}: {mismatch}")
+            energyscapes.append(image)
+            targets.append(target)
+            if len(energyscapes) == shard_size:
+                shards.append(_write_shard(out, len(shards), energyscapes, targets, seed))
+                energyscapes, targets = [], []
+        if energyscapes:
+            shards.append(_write_shard(out, len(shards), energyscapes, targets, seed))
+        if len(shards) == first_shard:
+            raise ValueError(f"{bag}: no energyscape on {energyscape_topic} could be paired ({skipped})")
+        worlds.append({"seed": seed, "hash": digest, "source": str(Path(bag).resolve())})
+    manifest = {
+        "format": FORMAT,
+        "seed": -1,
+        "worlds": worlds,
+        "sonar": {},
+        "energyscape": dataclasses.asdict(axes),
+        "shards": shards,
+        "skipped": skipped,
+    }
+    (out / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+    return manifest
+
+
+def _paired_samples(bag, lidar_topic, energyscape_topic, smoke_topic, base_frame, max_dt, skipped: dict):
+    """(energyscape float16, target ranges float32, its axes) of each of the bag's energyscapes
+    that pairs with a clean scan; `skipped` counts the rest."""
     scans, mounts, smoke = _scans_mounts_and_smoke(bag, lidar_topic, smoke_topic)
     if not scans:
         raise ValueError(f"{bag}: no LaserScan on {lidar_topic}")
@@ -75,9 +120,7 @@ def dataset_from_bag(
     if lidar_mount is None:
         raise ValueError(f"{bag}: /tf_static has no chain {base_frame} -> {frame} to pair the sensors with")
     stamps = np.array(sorted(scans))
-    out.mkdir(parents=True, exist_ok=True)
-    energyscapes, targets, shards, axes, sonar_mount = [], [], [], None, None
-    skipped = {"no_scan_near": 0, "smoke": 0, "malformed": 0}
+    axes, sonar_mount = None, None
     for msg in read_bag(bag):
         if msg.topic != energyscape_topic:
             continue
@@ -112,27 +155,7 @@ def dataset_from_bag(
         # what stays NaN (LiDAR readings marked invalid, directions it did not cover) is
         # labelled no return: a known limitation of bag-made targets (docs/MODEL_CARD.md)
         target[np.isnan(target) | (target >= conventions.RANGE_CLASS_MAX)] = np.inf
-        energyscapes.append(image.astype(np.float16))
-        targets.append(target.astype(np.float32))
-        if len(energyscapes) == shard_size:
-            shards.append(_write_shard(out, len(shards), energyscapes, targets))
-            energyscapes, targets = [], []
-    if energyscapes:
-        shards.append(_write_shard(out, len(shards), energyscapes, targets))
-    if not shards:
-        raise ValueError(f"{bag}: no energyscape on {energyscape_topic} could be paired ({skipped})")
-    manifest = {
-        "format": FORMAT,
-        "seed": -1,
-        "source": str(Path(bag).resolve()),
-        "worlds": [{"seed": -1, "hash": bag_hash(bag)}],
-        "sonar": {},
-        "energyscape": {name: getattr(axes, name) for name in axes.__dataclass_fields__},
-        "shards": shards,
-        "skipped": skipped,
-    }
-    (out / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
-    return manifest
+        yield image.astype(np.float16), target.astype(np.float32), axes
 
 
 def _check_shared_grid(bag, axes: EnergyscapeAxes) -> None:
@@ -174,13 +197,13 @@ def _smoke_at(smoke: tuple[np.ndarray, np.ndarray], t: int) -> bool:
     return bool(i >= 0 and flags[i])
 
 
-def _write_shard(out: Path, index: int, energyscapes: list, targets: list) -> dict:
+def _write_shard(out: Path, index: int, energyscapes: list, targets: list, world_seed: int) -> dict:
     n = len(energyscapes)
     np.savez_compressed(
         out / shard_name(index),
         energyscape=np.stack(energyscapes),
         ranges=np.stack(targets),
         pose=np.full((n, 3), np.nan),  # the sonar's true pose is unknown in a recording
-        world_seed=np.full(n, -1, dtype=np.int64),
+        world_seed=np.full(n, world_seed, dtype=np.int64),
     )
-    return {"file": shard_name(index), "n": n, "world_seeds": [-1]}
+    return {"file": shard_name(index), "n": n, "world_seeds": [world_seed]}

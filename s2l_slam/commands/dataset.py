@@ -3,7 +3,7 @@
   s2l dataset --worlds N --samples-per-world M --seed S --out DIR [--workers 2] [--sim-config FILE]
               [--extra-noise-db DB]
   s2l dataset --draw DIR --index I --out PNG
-  s2l dataset --from-bag BAG --out DIR [--lidar-topic T] [--energyscape-topic T] [--smoke-topic T]
+  s2l dataset --from-bag BAG [BAG ...] --out DIR [--lidar-topic T] [--energyscape-topic T] [--smoke-topic T]
               [--base-frame F] [--max-dt S]
 """
 
@@ -23,7 +23,8 @@ def register(sub) -> None:
     p.add_argument("--extra-noise-db", type=float, default=0.0, metavar="DB",
                    help="half the worlds get a sonar noisier by a uniform random 0 to DB dB (default 0: all nominal)")
     p.add_argument("--draw", metavar="DIR", help="draw sample --index of this dataset to --out")
-    p.add_argument("--from-bag", metavar="BAG", help="pair the energyscapes and LiDAR scans of a recorded bag instead")
+    p.add_argument("--from-bag", metavar="BAG", nargs="+", help="pair the energyscapes and LiDAR scans of recorded "
+                   "bags instead, each bag one world (training holds whole bags out for validation)")
     bag = p.add_argument_group("with --from-bag")
     bag.add_argument("--lidar-topic", default="/lidar/scan", help="LaserScan topic (default /lidar/scan)")
     bag.add_argument("--energyscape-topic", default="/sonar/energyscape", help="Energyscape topic (default /sonar/energyscape)")
@@ -42,15 +43,15 @@ def run(args) -> int:
         print(f"dataset: drew sample {args.index} of {args.draw} to {args.out}")
         return 0
     if args.from_bag:
-        from s2l_slam.bag.to_dataset import dataset_from_bag
+        from s2l_slam.bag.to_dataset import dataset_from_bags
 
         if not args.max_dt > 0:
             raise ValueError(f"--max-dt must be > 0 s, got {args.max_dt}")
-        manifest = dataset_from_bag(args.from_bag, args.out, lidar_topic=args.lidar_topic,
+        manifest = dataset_from_bags(args.from_bag, args.out, lidar_topic=args.lidar_topic,
                                     energyscape_topic=args.energyscape_topic, smoke_topic=args.smoke_topic,
                                     base_frame=args.base_frame, max_dt=args.max_dt)
         total = sum(s["n"] for s in manifest["shards"])
-        print(f"dataset: {total} samples from {args.from_bag} in {args.out} (skipped: {manifest['skipped']})")
+        print(f"dataset: {total} samples from {len(args.from_bag)} bag(s) in {args.out} (skipped: {manifest['skipped']})")
         return 0
     if args.worlds is None or args.samples_per_world is None:
         raise ValueError("--worlds and --samples-per-world are required (or --draw DIR)")
