@@ -3,7 +3,7 @@ player:
   ros__parameters:
     bag: ''
     rate: 1.0
-    fast: false                      # as fast as the subscribers acknowledge (reliable ones lose nothing)
+    fast: false                      # as fast as reliable subscribers take batches of 64 (see PlayerConfig)
     topics: []
     exclude: []
     publish_clock: true

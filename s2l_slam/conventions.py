@@ -78,6 +78,12 @@ class EnergyscapeAxes:
     scale_reference: float = 1.0
     scale_floor: float = 0.0
 
+    @classmethod
+    def from_record(cls, recorded: dict) -> EnergyscapeAxes:
+        """The axes a record (a manifest, a training record) gives; the conventions' where it
+        gives none, and whatever else it holds left out."""
+        return cls(**{name: recorded[name] for name in cls.__dataclass_fields__ if name in recorded})
+
     def mismatch(self, other: EnergyscapeAxes, tol: float = 1e-4) -> str | None:
         """Why `other` cannot be read as this layout and scale, or None if it can."""
         for name in ("azimuth_count", "range_count", "energy_scale"):

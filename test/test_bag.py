@@ -21,6 +21,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from s2l_slam.bag.io import BagContents, BagWriter, read_bag
 from s2l_slam.bag.recover import recover_bag
+from s2l_slam.bag.types import ensure_known
 from s2l_slam.cli import main as s2l
 from s2l_slam.harness import Harness
 from s2l_slam.nodes.base import RELIABLE_QOS
@@ -133,9 +134,11 @@ def test_recover_keeps_a_topic_of_a_type_known_only_from_the_bag_s_schema(tmp_pa
         (connection,) = reader.connections
         levels = [store.deserialize_cdr(raw, connection.msgtype).level for _, _, raw in reader.messages()]
     assert connection.msgtype == "my_robot_msgs/msg/Status" and levels == [0.0, 0.5, 1.0]
+    # a schema naming a type it does not define cannot be written: the topic is left out, said so
+    assert not ensure_known("my_robot_msgs/msg/Broken", "my_robot_msgs/Missing part")
 
 
-def test_play_starts_once_its_subscribers_match_and_fast_play_loses_nothing_to_one_that_keeps_up(tmp_path):
+def test_play_starts_once_its_subscribers_match(tmp_path):
     writer = BagWriter(tmp_path / "scans")
     writer.add_topic("/scan", "sensor_msgs/msg/LaserScan", [to_bag_qos(RELIABLE_QOS)])
     for k in range(1000):  # a 360 deg LiDAR's 1440 beams
@@ -150,7 +153,8 @@ def test_play_starts_once_its_subscribers_match_and_fast_play_loses_nothing_to_o
         while not player.finished and time.monotonic() < deadline:
             h.spin_for(0.05)
         h.spin_for(0.5)
-    # started once the subscriber matched, long before the 600 s delay; every scan, in order
+    # started once the subscriber matched, long before the 600 s delay; every scan, in order (fast
+    # play into another process: test_processes.py)
     assert player.finished and [m.ranges[0] for m in received] == [float(k) for k in range(1000)]
 
 
@@ -228,9 +232,11 @@ def test_a_split_bag_without_metadata_reads_in_split_order_past_an_empty_last_fi
         writer.close()
         (tmp_path / f"part{i}" / f"part{i}.mcap").rename(split / f"b_{i}.mcap")
     (split / "b_12.mcap").touch()
+    (split / "b_13.mcap.zstd").write_bytes(b"\x28\xb5\x2f\xfd" + bytes(50))  # a split compressed file by file
     contents = BagContents(files=[])
     assert [deserialize_message(m.data, String).data for m in read_bag(split, contents)] == [str(i) for i in range(12)]
-    assert len(contents.problems) == 1 and "b_12.mcap: empty" in contents.problems[0]
+    assert len(contents.problems) == 2 and "b_12.mcap: empty" in contents.problems[0]
+    assert "b_13.mcap.zstd: compressed file by file" in contents.problems[1]
     assert s2l(["bag", "info", str(split)]) == 1  # damaged, and said so
     assert "b_12.mcap: empty" in capsys.readouterr().out
     # a bag of another storage is named as such

@@ -98,6 +98,51 @@ def test_recorder_process_records_a_publisher_process_and_closes_on_sigint(tmp_p
     assert counts["/lidar/scan"] == 15 and counts["/sonar/energyscape"] == 15, output
 
 
+def test_fast_play_from_its_own_process_loses_nothing_to_a_subscriber_that_keeps_up(tmp_path):
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import LaserScan
+
+    from s2l_slam.bag.io import BagWriter
+    from s2l_slam.harness import default_domain_id
+    from s2l_slam.nodes.base import RELIABLE_QOS
+    from s2l_slam.nodes.qos import to_bag_qos
+
+    writer = BagWriter(tmp_path / "scans")
+    writer.add_topic("/scan", "sensor_msgs/msg/LaserScan", [to_bag_qos(RELIABLE_QOS)])
+    for k in range(2000):  # a 360 deg LiDAR's 1440 beams
+        scan = LaserScan(angle_min=-3.14159, angle_increment=0.004363, angle_max=-3.14159 + 1439 * 0.004363,
+                         range_max=10.0, ranges=[float(k)] * 1440)
+        writer.write("/scan", (k + 1) * 10**8, serialize_message(scan))
+    writer.close()
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=default_domain_id())
+    node = rclpy.create_node("fast_play_listener", context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    received = []
+    node.create_subscription(LaserScan, "/scan", lambda m: received.append(m.ranges[0]),
+                             QoSProfile(depth=3000, reliability=ReliabilityPolicy.RELIABLE))
+    try:
+        env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+        player = subprocess.Popen([BIN / "player", "--ros-args", "-p", f"bag:={tmp_path / 'scans'}", "-p", "fast:=true",
+                                   "-p", "publish_clock:=false"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        deadline = time.monotonic() + 120
+        while player.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+        output = player.communicate()[0] if player.poll() is not None else stop(player)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    # before each batch was waited for, 1,574-1,852 of the 2,000 arrived
+    assert received == [float(k) for k in range(2000)], output
+
+
 def test_sigkilled_recorder_leaves_a_bag_that_recover_rebuilds(tmp_path):
     bag = tmp_path / "killed"
     recorder = start_recorder(bag)

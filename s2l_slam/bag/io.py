@@ -165,9 +165,11 @@ def _unreadable(file: Path) -> str | None:
 
 
 def _split_order(file: Path) -> tuple:
-    """Sort key of a bag's files: rosbag2 numbers its splits b_0, b_1, ..., b_10."""
-    stem, _, number = file.stem.rpartition("_")
-    return (stem, int(number), "") if number.isdigit() else (file.stem, -1, file.name)
+    """Sort key of a bag's files: rosbag2 numbers its splits b_0, b_1, ..., b_10 (.mcap, or
+    .mcap.zstd compressed file by file)."""
+    bare = file.name.split(".", 1)[0]
+    stem, _, number = bare.rpartition("_")
+    return (stem, int(number), file.name) if number.isdigit() else (bare, -1, file.name)
 
 
 def _listed_files(path: Path) -> list[Path]:
@@ -180,11 +182,10 @@ def _listed_files(path: Path) -> list[Path]:
                 return files
         except (yaml.YAMLError, KeyError, TypeError):
             pass
-    files = sorted(path.glob("*.mcap"), key=_split_order)
+    # the other storage's and compressed files too, so that each is named for what it is
+    files = sorted([*path.glob("*.mcap"), *path.glob("*.mcap.zstd"), *path.glob("*.db3")], key=_split_order)
     if not files:
-        other = sorted(p.name for p in path.glob("*.db3")) + sorted(p.name for p in path.glob("*.mcap.zstd"))
-        raise FileNotFoundError(f"no .mcap file in bag folder {path}" + (
-            f" ({', '.join(other)}: convert the bag with `rosbags-convert --src IN --dst OUT --dst-storage mcap`)" if other else ""))
+        raise FileNotFoundError(f"no .mcap file in bag folder {path}")
     return files
 
 

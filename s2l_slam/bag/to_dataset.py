@@ -69,7 +69,8 @@ def dataset_from_bags(
     sensors' frames are those their messages name; every bag's energyscapes must be alike."""
     out = Path(out)
     if out.exists() and any(out.iterdir()):
-        raise FileExistsError(f"{out} is not empty: a dataset goes into a folder of its own")
+        leftover = "" if (out / MANIFEST).exists() else " (shards without a manifest: a run that stopped; remove it)"
+        raise FileExistsError(f"{out} is not empty{leftover}: a dataset goes into a folder of its own")
     if len({Path(b).resolve() for b in bags}) != len(bags):
         raise ValueError("a bag is given twice")
     out.mkdir(parents=True, exist_ok=True)

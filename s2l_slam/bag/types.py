@@ -42,11 +42,15 @@ def ensure_known(msgtype: str, definition: str = "") -> bool:
     if definition and not definition.startswith("=" * 80 + "\nIDL: "):
         try:
             types = get_types_from_msg(definition, msgtype)
-        except TypesysError:  # a schema rosbags cannot read: as good as none
-            types = {}
+            # tried on a fresh store first: a schema that names a type it does not define
+            # would leave the shared store with a type it cannot write
+            scratch = get_typestore(Stores.ROS2_JAZZY)
+            scratch.register({name: t for name, t in types.items() if name not in scratch.types})
+            scratch.generate_msgdef(msgtype)
+        except TypesysError:  # a schema rosbags cannot read, or an incomplete one: as good as none
+            return False
         store.register({name: t for name, t in types.items() if name not in store.types})
-        if msgtype in store.types:
-            return True
+        return True
     pkg = msgtype.split("/")[0]
     for share in _share_dirs():
         msg_dir = share / pkg / "msg"

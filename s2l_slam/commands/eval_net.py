@@ -128,13 +128,15 @@ def _dataset_samples(data_dir, limit: int, seen: set, training: dict, model_path
     if trained:
         raise ValueError(f"{data_dir}: {len(trained)} of its worlds were used to train {model_path} (their hashes are "
                          "in the training record): evaluate on data the model never saw")
-    mismatch = training.get("energyscape") and expected_axes(training).mismatch(EnergyscapeAxes(**manifest.energyscape))
+    mismatch = training.get("energyscape") and expected_axes(training).mismatch(EnergyscapeAxes.from_record(manifest.energyscape))
     if mismatch:
         raise ValueError(f"{data_dir}: its energyscapes are not those {model_path} was trained on: {mismatch}")
     dataset = ShardDataset(manifest)
-    picked = [dataset[i] for i in range(min(limit, len(dataset)))]
+    n = min(limit, len(dataset))  # the first n, in the dataset's order
+    picked = [dataset[i] for i in range(n)]
     energyscapes = np.stack([e.numpy().astype(np.float32) for e, _, _ in picked])
-    return energyscapes, np.stack([r.numpy() for _, _, r in picked]), manifest.worlds
+    seeds = {int(s) for shard in np.unique(dataset.index[:n, 0]) for s in manifest.shards[int(shard)]["world_seeds"]}
+    return energyscapes, np.stack([r.numpy() for _, _, r in picked]), [w for w in manifest.worlds if w["seed"] in seeds]
 
 
 def _trained_sonar(training: dict, model_path):

@@ -156,8 +156,11 @@ def _init_process_group(backend: str) -> None:
         dist.init_process_group(backend)
         return
     os.environ.setdefault("GLOO_SOCKET_IFNAME", "lo")
-    # one file per launch (torchrun's run id): a killed run's file must not trip the next one
-    launch = os.environ.get("TORCHELASTIC_RUN_ID", "none")
+    # one file per launch, so that a killed run's file cannot trip the next one: torchrun's run
+    # id, else (its static rendezvous) the launcher's pid, which all its ranks share
+    launch = os.environ.get("TORCHELASTIC_RUN_ID", "manual")
+    if launch == "none":
+        launch = f"pid{os.getppid()}"
     rendezvous = Path(tempfile.gettempdir()) / f"s2l-train-rendezvous-{os.environ['MASTER_PORT']}-{launch}"
     dist.init_process_group(backend, init_method=rendezvous.as_uri(),
                             rank=int(os.environ["RANK"]), world_size=int(os.environ["WORLD_SIZE"]))
@@ -350,9 +353,12 @@ def train(
                         leave=False)
         entry = {"epoch": epoch + 1, "train_loss": train_epoch(
             net, progress, optimizer, schedule, device, loss_config, autocast_dtype)}
-        if not math.isfinite(entry["train_loss"]):
-            raise RuntimeError(f"train: epoch {epoch + 1} ended with a training loss of {entry['train_loss']}: "
-                               "nothing saved from it")
+        finite = torch.tensor([float(math.isfinite(entry["train_loss"]))], device=device)
+        if distributed:  # every rank stops together, or none
+            dist.all_reduce(finite, op=dist.ReduceOp.MIN)
+        if not finite.item():
+            raise ValueError(f"train: epoch {epoch + 1} ended with a non-finite training loss on a process "
+                             f"(here {entry['train_loss']}): nothing saved from it; try a lower --lr")
         if lead:
             fitted = convert
             if val_loader is not None:
@@ -398,7 +404,7 @@ def _check_same_energyscape(weights, trained_on: dict, manifest) -> None:
     reference and floor: another sweep or gain is another input) must be the starting weights'."""
     if not trained_on:
         return
-    mismatch = EnergyscapeAxes(**trained_on).mismatch(EnergyscapeAxes(**manifest.energyscape))
+    mismatch = EnergyscapeAxes.from_record(trained_on).mismatch(EnergyscapeAxes.from_record(manifest.energyscape))
     if mismatch:
         raise ValueError(f"train: the energyscapes of {manifest.path.parent} do not match those {weights} was trained "
                          f"on: {mismatch}")

@@ -37,11 +37,11 @@ class PlayerConfig:
     rate: float = 1.0
     """Playback speed factor on the recorded timing (2.0 = twice as fast)."""
     fast: bool = False
-    """Publish as fast as possible, ignoring the recorded timing: in batches, each waiting until
-    every reliable subscriber has acknowledged it (measured: all of 2,000 1440-beam scans reached
-    a subscriber process, where 1,852 did before). A subscriber that takes messages more slowly
-    than they come (a recorder compressing them) still loses the oldest from its history; for
-    it, play at a `rate`."""
+    """Publish as fast as possible, ignoring the recorded timing: in batches of 64, each waiting
+    (up to 1 s) until every reliable subscriber has it. A subscriber whose history holds a batch
+    and that takes messages as fast as they come loses none (all of 2,000 1440-beam scans, where
+    1,574-1,852 did before); one with a shallow history (rclpy's default depth of 10), or slower
+    (a recorder compressing them), loses the oldest: play at a `rate` for it."""
     topics: tuple[str, ...] = ()
     """Publish only these topics; empty: every topic in the bag."""
     exclude: tuple[str, ...] = ()
@@ -83,6 +83,7 @@ class PlayerNode(S2LNode):
         )
         self.published = 0
         self.finished = False
+        self._said_unacked = False
         self._next: BagMessage | None = None
         self._first_stamp: int | None = None
         self._wall_start: float | None = None
@@ -186,10 +187,16 @@ class PlayerNode(S2LNode):
                 self._last_clock = self._next.timestamp_ns
             self._publish(self._next)
             self._peek()
-        if self.config.fast:  # as fast as the subscribers take it: a reliable one loses nothing
-            for pub in self._topic_publishers.values():
-                if pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
-                    pub.wait_for_all_acked(Duration(seconds=FAST_ACK_TIMEOUT_S))
+        if self.config.fast:  # as fast as the reliable subscribers have the batch
+            deadline = time.monotonic() + FAST_ACK_TIMEOUT_S
+            for topic, pub in self._topic_publishers.items():
+                if pub.qos_profile.reliability != ReliabilityPolicy.RELIABLE:
+                    continue
+                left = deadline - time.monotonic()
+                if (left <= 0 or not pub.wait_for_all_acked(Duration(seconds=left))) and not self._said_unacked:
+                    self._said_unacked = True
+                    self.get_logger().warning(f"a subscriber of {topic} has not acknowledged a batch within "
+                                              f"{FAST_ACK_TIMEOUT_S:g} s: playing on without waiting for it")
 
     def _subscribers_ready(self) -> bool:
         """Whether playback may start: start_delay_s gone by, or every topic matched."""

@@ -52,11 +52,7 @@ class PredictorConfig:
 def expected_axes(training: dict) -> EnergyscapeAxes:
     """The energyscape layout and scale the model was trained on, from its training record
     (the dataset's manifest); what the record lacks comes from the conventions."""
-    recorded = training.get("energyscape", {})
-    defaults = EnergyscapeAxes()
-    return EnergyscapeAxes(
-        **{name: recorded.get(name, getattr(defaults, name)) for name in EnergyscapeAxes.__dataclass_fields__}
-    )
+    return EnergyscapeAxes.from_record(training.get("energyscape", {}))
 
 
 class PredictorNode(S2LNode):
