@@ -143,6 +143,7 @@ class S2LNode(Node):
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, conventions.TOPIC_DIAGNOSTICS, RELIABLE_QOS)
         self._config_parameters: set[str] = set()
         self.add_on_set_parameters_callback(self._refuse_config_changes)
+        self._notes: set[str] = set()  # what _note has said
 
     def _refuse_config_changes(self, parameters) -> SetParametersResult:
         """The configs are read once, at start-up: `ros2 param set` on one of them would be
@@ -181,6 +182,16 @@ class S2LNode(Node):
 
     def close(self) -> None:
         """Release what the node holds (files, bags) before it is destroyed."""
+
+    def _note(self, note: str, kind: str | None = None, warn: bool = False) -> None:
+        """Log a remark about the input, once (once of each `kind`, where given); a warning where
+        nothing would work without a fix."""
+        if (kind or note) not in self._notes:
+            self._notes.add(kind or note)
+            if warn:  # (rclpy ties a severity to each line that logs)
+                self.get_logger().warning(note)
+            else:
+                self.get_logger().info(note)
 
     def destroy_node(self) -> None:
         for logger, handler in getattr(self, "_forwarded_logs", ()):

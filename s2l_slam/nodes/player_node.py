@@ -83,7 +83,6 @@ class PlayerNode(S2LNode):
         )
         self.published = 0
         self.finished = False
-        self._said_unacked = False
         self._next: BagMessage | None = None
         self._first_stamp: int | None = None
         self._wall_start: float | None = None
@@ -193,10 +192,9 @@ class PlayerNode(S2LNode):
                 if pub.qos_profile.reliability != ReliabilityPolicy.RELIABLE:
                     continue
                 left = deadline - time.monotonic()
-                if (left <= 0 or not pub.wait_for_all_acked(Duration(seconds=left))) and not self._said_unacked:
-                    self._said_unacked = True
-                    self.get_logger().warning(f"a subscriber of {topic} has not acknowledged a batch within "
-                                              f"{FAST_ACK_TIMEOUT_S:g} s: playing on without waiting for it")
+                if left <= 0 or not pub.wait_for_all_acked(Duration(seconds=left)):
+                    self._note(f"a subscriber of {topic} has not acknowledged a batch within {FAST_ACK_TIMEOUT_S:g} s: "
+                               "playing on without waiting for it", kind="unacknowledged", warn=True)
 
     def _subscribers_ready(self) -> bool:
         """Whether playback may start: start_delay_s gone by, or every topic matched."""

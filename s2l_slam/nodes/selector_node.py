@@ -39,7 +39,6 @@ class SelectorNode(S2LNode):
         self.rejected = {"lidar": 0, "predicted": 0}
         self.decisions = 0
         self.clock_checked = False
-        self._said: set[str] = set()  # what has been said about the LiDAR's scans
         self.scan_pub = self.create_publisher(LaserScan, conventions.TOPIC_SCAN, SENSOR_QOS)
         self.state_pub = self.create_publisher(SelectorState, conventions.TOPIC_SELECTOR_STATE, RELIABLE_QOS)
         self.create_subscription(LaserScan, conventions.TOPIC_LIDAR_SCAN, self.on_lidar, SENSOR_QOS)
@@ -97,15 +96,12 @@ class SelectorNode(S2LNode):
             self._say_once_how_lidar_scans_were_taken()
 
     def _say_once_how_lidar_scans_were_taken(self) -> None:
-        said, selector = self._said, self.selector
-        if selector.resampled_lidar_scans and "resampled" not in said:
-            said.add("resampled")
-            self.get_logger().info("the LiDAR's beam count or angles vary from scan to scan: its scans are resampled "
-                                   "onto the first one's grid (nearest beam), so that /scan keeps one grid")
-        if selector.flat_intensities and "flat intensities" not in said:
-            said.add("flat intensities")
-            self.get_logger().info("the LiDAR's intensities are all alike (a driver without them?): taken as none, "
-                                   "so its echoes are not judged weak or strong (quality.weak_echo_level)")
+        if self.selector.resampled_lidar_scans:
+            self._note("the LiDAR's beam count or angles vary from scan to scan: its scans are resampled onto the "
+                       "first one's grid (nearest beam), so that /scan keeps one grid", kind="resampled")
+        if self.selector.flat_intensities:
+            self._note("the LiDAR's intensities are all alike (a driver without them?): taken as none, so its "
+                       "echoes are not judged weak or strong (quality.weak_echo_level)", kind="flat intensities")
 
     def _check_clock(self, msg: LaserScan, source: str) -> None:
         """Warn once if the scans are stamped on another clock than the node's: the timeouts

@@ -184,7 +184,6 @@ class SlamNode(S2LNode):
         self._odom_child: str | None = None  # the frame odom -> X on /tf tracks, once one connected
         self.default_mounting = Mounting((cfg.sensor_x, cfg.sensor_y, cfg.sensor_yaw))
         self.static_transforms = StaticTransforms()
-        self._notes: set[str] = set()  # what has been said about the input
         self._fallback_frames: set[str] = set()  # scan frames mounted by the parameters, for want of /tf_static
         self.map_to_odom = np.zeros(3)
         # since the last scan: (the pose ridden to, the odometry's pose there)
@@ -344,16 +343,6 @@ class SlamNode(S2LNode):
         if note is not None:
             self._note(note)
         return mounting
-
-    def _note(self, note: str, kind: str | None = None, warn: bool = False) -> None:
-        """Log a remark about the input, once (once of each `kind`, where given); a warning where
-        nothing would work without a fix."""
-        if (kind or note) not in self._notes:
-            self._notes.add(kind or note)
-            if warn:  # (rclpy ties a severity to each line that logs)
-                self.get_logger().warning(note)
-            else:
-                self.get_logger().info(note)
 
     def _sweep_plausible(self, scan) -> bool:
         """Whether the scan's time_increment describes a LiDAR's sweep (says once if not)."""
