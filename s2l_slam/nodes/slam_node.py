@@ -200,12 +200,8 @@ class SlamNode(S2LNode):
         self._last_map_stamp = -math.inf
         self._rebuilds_published = self.slam.map_rebuilds
         self._grid_lock = threading.Lock()  # the grid: drawn by the map worker, saved by the services
-        self._map_requests = threading.Lock()  # _map_due and _map_drawing
-        self._map_due: tuple | None = None  # the newest map requested and not drawn yet
-        self._map_drawing = False
         self._map_worker: ThreadPoolExecutor | None = None
-        self._snapshots = 0  # map snapshots taken ...
-        self._drawn_snapshot = 0  # ... and the newest drawn
+        self._snapshots = 0  # map snapshots taken, the newest being the one to draw
 
         self.map_pub = self.create_publisher(OccupancyGrid, conventions.TOPIC_MAP, LATCHED_QOS)
         self.map_meta_pub = self.create_publisher(MapMetaData, conventions.TOPIC_MAP_METADATA, LATCHED_QOS)
@@ -445,33 +441,22 @@ class SlamNode(S2LNode):
     def _request_map(self, stamp) -> None:
         """Draw and publish the map as of now. Running on its own, in a worker thread: a redraw
         after a loop closure takes a second or more on a large map, which would hold up map->odom
-        and /pose, and every scan and odometry message behind it. The worker draws the newest
-        request when it is free, skipping any it had no time for. Under the lock-step harness,
-        here and now, so that a run is reproducible."""
-        job = (self._map_snapshot(), stamp)
+        and /pose, and every scan and odometry message behind it. The worker skips a request a
+        newer one has overtaken while it drew. Under the lock-step harness, here and now, so that
+        a run is reproducible."""
+        snapshot = self._map_snapshot()
         if self._lockstep is not None:
-            self._publish_map(*job)
+            self._publish_map(snapshot, stamp)
             return
-        with self._map_requests:
-            idle = self._map_due is None and not self._map_drawing
-            self._map_due = job
-            if idle:
-                self._map_drawing = True
-                if self._map_worker is None:
-                    self._map_worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="slam_map")
-                self._map_worker.submit(self._draw_requested_maps)
+        if self._map_worker is None:
+            self._map_worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="slam_map")
+        self._map_worker.submit(self._publish_map_logged, snapshot, stamp)
 
-    def _draw_requested_maps(self) -> None:
-        while True:
-            with self._map_requests:
-                job, self._map_due = self._map_due, None
-                if job is None:
-                    self._map_drawing = False
-                    return
-            try:
-                self._publish_map(*job)
-            except Exception as err:  # a worker's exception would vanish into its future
-                self.get_logger().error(f"drawing the map failed: {err!r}")
+    def _publish_map_logged(self, snapshot, stamp) -> None:
+        try:
+            self._publish_map(snapshot, stamp)
+        except Exception as err:  # a worker's exception would vanish into its future
+            self.get_logger().error(f"drawing the map failed: {err!r}")
 
     def _map_snapshot(self) -> tuple[int, tuple]:
         """What the map is drawn from now (Slam.map_scans()), numbered: taken on the executor's
@@ -480,13 +465,11 @@ class SlamNode(S2LNode):
         return self._snapshots, self.slam.map_scans()
 
     def _grid_of(self, snapshot: tuple[int, tuple]):
-        """The grid of a snapshot, under _grid_lock; None where a newer one was drawn already (a
-        save service's, while the worker waited): the grid only ever moves forward."""
+        """The grid of a snapshot, under _grid_lock; None where a newer one has been taken (to be
+        drawn by the next request, or drawn already by a save service while the worker waited):
+        the grid only ever moves forward."""
         number, map_scans = snapshot
-        if number <= self._drawn_snapshot:
-            return None
-        self._drawn_snapshot = number
-        return self.slam.occupancy_grid(map_scans)
+        return self.slam.occupancy_grid(map_scans) if number == self._snapshots else None
 
     def _publish_map(self, snapshot, stamp) -> None:
         with self._grid_lock:
