@@ -42,8 +42,7 @@ def run(args) -> int:
 
     from s2l_slam.net.evaluate import evaluate
     from s2l_slam.net.predict import DEFAULT_THREADS
-    from s2l_slam.net.weights import SHIPPED_WEIGHTS, convert_config_of, load_weights, seen_world_hashes
-    from s2l_slam.nodes.predictor_node import expected_axes
+    from s2l_slam.net.weights import SHIPPED_WEIGHTS, convert_config_of, energyscape_mismatch, load_weights, seen_world_hashes
     from s2l_slam.sim.dataset import make_samples, random_poses, world_seed
     from s2l_slam.sim.generator import generate_world
     from s2l_slam.sim.sonar import Sonar
@@ -72,7 +71,7 @@ def run(args) -> int:
             )
     per_world = np.diff(np.linspace(0, args.samples, len(worlds) + 1).round().astype(int))
     sonar_config = _trained_sonar(training, model_path)
-    mismatch = training.get("energyscape") and expected_axes(training).mismatch(Sonar(sonar_config).metadata.axes)
+    mismatch = energyscape_mismatch(training, Sonar(sonar_config).metadata.axes)
     if mismatch:
         raise ValueError(f"{model_path} was trained on energyscapes other than its sonar makes here: {mismatch}")
 
@@ -121,14 +120,14 @@ def _dataset_samples(data_dir, limit: int, seen: set, training: dict, model_path
 
     from s2l_slam.conventions import EnergyscapeAxes
     from s2l_slam.net.data import ShardDataset, read_manifest
-    from s2l_slam.nodes.predictor_node import expected_axes
+    from s2l_slam.net.weights import energyscape_mismatch
 
     manifest = read_manifest(data_dir)
     trained = [w for w in manifest.worlds if w["hash"] in seen]
     if trained:
         raise ValueError(f"{data_dir}: {len(trained)} of its worlds were used to train {model_path} (their hashes are "
                          "in the training record): evaluate on data the model never saw")
-    mismatch = training.get("energyscape") and expected_axes(training).mismatch(EnergyscapeAxes.from_record(manifest.energyscape))
+    mismatch = energyscape_mismatch(training, EnergyscapeAxes.from_record(manifest.energyscape))
     if mismatch:
         raise ValueError(f"{data_dir}: its energyscapes are not those {model_path} was trained on: {mismatch}")
     dataset = ShardDataset(manifest)

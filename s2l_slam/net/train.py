@@ -54,7 +54,7 @@ from s2l_slam.net.data import (
 from s2l_slam.net.loss import LossConfig, s2l_loss
 from s2l_slam.net.model import MODEL_NAMES, ModelConfig, build_model, config_by_name
 from s2l_slam.net.predict import PRECISIONS, resolved_precision
-from s2l_slam.net.weights import load_weights, save_weights
+from s2l_slam.net.weights import energyscape_mismatch, load_weights, save_weights
 
 
 @dataclass(frozen=True)
@@ -278,8 +278,9 @@ def train(
         if preset not in (None, config.model):  # another preset's loss and scan rule on its weights
             raise ValueError(f"train: {out} is a run of the {preset!r} model: resume it with --model {preset}")
     init_model, init_record = _load_init(init, config) if init and checkpoint is None else (None, {})
-    if init_record:
-        _check_same_energyscape(init, init_record.get("energyscape", {}), manifest)
+    # fine-tuning goes on from the same sonar: another sweep or gain is another input
+    if init_record and (mismatch := energyscape_mismatch(init_record, EnergyscapeAxes.from_record(manifest.energyscape))):
+        raise ValueError(f"train: the energyscapes of {data_dir} do not match those {init} was trained on: {mismatch}")
     if checkpoint is not None:  # a resumed fine-tuning keeps the worlds of the weights it started from
         init_record = json.loads(checkpoint.get("init", "{}"))
     init_trained = {int(w["seed"]) for w in init_record.get("training_worlds", [])}
@@ -397,17 +398,6 @@ def _load_init(path: str | Path, config: TrainConfig):
         raise ValueError(f"train: {path} is a {preset!r} model, not the {config.model!r} asked for "
                          "(--model must match the weights being fine-tuned)")
     return model, {**record, "weights": str(Path(path).resolve())}
-
-
-def _check_same_energyscape(weights, trained_on: dict, manifest) -> None:
-    """Fine-tuning goes on from the same sonar: the energyscapes' layout and energy scale (its
-    reference and floor: another sweep or gain is another input) must be the starting weights'."""
-    if not trained_on:
-        return
-    mismatch = EnergyscapeAxes.from_record(trained_on).mismatch(EnergyscapeAxes.from_record(manifest.energyscape))
-    if mismatch:
-        raise ValueError(f"train: the energyscapes of {manifest.path.parent} do not match those {weights} was trained "
-                         f"on: {mismatch}")
 
 
 def _union(*world_lists: list[dict]) -> list[dict]:

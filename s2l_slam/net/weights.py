@@ -12,6 +12,7 @@ from pathlib import Path
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
+from s2l_slam.conventions import EnergyscapeAxes
 from s2l_slam.net.convert import ConvertConfig
 from s2l_slam.net.model import ModelConfig, S2LNet, build_model
 
@@ -23,6 +24,13 @@ SHIPPED_WEIGHTS = Path(__file__).resolve().parents[1] / "data" / "models" / "s2l
 def convert_config_of(training: dict) -> ConvertConfig:
     """The range image -> scan rule a model was trained (and its threshold fitted) for."""
     return ConvertConfig(**training.get("convert_config", {}))
+
+
+def energyscape_mismatch(training: dict, axes: EnergyscapeAxes) -> str | None:
+    """Why `axes` are not the energyscapes a model was trained on (its record's layout and
+    scale); None where they are, or where the record names none."""
+    recorded = training.get("energyscape")
+    return EnergyscapeAxes.from_record(recorded).mismatch(axes) if recorded else None
 
 
 def seen_world_hashes(training: dict) -> set[str]:
