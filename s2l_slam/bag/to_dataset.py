@@ -28,7 +28,7 @@ from tf2_msgs.msg import TFMessage
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
 from s2l_slam.conventions import EnergyscapeAxes
-from s2l_slam.bag.io import bag_topics, mcap_files, read_bag
+from s2l_slam.bag.io import mcap_files, read_bag
 from s2l_slam.frames import StaticTransforms
 from s2l_slam.nodes.messages import add_static_transforms, energyscape_arrays, scan_from_message, stamp_to_ns
 from s2l_slam.selection.reprojection import AngleGrid, reproject
@@ -71,8 +71,6 @@ def dataset_from_bags(
     if out.exists() and any(out.iterdir()):
         leftover = "" if (out / MANIFEST).exists() else " (shards without a manifest: a run that stopped; remove it)"
         raise FileExistsError(f"{out} is not empty{leftover}: a dataset goes into a folder of its own")
-    if len({Path(b).resolve() for b in bags}) != len(bags):
-        raise ValueError("a bag is given twice")
     out.mkdir(parents=True, exist_ok=True)
     shards, worlds, axes, skipped = [], [], None, {"no_scan_near": 0, "smoke": 0, "malformed": 0}
     for bag in bags:
@@ -114,7 +112,7 @@ def _paired_samples(bag, lidar_topic, energyscape_topic, smoke_topic, base_frame
     if not scans:
         raise ValueError(f"{bag}: no LaserScan on {lidar_topic}")
     if smoke is None:
-        log.warning("%s: no %s topic: every scan is taken as clean (a smoke-blinded one would teach the network "
+        log.warning("%s: no message on %s: every scan is taken as clean (a smoke-blinded one would teach the network "
                     "its blindness)", bag, smoke_topic)
     frame = next(iter(scans.values()))[2]
     lidar_mount = mounts.mounting(base_frame, frame)
@@ -172,7 +170,7 @@ def _check_shared_grid(bag, axes: EnergyscapeAxes) -> None:
 
 def _scans_mounts_and_smoke(bag, lidar_topic, smoke_topic):
     """The bag's scans by stamp, its static tree, and its smoke flags by arrival (None where it
-    has no smoke topic)."""
+    holds none)."""
     scans: dict[int, tuple] = {}
     mounts = StaticTransforms()
     smoke: list[tuple[int, bool]] = []
@@ -185,7 +183,7 @@ def _scans_mounts_and_smoke(bag, lidar_topic, smoke_topic):
                 log.warning("%s: ignored a static transform: %s", bag, refused)
         elif msg.topic == smoke_topic:
             smoke.append((msg.timestamp_ns, deserialize_message(msg.data, Bool).data))
-    if smoke_topic not in bag_topics(bag):
+    if not smoke:  # no detector recorded (or one that never spoke)
         return scans, mounts, None
     order = sorted(smoke)
     return scans, mounts, (np.array([s for s, _ in order], dtype=np.int64), np.array([f for _, f in order], dtype=bool))

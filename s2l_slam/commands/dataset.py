@@ -45,8 +45,15 @@ def run(args) -> int:
     if args.from_bag:
         from s2l_slam.bag.to_dataset import dataset_from_bags
 
+        from pathlib import Path
+
+        from s2l_slam.commands import given_twice
+
         if not args.max_dt > 0:
             raise ValueError(f"--max-dt must be > 0 s, got {args.max_dt}")
+        twice = given_twice([str(Path(bag).resolve()) for bag in args.from_bag])
+        if twice:
+            raise ValueError(f"--from-bag: {twice[0]} is given twice")
         manifest = dataset_from_bags(args.from_bag, args.out, lidar_topic=args.lidar_topic,
                                     energyscape_topic=args.energyscape_topic, smoke_topic=args.smoke_topic,
                                     base_frame=args.base_frame, max_dt=args.max_dt)
