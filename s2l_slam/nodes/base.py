@@ -144,6 +144,7 @@ class S2LNode(Node):
         self._config_parameters: set[str] = set()
         self.add_on_set_parameters_callback(self._refuse_config_changes)
         self._notes: set[str] = set()  # what _note has said
+        self._forwarded_logs: list[tuple[logging.Logger, RosLogHandler]] = []  # forward_core_log's
 
     def _refuse_config_changes(self, parameters) -> SetParametersResult:
         """The configs are read once, at start-up: `ros2 param set` on one of them would be
@@ -194,7 +195,7 @@ class S2LNode(Node):
                 self.get_logger().info(note)
 
     def destroy_node(self) -> None:
-        for logger, handler in getattr(self, "_forwarded_logs", ()):
+        for logger, handler in self._forwarded_logs:
             logger.removeHandler(handler)
             if not any(isinstance(h, RosLogHandler) for h in logger.handlers):  # the last node to forward it
                 logger.setLevel(_LEVELS_BEFORE_FORWARDING.pop(logger.name, logger.level))
@@ -206,7 +207,7 @@ class S2LNode(Node):
         logger, handler = logging.getLogger(name), RosLogHandler(self.get_logger())
         _LEVELS_BEFORE_FORWARDING.setdefault(name, logger.level)
         logger.addHandler(handler)
-        self._forwarded_logs = [*getattr(self, "_forwarded_logs", ()), (logger, handler)]
+        self._forwarded_logs.append((logger, handler))
         if self.get_logger().is_enabled_for(LoggingSeverity.DEBUG):
             logger.setLevel(logging.DEBUG)  # else the records below WARNING are never made
 

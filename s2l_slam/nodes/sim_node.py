@@ -2,11 +2,12 @@
 
 Publishes /clock, /lidar/scan, /sonar/energyscape (and /sonar/energyscape_image for viewers),
 /smoke_detected, /odom with odom->base_link on /tf (its covariances from the odometry's random
-errors), /ground_truth/odom (for evaluation only) and the sensors' mountings on /tf_static. For fault tests, the LiDAR or the sonar can fall silent at
-a given sim time (lidar_until, sonar_until); the robot, odometry and /clock go on. Under the
-lock-step harness every step() is one LiDAR tick; as its own process it runs at
-`realtime_factor` times real time and says in /diagnostics when it falls behind. Parameters:
-config/sim.yaml (SimConfig's sections and SimNodeConfig).
+errors), /ground_truth/odom (for evaluation only) and the sensors' mountings on /tf_static.
+For fault tests, the LiDAR or the sonar can fall silent at a given sim time (lidar_until,
+sonar_until); the robot, odometry and /clock go on. Under the lock-step harness every step() is
+one LiDAR tick; as its own process it runs at `realtime_factor` times real time and says in
+/diagnostics when it falls behind. Parameters: config/sim.yaml (SimConfig's sections and
+SimNodeConfig).
 """
 
 from __future__ import annotations

@@ -6,10 +6,11 @@ arrives; odometry of another frame, base_footprint say, is carried to base_link 
 frame; an upside-down LiDAR's scans are mirrored back, s2l_slam.frames) or parameters.
 Publishes /map and /map_metadata (reliable, transient_local), /path, /pose, map->odom on /tf
 and /diagnostics; /pose carries the pose's covariance (x, y, yaw): the pose graph's marginal at
-a keyframe, grown by the match or odometry since (Slam's ScanResult.covariance). While no scan comes (a silent LiDAR, a selector with nothing to send), the pose
-rides on odometry, corrected as the SLAM corrects it (its estimate of the odometry's systematic
-errors): each odometry message republishes map->odom and the /pose it gives (map->odom is held
-if the last scan had no odometry). /path and /map grow with scans only: /path on each keyframe
+a keyframe, grown by the match or odometry since (Slam's ScanResult.covariance). While no scan
+comes (a silent LiDAR, a selector with nothing to send), the pose rides on odometry, corrected
+as the SLAM corrects it (its estimate of the odometry's systematic errors): each odometry
+message republishes map->odom and the /pose it gives (map->odom is held if the last scan had no
+odometry). /path and /map grow with scans only: /path on each keyframe
 and on each scan too sparse to match, whose pose comes from odometry. Parameters:
 config/slam.yaml (the SlamConfig fields, slam_toolbox-like names, plus SlamNodeConfig).
 Services (std_srvs/Trigger) ~/save_map, ~/save_trajectory and ~/save_state write into
