@@ -12,6 +12,7 @@ import hashlib
 import importlib.metadata
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -241,8 +242,8 @@ def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> Bag
     odom of the recording's own SLAM is not. `parameters`: slam_node's, with its scan_topic and
     odom_topic absolute, as the bag names them."""
     mcap_files(bag)  # a missing or non-MCAP bag is the error to report, before anything else
-    _check_topics(bag, [(parameters["scan_topic"], "sensor_msgs/msg/LaserScan", "--scan-topic", True),
-                        (parameters["odom_topic"], "nav_msgs/msg/Odometry", "--odom-topic", False)])
+    found = _check_topics(bag, [(parameters["scan_topic"], "sensor_msgs/msg/LaserScan", "--scan-topic", True),
+                                (parameters["odom_topic"], "nav_msgs/msg/Odometry", "--odom-topic", False)])
     topics = [parameters["scan_topic"], parameters["odom_topic"], conventions.TOPIC_TF, conventions.TOPIC_TF_STATIC]
     t0 = time.perf_counter()
     with Harness() as h:
@@ -250,13 +251,15 @@ def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> Bag
                        exclude_transforms_from=[parameters.get("map_frame", conventions.FRAME_MAP)])
         slam = h.add(SlamNode, **parameters)
         slam.latency = LatencyMeter(window=None)  # every scan's time, for the report
-        _run(h, "slam-bag", " timestamps", progress)
+        _run(h, "slam-bag", " scans", progress, total=found[parameters["scan_topic"]].count,
+             done=lambda: slam.scans_received)
     return BagSlamResult(slam.slam, slam.rejected, slam.latency.summary(), time.perf_counter() - t0,
                          slam.odometry_messages, player.contents.problems)
 
 
-def _check_topics(bag, wanted: list[tuple[str, str, str, bool]]) -> None:
-    """Before playing: each (topic, type, option, required) is in the bag with that type."""
+def _check_topics(bag, wanted: list[tuple[str, str, str, bool]]) -> dict:
+    """Before playing: each (topic, type, option, required) is in the bag with that type.
+    Returns the bag's topics."""
     found = bag_topics(bag)
     for topic, msgtype, option, required in wanted:
         info = found.get(topic)
@@ -265,6 +268,7 @@ def _check_topics(bag, wanted: list[tuple[str, str, str, bool]]) -> None:
             raise ValueError(f"{bag}: has no {topic} ({option}); its {msgtype.split('/')[-1]} topics: {', '.join(same)}")
         if info is not None and info.msgtype != msgtype:
             raise ValueError(f"{bag}: {topic} ({option}) is {info.msgtype}, not {msgtype}")
+    return found
 
 
 def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, progress, model) -> RunResult:
@@ -352,15 +356,17 @@ def online_estimate(odometry: list[Odometry], transforms: list[TFMessage]) -> tu
     return stamps, compose(map_to_odom, odom)
 
 
-def _run(h: Harness, description: str, unit: str, progress: bool, steps: int | None = None) -> None:
-    """Run the harness's drivers to their end (or `steps` ticks), with a progress bar."""
+def _run(h: Harness, description: str, unit: str, progress: bool, steps: int | None = None,
+         total: int | None = None, done: Callable[[], int] | None = None) -> None:
+    """Run the harness's drivers to their end (or `steps` ticks), with a progress bar counting
+    ticks, or `done()` out of `total` where given."""
     if not progress:
         h.run(steps=steps)
         return
     from tqdm import tqdm
 
-    with tqdm(desc=description, unit=unit, leave=False) as bar:
-        h.run(steps=steps, progress=lambda n: bar.update(n - bar.n))
+    with tqdm(desc=description, unit=unit, total=total or steps, leave=False) as bar:
+        h.run(steps=steps, progress=lambda n: bar.update((done() if done else n) - bar.n))
 
 
 def bench(quick: bool = False) -> dict:

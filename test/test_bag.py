@@ -19,7 +19,7 @@ from s2l_slam import conventions
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 
-from s2l_slam.bag.io import BagContents, BagWriter, read_bag
+from s2l_slam.bag.io import BagContents, BagWriter, bag_topics, read_bag
 from s2l_slam.bag.recover import recover_bag
 from s2l_slam.bag.types import ensure_known
 from s2l_slam.cli import main as s2l
@@ -65,6 +65,7 @@ def test_bag_counts_agree_in_metadata_rosbags_and_mcap_readers(tmp_path):
     assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
     assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
     assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
+    assert {topic: info.count for topic, info in bag_topics(bag).items()} == EXPECTED  # what progress bars count to
 
 
 def test_two_lockstep_recordings_hold_identical_messages(tmp_path):
@@ -168,6 +169,7 @@ def test_player_reports_a_truncated_bag_and_replays_what_is_readable(tmp_path):
         h.run()
     assert 0 < len(scans) < TICKS
     assert len(player.contents.problems) == 1 and str(bag / "run.mcap") in player.contents.problems[0]
+    assert {info.count for info in bag_topics(bag).values()} == {None}  # no summary left to count from
 
 
 def test_a_corrupt_chunk_is_reported_naming_the_file(tmp_path, capsys):

@@ -9,7 +9,8 @@ from __future__ import annotations
 import logging
 import struct
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from collections import Counter
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import yaml
@@ -93,6 +94,7 @@ class TopicInfo:
     msgtype: str
     qos: list[Qos]
     msgdef: str
+    count: int | None = None  # messages, from the MCAP summaries; None where a file has none (damaged)
 
 
 @dataclass(frozen=True)
@@ -252,19 +254,26 @@ def bag_topics(path: str | Path) -> dict[str, TopicInfo]:
     """Every topic of a bag, from the MCAP summaries, or by reading a damaged file through
     (whose damage is left to the reader of its messages to report)."""
     contents = BagContents(files=[])
+    counts: Counter | None = Counter()  # None once a file has no statistics to count from
     for file in mcap_files(path):
         try:
             with file.open("rb") as stream:
                 summary = make_reader(stream).get_summary()
         except _UNREADABLE:
             summary = None
+        if summary is None or summary.statistics is None:
+            counts = None
         if summary is None:
             for _ in read_bag(file, contents):
                 pass
             continue
         for channel in summary.channels.values():
             _add_topic_info(contents, channel, summary.schemas.get(channel.schema_id))
-    return contents.topics
+            if counts is not None:
+                counts[channel.topic] += summary.statistics.channel_message_counts.get(channel.id, 0)
+    if counts is None:
+        return contents.topics
+    return {topic: replace(info, count=counts[topic]) for topic, info in contents.topics.items()}
 
 
 def _add_topic_info(contents: BagContents, channel: Channel, schema: Schema | None) -> None:
