@@ -33,6 +33,8 @@ def test_dataset_from_a_recorded_bag_pairs_energyscapes_with_reprojected_scans(t
     assert [w["source"] for w in both.worlds] == [str(Path(b).resolve()) for b in bags]
     assert both.worlds[0]["hash"] == manifest["worlds"][0]["hash"] and len({w["seed"] for w in both.worlds}) == 2
     assert [s["world_seeds"] for s in both.shards] == [[w["seed"]] for w in both.worlds]
+    assert s2l(["eval-net", "--data", str(tmp_path / "both"), "--samples", "4", "--json", str(report)]) == 0
+    assert len(json.loads(report.read_text())["worlds"]) == 2  # a few samples still span every recording
     training, validation = split_worlds(both, 0.1, seed=0)
     assert len(training) == len(validation) == 1
     # a dataset is never written over

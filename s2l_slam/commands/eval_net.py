@@ -114,8 +114,9 @@ def _write(report: dict, path) -> int:
 
 
 def _dataset_samples(data_dir, limit: int, seen: set, training: dict, model_path):
-    """The first `limit` samples of a dataset the model never trained on, checked against the
-    energyscapes it was trained on: (energyscapes (n, A, R) dB, ranges (n, A), its worlds)."""
+    """`limit` samples spread evenly over a dataset the model never trained on (so over all of
+    its worlds, each a recording, say), checked against the energyscapes it was trained on:
+    (energyscapes (n, A, R) dB, ranges (n, A), their worlds)."""
     import numpy as np
 
     from s2l_slam.conventions import EnergyscapeAxes
@@ -131,10 +132,10 @@ def _dataset_samples(data_dir, limit: int, seen: set, training: dict, model_path
     if mismatch:
         raise ValueError(f"{data_dir}: its energyscapes are not those {model_path} was trained on: {mismatch}")
     dataset = ShardDataset(manifest)
-    n = min(limit, len(dataset))  # the first n, in the dataset's order
-    picked = [dataset[i] for i in range(n)]
+    chosen = np.linspace(0, len(dataset) - 1, min(limit, len(dataset))).round().astype(int)  # distinct: step >= 1
+    picked = [dataset[int(i)] for i in chosen]
     energyscapes = np.stack([e.numpy().astype(np.float32) for e, _, _ in picked])
-    seeds = {int(s) for shard in np.unique(dataset.index[:n, 0]) for s in manifest.shards[int(shard)]["world_seeds"]}
+    seeds = {int(s) for shard in np.unique(dataset.index[chosen, 0]) for s in manifest.shards[int(shard)]["world_seeds"]}
     return energyscapes, np.stack([r.numpy() for _, _, r in picked]), [w for w in manifest.worlds if w["seed"] in seeds]
 
 
