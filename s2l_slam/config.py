@@ -7,9 +7,11 @@ ROS parameter per field (see S2LNode.declare_config)."""
 from __future__ import annotations
 
 import dataclasses
+import numbers
 import typing
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 
@@ -64,11 +66,26 @@ def _coerce(hint, value, where: str):
             size = f"{len(args)} values" if fixed else "values"
             raise ValueError(f"{where}: expected a list of {size}, got {value!r}")
         return tuple(_coerce(args[0], v, where) for v in value)
-    if hint is float and isinstance(value, int) and not isinstance(value, bool):
+    if hint is float and isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)):
         return float(value)
+    if hint is int and isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_)):
+        return int(value)
+    if hint is bool and isinstance(value, np.bool_):
+        return bool(value)
     if hint in (bool, int, float, str) and not (isinstance(value, hint) and not (hint is int and isinstance(value, bool))):
         raise ValueError(f"{where}: expected {hint.__name__}, got {value!r}")
     return value
+
+
+def check_types(config, prefix: str) -> None:
+    """ValueError naming the first field of a config built in code (not from a file) whose value
+    is not of its declared type: a string for a number fails later, deep in the code that uses it.
+    Nested configs check their own."""
+    hints = typing.get_type_hints(type(config))
+    for field in dataclasses.fields(config):
+        hint = hints[field.name]
+        if not dataclasses.is_dataclass(hint):
+            _coerce(hint, getattr(config, field.name), prefix + field.name)
 
 
 def check_signs(config, prefix: str, positive=(), non_negative=()) -> None:

@@ -217,6 +217,46 @@ def test_corrupted_scans_mixed_beam_counts_and_bad_stamps():
         slam.add_scan(100.0, np.ones(181), angles_180)
 
 
+def test_a_library_user_s_mistakes_are_refused_or_said_and_leave_the_state_as_it_was(caplog):
+    slam = Slam()
+    pose = np.array([2.0, 0.5, 0.0])
+    scan = ray_cast(CORRIDOR, pose)
+    assert slam.add_scan(0.0, scan, azimuths(), odom_pose=[0.0, 0.0, 0.0]).status == "keyframe"  # a list will do
+    for wrong, match in [(dict(odom_pose=(np.nan, 0.0, 0.0)), "odom_pose"), (dict(odom_pose=(0.0, 0.0)), "odom_pose"),
+                         (dict(sensor_pose=(np.inf, 0.0, 0.0)), "sensor_pose"), (dict(stamp=np.nan), "stamp"),
+                         (dict(angles=np.degrees(azimuths())), "degrees")]:
+        with pytest.raises(ValueError, match=match):
+            slam.add_scan(**{"stamp": 1.0, "ranges": scan, "angles": azimuths(), "odom_pose": (0.0, 0.0, 0.0), **wrong})
+    assert len(slam.path()[0]) == 1
+    assert slam.add_scan(1.0, scan, azimuths(), odom_pose=(0.0, 0.0, 0.0)).status == "tracked"  # nothing broken
+    with caplog.at_level("WARNING"):
+        for k in range(12):
+            slam.add_scan(2.0 + k, scan * 1000.0, azimuths(), odom_pose=(0.0, 0.0, 0.0))  # millimetres
+    assert sum("millimetres" in r.getMessage() for r in caplog.records) == 1
+    grid = slam.occupancy_grid()
+    grid.log_odds[:] = 9.0  # the caller's copy
+    assert slam.occupancy_grid().log_odds.max() < 9.0
+    assert slam.covariance(0).shape == (3, 3)
+    with pytest.raises(TypeError, match="SlamConfig"):
+        Slam({"resolution": 0.1})
+    with pytest.raises(ValueError, match="minimum_valid_points: expected int"):
+        SlamConfig(minimum_valid_points="20")
+    assert SlamConfig(minimum_valid_points=np.int64(20)).minimum_valid_points == 20
+
+
+def test_a_state_file_that_is_not_one_is_refused_naming_it(tmp_path):
+    slam = Slam()
+    slam.add_scan(0.0, ray_cast(CORRIDOR, (2.0, 0.5, 0.0)), azimuths(), odom_pose=(0.0, 0.0, 0.0))
+    slam.save_state(tmp_path / "state.npz")
+    data = (tmp_path / "state.npz").read_bytes()
+    (tmp_path / "truncated.npz").write_bytes(data[: len(data) // 2])
+    np.savez(tmp_path / "other.npz", a=np.zeros(3))
+    np.save(tmp_path / "pickled.npy", np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    for name in ("truncated.npz", "other.npz", "pickled.npy"):
+        with pytest.raises(ValueError, match=f"{tmp_path / name}: not a SLAM state"):
+            Slam.load_state(tmp_path / name)
+
+
 def test_without_odometry_a_featureless_corridor_neither_breaks_the_graph_nor_runs_away():
     # Nothing along the corridor to match: only the motion so far tells where along it the robot
     # is, and it starts from standing. Before, the unpinned matches alone made the pose graph

@@ -56,7 +56,7 @@ from s2l_slam.nodes.messages import (
 from s2l_slam.slam.config import SlamConfig
 from s2l_slam.slam.io import write_map_server, write_tum
 from s2l_slam.slam.pose import between, compose, inverse
-from s2l_slam.slam.scan import deskewed
+from s2l_slam.slam.scan import beam_angles, deskewed
 from s2l_slam.slam.slam import Slam
 
 # A LiDAR tilted further than this off the base plane is reported: its scans, used as if level,
@@ -354,6 +354,7 @@ class SlamNode(S2LNode):
         self.scans_received += 1
         try:
             scan = scan_arrays(msg)
+            beam_angles(len(scan.ranges), scan.angles)  # beams the SLAM core refuses (over more than a turn)
         except ValueError as err:
             self.rejected += 1
             self.get_logger().warning(f"dropped a scan: {err}", throttle_duration_sec=5.0)

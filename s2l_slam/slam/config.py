@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from s2l_slam.config import check_signs, load_ros_yaml
+from s2l_slam.config import check_signs, check_types, load_ros_yaml
 
 # The ROS node reads the same file as its parameter file: <node>: ros__parameters: {...}.
 NODE_NAME = "slam_node"
@@ -196,6 +196,7 @@ class SlamConfig:
     """Extra ISAM2 updates after a loop closure."""
 
     def __post_init__(self) -> None:
+        check_types(self, "slam: ")
         # A zero or negative one of these crashes the first scan, or maps nothing with no word.
         check_signs(self, "slam: ", positive=(
             "resolution", "max_laser_range", "search_resolution", "search_linear_window", "search_angular_window",

@@ -38,6 +38,9 @@ class OccupancyGrid:
     origin: np.ndarray
     resolution: float
 
+    def copy(self) -> "OccupancyGrid":
+        return OccupancyGrid(self.log_odds.copy(), self.observed.copy(), self.origin.copy(), self.resolution)
+
     def probabilities(self) -> np.ndarray:
         """Occupancy probability per cell; 0.5 where never observed."""
         return 1.0 / (1.0 + np.exp(-np.clip(self.log_odds, -LOG_ODDS_LIMIT, LOG_ODDS_LIMIT)))

@@ -8,6 +8,10 @@ import numpy as np
 
 from s2l_slam.slam.pose import compose, inverse, transform_points, wrap_angle
 
+# a turn and a little: a 360-degree driver's scans may overlap by a beam or two
+MAX_BEAM_SPAN = 2.0 * np.pi * 1.05
+
+
 @dataclass(frozen=True)
 class Scan:
     """One scan in the robot (base) frame.
@@ -34,14 +38,22 @@ class Scan:
 
 
 def beam_angles(count: int, angles=None, angle_min=None, angle_increment=None) -> np.ndarray:
+    """The beams' angles (rad), given or as angle_min + k * angle_increment; ValueError where
+    they are not finite or span more than a turn (degrees, most likely)."""
     if angles is not None:
         angles = np.asarray(angles, dtype=np.float64)
         if angles.shape != (count,):
             raise ValueError(f"angles: expected {count} values (one per range), got {angles.shape}")
-        return angles
-    if angle_min is None or angle_increment is None:
+    elif angle_min is None or angle_increment is None:
         raise ValueError("give either angles or both angle_min and angle_increment")
-    return angle_min + angle_increment * np.arange(count)
+    else:
+        angles = angle_min + angle_increment * np.arange(count)
+    if not np.isfinite(angles).all():
+        raise ValueError("beam angles are not all finite")
+    span = float(np.ptp(angles)) if count else 0.0
+    if span > MAX_BEAM_SPAN:
+        raise ValueError(f"beam angles span {span:.1f} rad, more than a full turn: are they in degrees? (radians expected)")
+    return angles
 
 
 def deskewed(ranges: np.ndarray, angles: np.ndarray, sensor_pose, motion: np.ndarray,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import zipfile
 from dataclasses import dataclass, field, replace
 from itertools import islice
 from pathlib import Path
@@ -34,12 +35,14 @@ NO_KEYFRAME = -1  # a path entry before the first keyframe holds an absolute pos
 SEEN_THROUGH_MAX_EXTENT = 0.8  # m: what is wider (a wall) does not walk away
 SEEN_THROUGH_REMATCH_POINTS = 3  # fewer returns seen through cannot drag a full scan's match
 SUBMAP_CACHE_SIZE = 32  # loop-closure submaps kept (a few MB each); others are rebuilt on demand
+UNITS_WARNING_SCANS = 10  # scans in a row with every reading out of reach before _check_units says so
 
 
 @dataclass(frozen=True)
 class LoopClosure:
     keyframe: int
-    """The new keyframe."""
+    """The keyframe matched to the submap: the new one, or, for a closure confirmed only now by
+    a keyframe further on, the one it was found at."""
     anchor: int
     """First keyframe of the submap it was matched to."""
     relative_pose: np.ndarray
@@ -87,7 +90,14 @@ class _Submap:
 
 
 class Slam:
+    """Online 2D SLAM, in the spirit of MATLAB's lidarSLAM: `add_scan` each scan with its
+    odometry, in stamp order; read `poses` (keyframes), `path()` (every scan), `occupancy_grid()`
+    and `covariance(k)`; `save_state` and `Slam.load_state` to stop and resume."""
+
     def __init__(self, config: SlamConfig | None = None):
+        if config is not None and not isinstance(config, SlamConfig):
+            raise TypeError(f"config must be a SlamConfig (from a dict: s2l_slam.config.from_dict(SlamConfig, d)), "
+                            f"got {type(config).__name__}")
         self.config = config or SlamConfig()
         self.graph = PoseGraph()
         self.keyframes: list[Scan] = []
@@ -114,6 +124,7 @@ class Slam:
         self._map_scans: list[Scan] = []  # what the grid draws: keyframes and runs of sparse scans,
         self._map_path_index: list[int] = []  # each at the pose of this path entry
         self._sparse: list[tuple[int, Scan]] = []  # recent sparse scans not mapped yet (path entry, scan)
+        self._scans_too_far = 0  # in a row, for _check_units
         cfg = self.config
         self._grid = GridBuilder(cfg.resolution, cfg.hit_probability, cfg.miss_probability, cfg.max_laser_range)
 
@@ -135,16 +146,23 @@ class Slam:
 
         ranges: readings (m) of beams at `angles` (rad, sensor frame) or at angle_min +
         k * angle_increment; odom_pose: (x, y, theta) of the robot in the odometry frame, or None
-        to rely on scan matching alone; sensor_pose: the sensor in the robot frame.
+        to rely on scan matching alone; sensor_pose: the sensor in the robot frame. Input that no
+        scan can have (a stamp or pose that is not finite numbers, beams spanning more than a
+        turn) raises ValueError and leaves the state as it was.
         """
         stamp = float(stamp)
+        if not np.isfinite(stamp):
+            raise ValueError(f"stamp is {stamp}")
+        odom_pose = None if odom_pose is None else _planar_pose("odom_pose", odom_pose)
+        sensor_pose = _planar_pose("sensor_pose", sensor_pose)
+        ranges = np.asarray(ranges, dtype=np.float64).ravel()
+        angles = beam_angles(len(ranges), angles, angle_min, angle_increment)
         if self._path_stamp and stamp <= self._path_stamp[-1]:
             log.warning("scan at %.6f rejected: not after the previous scan (%.6f)", stamp, self._path_stamp[-1])
             return ScanResult(stamp, "rejected_stamp", None)
-        ranges = np.asarray(ranges, dtype=np.float64).ravel()
-        angles = beam_angles(len(ranges), angles, angle_min, angle_increment)
         cfg = self.config
         scan = make_scan(stamp, ranges, angles, range_max, cfg.max_laser_range, range_min, sensor_pose, cfg.surface_max_point_gap)
+        self._check_units(scan, ranges)
         odom = self._odometry.correct(odom_pose, stamp - self._path_stamp[-1] if self._path_stamp else None)
         prediction = self._predict(odom)
         predicted_by_odometry = odom is not None and self._last_odom is not None
@@ -243,6 +261,16 @@ class Slam:
             covariance = self._covariance_from_keyframe(pose, np.linalg.inv(np.linalg.inv(odometry_covariance) + np.linalg.inv(match.covariance)))
         return ScanResult(stamp, "tracked", pose, match_response=match.response, covariance=covariance)
 
+    def _check_units(self, scan: Scan, ranges: np.ndarray) -> None:
+        """Says once when scan after scan has readings, all of them beyond max_laser_range:
+        millimetres, most likely, which would map nothing and clear free space all round."""
+        with np.errstate(invalid="ignore"):
+            too_far = len(scan.points) == 0 and np.any(np.isfinite(ranges) & (ranges > self.config.max_laser_range))
+        self._scans_too_far = self._scans_too_far + 1 if too_far else 0
+        if self._scans_too_far == UNITS_WARNING_SCANS:
+            log.warning("%d scans in a row have finite readings, every one beyond max_laser_range (%g m): are the "
+                        "ranges in millimetres (metres expected), or is max_laser_range too short?", UNITS_WARNING_SCANS, self.config.max_laser_range)
+
     # --- accessors -----------------------------------------------------------------------------
     @property
     def poses(self) -> np.ndarray:
@@ -251,7 +279,16 @@ class Slam:
 
     @property
     def keyframe_stamps(self) -> np.ndarray:
+        """(K,) stamps of the keyframes: keyframe k (a row of `poses`, a node of the graph, the
+        index in ScanResult.keyframe_index and LoopClosure) is the scan added at stamp k."""
         return np.array([k.stamp for k in self.keyframes])
+
+    def covariance(self, keyframe: int) -> np.ndarray:
+        """(3, 3) covariance (x, y, theta) of a keyframe's pose in the map frame, as the graph
+        stands now (after later loop closures, too)."""
+        if not 0 <= keyframe < len(self.keyframes):
+            raise IndexError(f"keyframe {keyframe} of {len(self.keyframes)}")
+        return self.graph.covariance(keyframe).copy()
 
     def path(self) -> tuple[np.ndarray, np.ndarray]:
         """(stamps, poses): a pose for every scan added (all but rejected ones), optimised."""
@@ -271,8 +308,9 @@ class Slam:
     def occupancy_grid(self, map_scans: tuple[list[Scan], np.ndarray] | None = None) -> OccupancyGrid:
         """The grid of map_scans() (redrawn when they have moved), or of a snapshot of it taken
         earlier: drawing touches nothing add_scan does, so a node may draw in another thread
-        while scans come in, one drawing at a time."""
-        return self._grid.update(*(map_scans or self.map_scans()))
+        while scans come in, one drawing at a time. A copy: later scans do not change it, and
+        changing it does not change the map."""
+        return self._grid.update(*(map_scans or self.map_scans())).copy()
 
     @property
     def map_rebuilds(self) -> int:
@@ -685,6 +723,21 @@ class Slam:
 
     @classmethod
     def load_state(cls, path: str | Path) -> "Slam":
+        """The SLAM saved by `save_state`, with the config it was saved with, ready to go on.
+        Reads arrays and JSON only (never pickles); a file that is not such a state, or is
+        damaged, raises ValueError naming it."""
+        try:
+            return cls._from_state(path)
+        except FileNotFoundError:
+            raise
+        except (OSError, EOFError, zipfile.BadZipFile, KeyError, IndexError, TypeError, ValueError) as err:
+            if str(path) in str(err):  # said already
+                raise
+            why = "it holds pickled objects, which are never loaded" if "pickled" in str(err) else f"{type(err).__name__}: {err}"
+            raise ValueError(f"{path}: not a SLAM state, or a damaged one ({why})") from err
+
+    @classmethod
+    def _from_state(cls, path: str | Path) -> "Slam":
         with np.load(path, allow_pickle=False) as data:
             a = {k: data[k] for k in data.files}
         if int(a["format"]) not in (1, STATE_FORMAT):
@@ -735,6 +788,17 @@ class Slam:
         slam._grid.drawn_poses = a["grid_drawn_poses"]
         slam._grid.rebuilds = int(a["grid_rebuilds"])
         return slam
+
+
+def _planar_pose(name: str, pose) -> np.ndarray:
+    """(x, y, theta) as an array, or ValueError naming `name`."""
+    try:
+        pose = np.asarray(pose, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be (x, y, theta) numbers, got {pose!r}") from None
+    if pose.shape != (3,) or not np.isfinite(pose).all():
+        raise ValueError(f"{name} must be (x, y, theta), finite, got {pose.tolist()}")
+    return pose
 
 
 def _weakest(saved: np.ndarray) -> tuple:
