@@ -11,6 +11,7 @@ import functools
 import hashlib
 import importlib.metadata
 import json
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -249,7 +250,9 @@ def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> Bag
     with Harness() as h:
         player = h.add(PlayerNode, bag=str(bag), topics=topics, static_first=True,
                        exclude_transforms_from=[parameters.get("map_frame", conventions.FRAME_MAP)])
-        slam = h.add(SlamNode, **parameters)
+        # no /map on the way: nothing listens, and in lock-step each redraw holds the bag up
+        # (on the Intel log, 530 of them took 95 % of the time); the caller draws the last
+        slam = h.add(SlamNode, **{**parameters, "map_update_interval": math.inf})
         slam.latency = LatencyMeter(window=None)  # every scan's time, for the report
         _run(h, "slam-bag", " scans", progress, total=found[parameters["scan_topic"]].count,
              done=lambda: slam.scans_received)

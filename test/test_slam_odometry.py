@@ -161,8 +161,11 @@ def test_a_reset_of_the_odometry_mid_run_is_left_out():
     assert errors[np.inf].max() > 5.0
     assert errors[SlamConfig().odometry_max_speed].max() < 0.1
     calibration = CalibratedOdometry(memory=50.0, min_travel=5.0, max_speed=5.0)
-    poses = [calibration.correct(p, dt=None if k == 0 else 0.1) for k, p in enumerate(odom)]
+    poses = [calibration.correct(p, 0.1 * k) for k, p in enumerate(odom)]
     assert np.hypot(*np.diff(np.array(poses)[:, :2], axis=0).T).max() < 0.2  # no step of the jump's size
     # odometry updating at 10 Hz steps 0.1 m between scans a few ms apart: no jump
-    last = calibration.correct(compose(odom[-1], [0.1, 0.0, 0.0]), dt=0.005)
+    last = calibration.correct(compose(odom[-1], [0.1, 0.0, 0.0]), 0.1 * len(odom) - 0.095)
     assert np.hypot(*(last[:2] - poses[-1][:2])) > 0.09
+    # 20 m in 40 s, scans without odometry in between, is a drive, not a jump
+    after_a_gap = calibration.correct(compose(odom[-1], [20.0, 0.0, 0.0]), 0.1 * len(odom) + 40.0)
+    assert np.hypot(*(after_a_gap[:2] - last[:2])) > 19.0

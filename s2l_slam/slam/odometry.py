@@ -39,7 +39,8 @@ class CalibratedOdometry:
         self.memory = memory
         self.min_travel = min_travel
         self.max_speed = max_speed
-        self._raw: np.ndarray | None = None  # the odometry's last pose, as given
+        self._raw: np.ndarray | None = None  # the odometry's last pose, as given ...
+        self._stamp: float | None = None  # ... and when (s)
         self._pose: np.ndarray | None = None  # the same, integrated from corrected increments
         self._raw_at_keyframe: np.ndarray | None = None
         self._matched_pose: np.ndarray | None = None  # the last keyframe's, by a good match
@@ -60,9 +61,9 @@ class CalibratedOdometry:
         travel, error_path, path_sq = self._sums[0], self._sums[3], self._sums[4]
         return error_path / path_sq if travel >= self.min_travel and path_sq > 0.0 else 0.0
 
-    def correct(self, raw_pose, dt: float | None = None) -> np.ndarray | None:
-        """The calibrated odometry pose for the odometry's pose `raw_pose` (None: none), `dt`
-        seconds after the last one (None: not known; then no increment counts as a jump)."""
+    def correct(self, raw_pose, stamp: float | None = None) -> np.ndarray | None:
+        """The calibrated odometry pose for the odometry's pose `raw_pose` (None: none) at
+        `stamp` (s; None: not known, and then no increment counts as a jump)."""
         if raw_pose is None:
             return None
         raw = np.asarray(raw_pose, dtype=np.float64)
@@ -70,6 +71,8 @@ class CalibratedOdometry:
             self._pose = raw.copy()
         else:
             step = between(self._raw, raw)
+            # since the last pose given, however many scans without odometry came in between
+            dt = None if stamp is None or self._stamp is None else stamp - self._stamp
             if dt is not None and math.hypot(step[0], step[1]) > self.max_speed * max(dt, ODOMETRY_JUMP_MIN_DT):
                 log.warning("odometry jumped %.2f m / %.0f deg in %.3f s: left out, going on from its new reading",
                             math.hypot(step[0], step[1]), math.degrees(abs(step[2])), dt)
@@ -77,7 +80,7 @@ class CalibratedOdometry:
                 self.break_chain()
             self._path_since_keyframe += _signed_distance(step)
             self._pose = compose(self._pose, self.corrected(step))
-        self._raw = raw
+        self._raw, self._stamp = raw, stamp
         return self._pose.copy()
 
     def corrected(self, step: np.ndarray) -> np.ndarray:
@@ -122,17 +125,20 @@ class CalibratedOdometry:
         self._matched_pose = None
 
     def to_array(self) -> np.ndarray:
-        """The whole state as 18 numbers (NaN for poses not known), for saving."""
+        """The whole state as 19 numbers (NaN for what is not known), for saving."""
         nan3 = np.full(3, np.nan)
         poses = [nan3 if p is None else p for p in (self._raw, self._pose, self._raw_at_keyframe, self._matched_pose)]
-        return np.concatenate([*poses, [self._path_since_keyframe], self._sums])
+        stamp = np.nan if self._stamp is None else self._stamp
+        return np.concatenate([*poses, [self._path_since_keyframe], self._sums, [stamp]])
 
     def restore(self, state: np.ndarray) -> None:
         """Take up the state `to_array` saved."""
         self._raw, self._pose, self._raw_at_keyframe, self._matched_pose = (
             None if np.isnan(p).any() else p.copy() for p in np.split(state[:12], 4))
         self._path_since_keyframe = float(state[12])
-        self._sums = state[13:].copy()
+        self._sums = state[13:18].copy()
+        # saved without it (18 numbers) before the jump check counted from the odometry's stamps
+        self._stamp = float(state[18]) if len(state) > 18 and np.isfinite(state[18]) else None
 
 
 def _signed_distance(step: np.ndarray) -> float:

@@ -163,7 +163,7 @@ class Slam:
         cfg = self.config
         scan = make_scan(stamp, ranges, angles, range_max, cfg.max_laser_range, range_min, sensor_pose, cfg.surface_max_point_gap)
         self._check_units(scan, ranges)
-        odom = self._odometry.correct(odom_pose, stamp - self._path_stamp[-1] if self._path_stamp else None)
+        odom = self._odometry.correct(odom_pose, stamp)
         prediction = self._predict(odom)
         predicted_by_odometry = odom is not None and self._last_odom is not None
         previous = self._last_pose()
