@@ -40,7 +40,7 @@ def corridor_scan(ranges, stamp, **kwargs) -> LaserScan:
 class CorridorDriver(S2LNode):
     """Drives along CORRIDOR (y = 2 m) at 0.5 m/s, one tick of 0.1 s per step, with odometry 5 %
     short and a 181-beam LiDAR `mount` ahead of base_link (on /tf_static unless it is zero).
-    Subclasses add messages with `before_odometry` / `before_scan`, or change the scan or the
+    Subclasses add messages with `before_odometry` / `before_scan` / `after_scan`, or change the scan or the
     static transforms, or publish no odometry."""
 
     ticks = 80
@@ -70,6 +70,7 @@ class CorridorDriver(S2LNode):
         self.before_scan(k, stamp)
         ranges, _ = ray_cast(CORRIDOR, np.array([x + self.mount[0], 2.0]), conventions.azimuths(), 10.0)
         self.scan.publish(self.scan_message(k, ranges, stamp))
+        self.after_scan(k, stamp)
         self.k += 1
         return True
 
@@ -81,6 +82,9 @@ class CorridorDriver(S2LNode):
         pass
 
     def before_scan(self, k: int, stamp) -> None:
+        pass
+
+    def after_scan(self, k: int, stamp) -> None:
         pass
 
     def scan_message(self, k: int, ranges: np.ndarray, stamp) -> LaserScan:

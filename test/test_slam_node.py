@@ -183,17 +183,17 @@ def test_slam_node_deskews_a_sweeping_lidar():
     # corridor (measured: 2.0 mm on the mean, from the first scan on), and deskewed it does not (0.8 mm)
     deskewed, as_swept = (sweeping_corridor_error(SweepingCorridor, deskew) for deskew in (True, False))
     assert deskewed < 0.001 and as_swept > 0.0015
-    # odometry 50 ms behind the scans: no beam is moved past the odometry's newest pose, so the
-    # scans are as swept, not worse
-    lagging = (sweeping_corridor_error(LaggingOdometryCorridor, deskew) for deskew in (True, False))
-    assert next(lagging) == pytest.approx(next(lagging), abs=1e-4)
+    # odometry 50 ms behind the scans: each scan waits for the odometry past its stamp and is
+    # deskewed as far as that reaches (no beam moved past the odometry's newest pose)
+    lagging = [sweeping_corridor_error(LaggingOdometryCorridor, deskew) for deskew in (True, False)]
+    assert lagging[0] < 0.001 and lagging[1] > 0.0015
 
 
 def test_outside_the_lock_step_the_map_is_drawn_in_a_worker_that_skips_to_the_newest_request():
     # a redraw after a loop closure takes seconds on a large map: scans (and so map->odom and
     # /pose) must not wait for it; here the worker is held inside its first drawing
     with Harness(use_sim_time=False, lockstep=False) as h:
-        node = h.add(SlamNode, map_update_interval=0.0)
+        node = h.add(SlamNode, map_update_interval=0.0, odom_frame=conventions.FRAME_BASE)  # no odometry to wait for
         draw, release, drawn = node.slam.occupancy_grid, threading.Event(), []
 
         def held_drawing(map_scans=None):
@@ -351,6 +351,32 @@ def test_scans_without_any_odometry_are_said_once_to_have_none():
     assert slam.odometry_messages == ShortCorridor.ticks
 
 
+class LateOdometryCorridor(CorridorDriver):
+    """The corridor drive with each odometry pose published just after the scan of its stamp
+    (as a bag on one clock may order them), every `every` scans only."""
+
+    odometry = False
+    every = 1
+
+    def after_scan(self, k, stamp):
+        if k % self.every == 0:
+            self.odom.publish(pose_to_odometry((0.95 * 0.05 * k, 0.0, 0.0), stamp, conventions.FRAME_ODOM, conventions.FRAME_BASE))
+
+
+class SparseLateOdometryCorridor(LateOdometryCorridor):
+    every = 3
+
+
+def test_a_scan_waits_for_the_odometry_of_its_stamp_that_comes_after_it():
+    (on_time,) = drive(CorridorDriver)
+    for driver in (LateOdometryCorridor, SparseLateOdometryCorridor):
+        (late,) = drive(driver)
+        assert "scan without odometry" not in late._notes and "no odometry" not in late._notes
+        stamps, poses = late.slam.path()
+        assert len(stamps) == CorridorDriver.ticks  # the last, which no odometry followed, too
+        np.testing.assert_allclose(poses, on_time.slam.path()[1], atol=0.01)
+
+
 def test_the_odometry_buffer_interpolates_and_holds_its_ends():
     buffer = OdometryBuffer()
     buffer.add(1.0, np.array([0.0, 0.0, 0.0]))
@@ -359,6 +385,8 @@ def test_the_odometry_buffer_interpolates_and_holds_its_ends():
     got = buffer.poses_at(np.array([0.0, 1.5, 2.0, 9.0]))
     np.testing.assert_allclose(got[[0, 2, 3]], [[0, 0, 0], [1.0, 0.0, 0.5], [1.0, 0.0, 0.5]])
     np.testing.assert_allclose(got[1], buffer.at(1.5, max_age=0.0))  # as the single lookup
+    buffer.add(30.0, np.array([29.0, 0.0, 0.5]))  # a long gap: the pose before it stays to interpolate
+    np.testing.assert_allclose(buffer.at(16.0, max_age=0.0), [15.0, 0.0, 0.5])
 
 
 class SkewedClockCorridor(CorridorDriver):

@@ -24,6 +24,7 @@ from __future__ import annotations
 import bisect
 import math
 import threading
+from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -73,6 +74,10 @@ MAX_SWEEP_S = 1.0
 NO_ODOMETRY_NOTE_S = 2.0
 # ... and of odometry without a scan (a misspelt scan_topic)
 NO_SCAN_WARNING_S = 5.0
+# Scans held at most while they wait for odometry at their stamps (a LiDAR far faster than its
+# odometry goes on with the newest odometry rather than fall behind).
+MAX_SCANS_WAITING = 10
+STAMP_TOLERANCE_S = 1e-6
 
 
 @dataclass
@@ -143,7 +148,9 @@ class OdometryBuffer:
             return
         self.stamps.append(stamp)
         self.poses.append(pose)
-        while self.stamps[-1] - self.stamps[0] > self.horizon_s:
+        # one pose older than the horizon stays: a scan between it and the next, waiting for the
+        # next, is interpolated however long the gap
+        while len(self.stamps) > 2 and self.stamps[-1] - self.stamps[1] > self.horizon_s:
             self.stamps.pop(0)
             self.poses.pop(0)
 
@@ -203,6 +210,7 @@ class SlamNode(S2LNode):
         self._grid_lock = threading.Lock()  # the grid: drawn by the map worker, saved by the services
         self._map_worker: ThreadPoolExecutor | None = None
         self._snapshots = 0  # map snapshots taken, the newest being the one to draw
+        self._waiting: deque = deque()  # scans received, waiting for odometry at their stamps
 
         self.map_pub = self.create_publisher(OccupancyGrid, conventions.TOPIC_MAP, LATCHED_QOS)
         self.map_meta_pub = self.create_publisher(MapMetaData, conventions.TOPIC_MAP_METADATA, LATCHED_QOS)
@@ -297,6 +305,7 @@ class SlamNode(S2LNode):
             return
         self.odometry.add(stamp, pose)
         self.odometry_messages += 1
+        self._take_waiting_scans()
         if not self.scans_received and stamp - self.odometry.stamps[0] >= NO_SCAN_WARNING_S:
             self._note(f"{NO_SCAN_WARNING_S:g} s of odometry and no scan on {self.resolve_topic_name(self.config.scan_topic)}: "
                        "is scan_topic right, and the LiDAR's QoS (best effort is heard, so is reliable)?",
@@ -359,9 +368,33 @@ class SlamNode(S2LNode):
             self.rejected += 1
             self.get_logger().warning(f"dropped a scan: {err}", throttle_duration_sec=5.0)
             return
+        if self._first_scan_stamp is None:
+            self._first_scan_stamp = scan.stamp_ns * 1e-9
+        self._waiting.append((msg, scan))
+        self._take_waiting_scans()
+
+    def _take_waiting_scans(self, flush: bool = False) -> None:
+        """The scans received, in order, each once odometry has reached its stamp (it may come
+        just after the scan: a bag recorded on one clock, Gazebo's; tf2's message filter waits
+        the same way), or once waiting longer cannot bring it: a scan odom_max_age_s newer has
+        come, or MAX_SCANS_WAITING wait (a LiDAR much faster than its odometry), or `flush`.
+        Before any odometry, the first NO_ODOMETRY_NOTE_S of scans wait likewise."""
+        while self._waiting:
+            stamp = self._waiting[0][1].stamp_ns * 1e-9
+            if self.odometry.stamps:  # (a stamp read from sec + nanosec may round an ulp below the scan's)
+                behind = self.odometry.stamps[-1] < stamp - STAMP_TOLERANCE_S
+            else:
+                behind = stamp - self._first_scan_stamp < NO_ODOMETRY_NOTE_S
+            may_come = (not self.without_odometry and behind
+                        and self._waiting[-1][1].stamp_ns * 1e-9 - stamp <= self.config.odom_max_age_s
+                        and len(self._waiting) <= MAX_SCANS_WAITING)
+            if may_come and not flush:
+                return
+            self._take_scan(*self._waiting.popleft())
+
+    def _take_scan(self, msg: LaserScan, scan) -> None:
         stamp = scan.stamp_ns * 1e-9
         odom = self.odometry.at(stamp, self.config.odom_max_age_s)
-        self._first_scan_stamp = stamp if self._first_scan_stamp is None else self._first_scan_stamp
         if not self.without_odometry and not self.odometry.stamps and stamp - self._first_scan_stamp >= NO_ODOMETRY_NOTE_S:
             self._note(f"no odometry in {NO_ODOMETRY_NOTE_S:g} s of scans, on {self.config.odom_topic} or /tf "
                        f"{self.config.odom_frame} -> {self.config.base_frame}: the scans are matched without it, "
@@ -540,6 +573,7 @@ class SlamNode(S2LNode):
         return path
 
     def close(self) -> None:
+        self._take_waiting_scans(flush=True)  # the last scans of a bag whose odometry ended before them
         if self._map_worker is not None:
             self._map_worker.shutdown(wait=True)  # the last map requested is drawn and published
 
