@@ -1,5 +1,6 @@
 """World files, validation, hashing, the shipped worlds and the generator."""
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -10,7 +11,7 @@ from scipy import ndimage
 
 from s2l_slam.sim.generator import generate_world
 from s2l_slam.sim.robot import Robot, RobotConfig
-from s2l_slam.sim.scenario import Scenario
+from s2l_slam.sim.scenario import Scenario, SimConfig, route_notes
 from s2l_slam.sim.world import check_route, default_world_path, load_world, world_hash
 
 WORLDS = default_world_path().parent
@@ -86,6 +87,10 @@ def test_evaluation_worlds_load_and_differ_from_the_office(name):
         (lambda d: d["arcs"][0].update(from_deg=270, to_deg=0), "(an arc through 0 deg ends past 360"),
         (lambda d: d["columns"][0].update(radius=10**400), "columns[0].radius: must be a finite number, got one of 401"),
         (lambda d: d["smoke"][0].update(polygon=[[6, 0], [14, 6.5], [14, 0], [6, 6.5]]), "smoke[0].polygon: crosses itself"),
+        (lambda d: d["blocks"].__setitem__(0, [[3, 3], [4, 3.6], [4, 3], [3, 3.6]]), "blocks[0]: crosses itself"),
+        (lambda d: d["smoke"][0].update(sigam=d["smoke"][0].pop("sigma")), "smoke[0].sigam: unknown field (expected "
+         "['polygon', 'sigma']; sigma missing)"),
+        (lambda d: d["waypoints"].append([1.0, 3.5]), "(the loop's closing leg, driven between laps)"),
     ],
 )
 def test_malformed_world_names_file_and_field(tmp_path, edit, field):
@@ -95,6 +100,17 @@ def test_malformed_world_names_file_and_field(tmp_path, edit, field):
     with pytest.raises(ValueError) as err:
         load_world(path)
     assert str(path) in str(err.value) and field in str(err.value)
+
+
+def test_route_notes_tell_the_route_s_length_and_warn_of_what_would_spoil_the_runs():
+    office = load_world(default_world_path())
+    about, warnings = route_notes(office, SimConfig())
+    assert about.startswith("the route is 97 m long: about 13") and not warnings  # 1,400-1,650 scans driven
+    assert "before the route reaches its smoke (about scan 8" in route_notes(office, SimConfig(), max_steps=50)[1][0]
+    x, y, heading = office.start
+    millimetres = dataclasses.replace(office, segments=office.segments * 1000.0, start=(1000.0 * x, 1000.0 * y, heading),
+                                      waypoints=office.waypoints * 1000.0, smoke=[])
+    assert any("in metres?" in w for w in route_notes(millimetres, SimConfig())[1])
 
 
 def test_numbers_in_exponent_notation_and_merge_keys(tmp_path):

@@ -22,18 +22,24 @@ def register(sub) -> None:
 def run(args) -> int:
     import math
     import shutil
+    import sys
     from pathlib import Path
 
     from s2l_slam.bag.io import written_here
     from s2l_slam.commands import check_outputs
     from s2l_slam.evaluation.figures import plot_runs
     from s2l_slam.pipeline import run as run_once
-    from s2l_slam.sim.world import default_world_path, load_world
+    from s2l_slam.sim.scenario import SimConfig, route_notes
+    from s2l_slam.sim.world import default_world_path, load_world, route_meets_smoke
 
     out = Path(args.out)
     check_outputs([out / "metrics.json", out / "figure.png"])
     world_path = args.world or str(default_world_path())
     world = load_world(world_path)  # a malformed file is the error to report, before anything is removed
+    about, warnings = route_notes(world, SimConfig())
+    print(f"demo: {about}", file=sys.stderr)
+    for warning in [*warnings, *([] if route_meets_smoke(world) else ["the route never enters the world's smoke"])]:
+        print(f"demo: warning: {warning}", file=sys.stderr)
     if (out / "bag").exists():
         if not written_here(out / "bag"):
             raise ValueError(f"{out / 'bag'} is there and is not a bag s2l recorded: choose another --out, or move it")

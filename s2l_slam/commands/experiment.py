@@ -15,7 +15,7 @@ def register(sub) -> None:
     p.add_argument("--out", default="out/experiment", help="output directory")
     p.add_argument("--model", help="S2L-Net weights (default: the shipped model)")
     p.add_argument("--max-steps", type=positive_int, metavar="N",
-                   help="end each run after N simulation steps (default: the whole route; a quick look at a world)")
+                   help="end each run after N LiDAR scans (0.1 s each; default: the whole route; a quick look at a world)")
     p.add_argument("--force", action="store_true",
                    help="rerun every run (default: a complete run under --out is reused when it was made by the "
                         "same code and numeric libraries, from the same world file, weights (for the S2L "
@@ -36,6 +36,7 @@ def run(args) -> int:
     from s2l_slam.net.weights import SHIPPED_WEIGHTS, load_weights, seen_world_hashes
     from s2l_slam.pipeline import RunResult, run_inputs
     from s2l_slam.pipeline import run as run_once
+    from s2l_slam.sim.scenario import SimConfig, route_notes
     from s2l_slam.sim.world import default_world_path, load_world, route_meets_smoke, world_hash
 
     seeds = args.seeds  # parsed and checked by seed_list
@@ -55,6 +56,10 @@ def run(args) -> int:
     if any(CONFIGURATIONS[name].smoke for name in args.configs) and not route_meets_smoke(world):
         print(f"experiment: warning: the route of {world_path} never enters its smoke: the smoke configurations' "
               "largest error in smoke is null and their time to recover 0: they say nothing", file=sys.stderr)
+    about, warnings = route_notes(world, SimConfig(), args.max_steps)
+    print(f"experiment: {about}; {len(args.configs) * len(seeds)} runs", file=sys.stderr)
+    for warning in warnings:
+        print(f"experiment: warning: {warning}", file=sys.stderr)
     out = Path(args.out)
     per_config: dict[str, list[dict]] = {}
     first_seed = []

@@ -19,7 +19,8 @@ from s2l_slam.config import load_ros_yaml, whole_multiple
 from s2l_slam.sim.lidar import Lidar, LidarConfig, LidarScan, SmokeConfig
 from s2l_slam.sim.robot import Robot, RobotConfig
 from s2l_slam.sim.sonar import SonarConfig
-from s2l_slam.sim.world import World, default_world_path, load_world
+from s2l_slam.sim.geometry import ray_cast
+from s2l_slam.sim.world import World, default_world_path, driven_distances, load_world
 
 SIM_NODE = "sim_node"  # the node whose parameter file (config/sim.yaml) holds these configs
 
@@ -50,6 +51,24 @@ def load_sim_config(path: str | Path, node_config: type | None = None) -> SimCon
     lidar, smoke, sonar; any may be left out); an unknown or mistyped field in a section raises
     ValueError naming the file and the field. The node's own fields are left to it."""
     return load_ros_yaml(SimConfig, path, SIM_NODE, beside=node_config)
+
+
+def route_notes(world: World, config: SimConfig, max_steps: int | None = None) -> tuple[str, list[str]]:
+    """Before a long run: (how long the route is, in metres, scans and simulated time; warnings
+    of what would spoil the run: no wall within the LiDAR's reach of the start, as a world in
+    millimetres has none; `max_steps` scans ending the run before the route reaches its smoke)."""
+    scans_per_metre = config.lidar.rate_hz / config.robot.speed
+    length, to_smoke = driven_distances(world)
+    about = f"the route is {length:.0f} m long: about {length * scans_per_metre:.0f} scans, {length / config.robot.speed / 60:.1f} min simulated"
+    warnings = []
+    directions = np.linspace(-np.pi, np.pi, 72, endpoint=False)
+    if not np.isfinite(ray_cast(world.segments, world.start[:2], directions, config.lidar.max_range)[0]).any():
+        warnings.append(f"no wall lies within the LiDAR's {config.lidar.max_range:g} m of the start: is the world "
+                        "in metres?")
+    if max_steps is not None and to_smoke is not None and max_steps < to_smoke * scans_per_metre:
+        warnings.append(f"--max-steps {max_steps} ends each run before the route reaches its smoke "
+                        f"(about scan {to_smoke * scans_per_metre:.0f})")
+    return about, warnings
 
 
 class SmokeDetector:

@@ -174,7 +174,10 @@ def world_from_dict(data, source: str = "<world>", default_name: str = "world") 
         p.fail("walls", "needs at least one wall")
     segments = [polyline_segments(p.points(w, f"walls[{i}]", 2)) for i, w in enumerate(walls)]
     for i, b in enumerate(p.list(data.get("blocks", []), "blocks")):
-        segments.append(polygon_segments(p.points(b, f"blocks[{i}]", 3)))
+        block = p.points(b, f"blocks[{i}]", 3)
+        if polygon_crosses_itself(block):
+            p.fail(f"blocks[{i}]", "crosses itself (list its corners in order around it)")
+        segments.append(polygon_segments(block))
     for i, c in enumerate(p.list(data.get("columns", []), "columns")):
         where = f"columns[{i}]"
         p.keys(c, where, {"centre", "radius"})
@@ -255,7 +258,8 @@ def check_route(world: World, source: str = "<world>", clearance: float = 0.2) -
     escaping = int(np.count_nonzero(~np.isfinite(ray_cast(world.segments, (x, y), directions, reach)[0])))
     if 4 * escaping >= ENCLOSURE_RAYS:
         raise ValueError(f"{source}: start: ({x}, {y}) lies outside the walls ({escaping} of {ENCLOSURE_RAYS} "
-                         "directions from it meet no wall)")
+                         "directions from it meet no wall; a wall is an open polyline: repeat its first point "
+                         "to close it)")
     route = _route(world)
     names = ["start"] + [f"waypoints[{i}]" for i in range(len(world.waypoints))] + ["waypoints[0]"]
     for name, point in zip(names, route[:-1]):
@@ -274,8 +278,9 @@ def check_route(world: World, source: str = "<world>", clearance: float = 0.2) -
         for offset in (0.0, 1.0, -1.0):
             r, _ = ray_cast(world.segments, a + offset * normal, np.array([heading]), length)
             if np.isfinite(r[0]):
+                closing = " (the loop's closing leg, driven between laps)" if i == len(route) - 2 else ""
                 raise ValueError(
-                    f"{source}: waypoints: the leg {names[i]} -> {names[i + 1]} "
+                    f"{source}: waypoints: the leg {names[i]} -> {names[i + 1]}{closing} "
                     f"passes within {clearance} m of a wall"
                 )
 
@@ -291,6 +296,19 @@ def route_meets_smoke(world: World, step: float = 0.1) -> bool:
     route = _route(world)
     points = [np.linspace(a, b, max(2, int(np.hypot(*(b - a)) / step) + 1)) for a, b in zip(route, route[1:])]
     return bool((world.smoke_density(np.vstack(points)) > 0.0).any())
+
+
+def driven_distances(world: World, step: float = 0.1) -> tuple[float, float | None]:
+    """(the length of the route as the robot drives it: from the start through the waypoint
+    loop `laps` times, to its last waypoint; how far along it the smoke begins, or None)."""
+    corners = np.vstack([world.start[:2], np.tile(world.waypoints, (world.laps, 1))])
+    legs = np.hypot(*np.diff(corners, axis=0).T)
+    for a, b, done in zip(corners, corners[1:], np.cumsum(legs) - legs):
+        n = max(2, int(np.hypot(*(b - a)) / step) + 1)
+        smoky = np.flatnonzero(world.smoke_density(np.linspace(a, b, n)) > 0.0)
+        if len(smoky):
+            return float(legs.sum()), float(done + smoky[0] / (n - 1) * np.hypot(*(b - a)))
+    return float(legs.sum()), None
 
 
 class _Parser:
@@ -311,10 +329,11 @@ class _Parser:
         if not isinstance(value, dict):
             self.fail(where, f"must be a mapping with {sorted(required)}")
         missing, unknown = required - set(value), set(value) - required
+        if unknown:  # first: a misspelt field is also a missing one
+            lacking = f"; {', '.join(sorted(missing))} missing" if missing else ""
+            self.fail(f"{where}.{sorted(unknown)[0]}", f"unknown field (expected {sorted(required)}{lacking})")
         if missing:
             self.fail(f"{where}.{sorted(missing)[0]}", "is required")
-        if unknown:
-            self.fail(f"{where}.{sorted(unknown)[0]}", f"unknown field (expected {sorted(required)})")
 
     def number(self, value, where: str) -> float:
         if isinstance(value, str) and YAML12_FLOAT.fullmatch(value):
