@@ -39,7 +39,11 @@ def plot_runs(results, world, path: str | Path, title: str = "") -> Path:
             grid.origin[1],
             grid.origin[1] + grid.log_odds.shape[0] * grid.resolution,
         )
-        extents.append(extent)
+        # the paths too: a run that lost its way may have left its map
+        paths = np.vstack([result.truth_anchored[:, :2], result.final_poses[:, :2]])
+        low_xy, high_xy = paths.min(axis=0) - 0.5, paths.max(axis=0) + 0.5
+        extents.append((min(extent[0], low_xy[0]), max(extent[1], high_xy[0]),
+                        min(extent[2], low_xy[1]), max(extent[3], high_xy[1])))
         shade = np.where(grid.observed, 1.0 - grid.probabilities(), UNKNOWN_SHADE)
         ax.set_facecolor(str(UNKNOWN_SHADE))  # beyond this map's grid, where another panel's may reach
         ax.imshow(shade, origin="lower", extent=extent, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
@@ -62,8 +66,11 @@ def plot_runs(results, world, path: str | Path, title: str = "") -> Path:
         ax.set_ylim(low[2], high[3])
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=3, frameon=False)
+    legend = {}  # every panel's entries, once each (the first panel may have no smoke)
+    for ax in list(axes.flat)[:n]:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(label, handle)
+    fig.legend(list(legend.values()), list(legend), loc="lower center", ncol=3, frameon=False)
     if title:
         fig.suptitle(title)
     fig.tight_layout(rect=(0, 0.05, 1, 1))
