@@ -752,6 +752,7 @@ def test_a_loop_closure_may_not_move_a_keyframe_far_along_a_direction_few_of_its
         m = MatchResult(matched, 0.9, 0.9, np.eye(3) * 1e-4, weakest_constraint=constraint,
                         weakest_direction=np.array([1.0, 0.0]))
         slam._submap = lambda chunk: SimpleNamespace(matcher=SimpleNamespace(match=lambda *args, **kwargs: m))
+        slam._pass_match = lambda *args: m  # the whole pass agrees
         return slam._verified_closure(j, slam.keyframes[j], pose) is not None
 
     weak = slam.config.match_minimum_constraint / 2
@@ -759,6 +760,37 @@ def test_a_loop_closure_may_not_move_a_keyframe_far_along_a_direction_few_of_its
     assert verified((1.0, 0.0), weak)
     assert verified((0.0, 0.25), weak)
     assert verified((0.0, 1.0), 2 * slam.config.match_minimum_constraint)
+
+
+def test_a_large_loop_correction_must_hold_in_the_submap_s_whole_pass_which_else_closes_the_loop():
+    # Along a corridor and back, the truth for odometry: a submap of the way out sees a few
+    # metres of it; a scan looking back along it can land metres off as well (it shares only
+    # the side walls), and its match then claims a correction the pass it belongs to refutes.
+    truth = drive([(0, 0), (20, 0), (8, 0)], step=0.25)
+    slam = Slam(dataclasses.replace(SlamConfig(), do_loop_closing=False))
+    run(slam, CORRIDOR, truth, truth, np.random.default_rng(12))
+    slam.config = SlamConfig()
+    j = len(slam.keyframes) - 1
+    pose = slam.graph.poses[j]
+    assert pose[0] < 9.0 and abs(abs(pose[2]) - np.pi) < 0.05  # on the way back, facing it
+    way_out = next(k for k in range(j) if slam.graph.poses[k, 0] > 8.0)
+    chunk = way_out // slam.config.scan_buffer_size
+    anchor = slam.graph.poses[chunk * slam.config.scan_buffer_size]
+    slam._loop_candidates = lambda j, pose: [chunk]
+
+    def closure(estimate, claimed):
+        m = MatchResult(between(anchor, claimed), 0.9, 0.9, np.eye(3) * 1e-4, weakest_constraint=0.3)
+        slam._submap = lambda chunk: SimpleNamespace(matcher=SimpleNamespace(match=lambda *args, **kwargs: m))
+        found = slam._verified_closure(j, slam.keyframes[j], estimate)
+        return found, m, compose(anchor, found.match.pose)
+
+    # aliased: the submap's match 1 m off along the corridor; the pass's, where the robot is
+    found, claimed, world = closure(pose, pose + np.array([1.0, 0.0, 0.0]))
+    true_pose = truth[round(slam.keyframes[j].stamp / 0.1)]
+    assert found.match is not claimed and np.hypot(*(world[:2] - true_pose[:2])) < 0.1
+    # drifted: the estimate 0.5 m off, which the submap's match corrects and the pass confirms
+    found, claimed, world = closure(pose + np.array([0.5, 0.0, 0.0]), pose)
+    assert found.match is claimed
 
 
 def _in_map(covariance: np.ndarray, heading: float) -> np.ndarray:

@@ -646,7 +646,10 @@ class Slam:
         return tuple(closures)
 
     def _verified_closure(self, j: int, scan: Scan, pose: np.ndarray) -> _PendingClosure | None:
-        """The first candidate submap, nearest first, that the keyframe's scan matches well."""
+        """The first candidate submap, nearest first, that the keyframe's scan matches well. A
+        match that would correct the estimate beyond the consistency bounds must also hold in the
+        whole pass the submap is part of; where the pass places the scan elsewhere, its match is
+        the closure's (if it too matches well)."""
         cfg = self.config
         max_correction = cfg.loop_max_correction + cfg.loop_max_correction_per_meter * (
             self._keyframe_travel[j] - self._closure_travel)
@@ -657,19 +660,66 @@ class Slam:
                 scan.points, prediction, cfg.loop_search_linear_window, cfg.loop_search_angular_window,
                 min_gain=cfg.search_minimum_gain, minimum_response=cfg.loop_match_minimum_response,
                 search_points=scan.surface_points)
-            if m.response < cfg.loop_match_minimum_response or m.inlier_fraction < cfg.loop_match_minimum_inliers:
+            if not self._closes_well(j, anchor, m, pose, max_correction):
                 continue
-            if np.sqrt(np.linalg.eigvalsh(m.covariance[:2, :2]).max()) > cfg.loop_match_maximum_sigma:
-                continue  # a direction the scan does not pin (a corridor): aliasing would go unseen
-            world = compose(self.graph.poses[anchor], m.pose)
-            if np.hypot(*(world[:2] - pose[:2])) > max_correction:
-                log.debug("loop closure %d -> %d rejected: correction beyond the drift bound", anchor, j)
-                continue
-            if _moves_along_weak_direction(m, self.graph.poses[anchor][2], world[:2] - pose[:2], cfg):
-                log.debug("loop closure %d -> %d rejected: large correction along a direction few points pin", anchor, j)
-                continue
-            return _PendingClosure(j, anchor, m, _correction(world, pose))
+            correction = _correction(compose(self.graph.poses[anchor], m.pose), pose)
+            if not self._consistent(correction, np.zeros(3)):
+                whole = self._pass_match(j, scan, pose, anchor, m)
+                offset = between(m.pose, whole.pose)
+                if (np.hypot(offset[0], offset[1]) > cfg.loop_consistency_translation
+                        or abs(offset[2]) > cfg.loop_consistency_rotation):
+                    log.debug("loop closure %d -> %d: its pass places the scan %.2f m from the submap's match", anchor, j,
+                              np.hypot(offset[0], offset[1]))
+                    if not self._closes_well(j, anchor, whole, pose, max_correction):
+                        continue
+                    m, correction = whole, _correction(compose(self.graph.poses[anchor], whole.pose), pose)
+            return _PendingClosure(j, anchor, m, correction)
         return None
+
+    def _closes_well(self, j: int, anchor: int, m: MatchResult, pose: np.ndarray, max_correction: float) -> bool:
+        """Whether a match of keyframe j (at `pose`) in the frame of keyframe `anchor` may close
+        a loop: it scores well, pins every direction, and corrects within the drift bound and
+        not far along a direction few of its points pin."""
+        cfg = self.config
+        if m.response < cfg.loop_match_minimum_response or m.inlier_fraction < cfg.loop_match_minimum_inliers:
+            return False
+        if np.sqrt(np.linalg.eigvalsh(m.covariance[:2, :2]).max()) > cfg.loop_match_maximum_sigma:
+            return False  # a direction the scan does not pin (a corridor): aliasing would go unseen
+        world = compose(self.graph.poses[anchor], m.pose)
+        if np.hypot(*(world[:2] - pose[:2])) > max_correction:
+            log.debug("loop closure %d -> %d rejected: correction beyond the drift bound", anchor, j)
+            return False
+        if _moves_along_weak_direction(m, self.graph.poses[anchor][2], world[:2] - pose[:2], cfg):
+            log.debug("loop closure %d -> %d rejected: large correction along a direction few points pin", anchor, j)
+            return False
+        return True
+
+    def _pass_match(self, j: int, scan: Scan, pose: np.ndarray, anchor: int, submap_match: MatchResult) -> MatchResult:
+        """Keyframe j's scan matched, from `pose`, against the whole pass submap `anchor` is part
+        of: the old full keyframes before and after it, as long as they stay within the scan's
+        reach of `pose`; in the anchor's frame, as the submap's match. A submap holds a few metres
+        of a corridor: a scan looking the other way along it shares only the side walls and
+        lands where most of its points overlap them, metres off, as well as a submap ever
+        matches; the pass holds what pins the scan along the corridor (its far end, seen on the
+        way in)."""
+        cfg = self.config
+        origin = self.graph.poses[anchor]
+        travel = np.array(self._keyframe_travel)
+        n_old = int(np.searchsorted(travel, travel[j] - cfg.loop_minimum_travel_distance, side="right"))
+        reach = min(float(np.hypot(*scan.points.T).max()), cfg.max_laser_range)
+        prediction = between(origin, pose)
+        window = max(cfg.loop_search_linear_window,
+                     float(np.hypot(*(submap_match.pose[:2] - prediction[:2]))) + cfg.loop_consistency_translation)
+        within = np.hypot(*(self.graph.poses[:n_old, :2] - pose[:2]).T) <= reach + window
+        first, last = anchor, min(anchor + cfg.scan_buffer_size, n_old) - 1
+        while first > 0 and within[first - 1]:
+            first -= 1
+        while last + 1 < n_old and within[last + 1]:
+            last += 1
+        members = [k for k in range(first, last + 1) if self._evidence(k) >= 1.0]
+        return self._matcher(members, between(origin, self.graph.poses[members]), window).match(
+            scan.points, prediction, window, cfg.loop_search_angular_window, min_gain=cfg.search_minimum_gain,
+            minimum_response=cfg.loop_match_minimum_response, search_points=scan.surface_points)
 
     def _consistent(self, a: np.ndarray, b: np.ndarray) -> bool:
         d = compose(a, inverse(b))
