@@ -377,6 +377,23 @@ def test_a_scan_waits_for_the_odometry_of_its_stamp_that_comes_after_it():
         np.testing.assert_allclose(poses, on_time.slam.path()[1], atol=0.01)
 
 
+class OverRangeCorridor(CorridorDriver):
+    """The corridor drive with every other beam reading 81 m, past range_max: 'no return' as an
+    old SICK driver writes it."""
+
+    def scan_message(self, k, ranges, stamp):
+        ranges = ranges.copy()
+        ranges[::2] = 81.0
+        return corridor_scan(ranges, stamp)
+
+
+def test_readings_beyond_range_max_are_said_once_to_clear_no_free_space():
+    (slam,) = drive(OverRangeCorridor)
+    assert "beyond range_max" in slam._notes
+    (slam,) = drive(CorridorDriver)  # +inf: no return, as REP-117 has it
+    assert "beyond range_max" not in slam._notes
+
+
 def test_the_odometry_buffer_interpolates_and_holds_its_ends():
     buffer = OdometryBuffer()
     buffer.add(1.0, np.array([0.0, 0.0, 0.0]))

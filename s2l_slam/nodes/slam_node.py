@@ -406,6 +406,12 @@ class SlamNode(S2LNode):
                        f"{self.odometry.stamps[0]:.3f} to {self.odometry.stamps[-1]:.3f} s): has the odometry "
                        "stopped, or is it on another clock? Such scans are matched without odometry",
                        kind="scan without odometry")
+        with np.errstate(invalid="ignore"):
+            beyond = int(np.count_nonzero(scan.ranges > scan.range_max))
+        if beyond > len(scan.ranges) // 4:
+            self._note(f"{scan.frame_id}: {beyond} of {len(scan.ranges)} readings lie beyond range_max "
+                       f"{scan.range_max:g} m: invalid by REP-117, they are dropped and clear no free space (a "
+                       "driver that means 'no return' by them should publish +inf)", kind="beyond range_max")
         mounting = self._mounting(scan.frame_id)
         ranges, angles = mounting.upright(scan.ranges, scan.angles)
         with self.latency:
