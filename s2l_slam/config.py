@@ -78,14 +78,16 @@ def _coerce(hint, value, where: str):
 
 
 def check_types(config, prefix: str) -> None:
-    """ValueError naming the first field of a config built in code (not from a file) whose value
-    is not of its declared type: a string for a number fails later, deep in the code that uses it.
+    """For a config built in code (not from a file): ValueError naming the first field whose
+    value is not of its declared type (a string for a number fails later, deep in the code that
+    uses it); a number of another kind (an int for a float, numpy's) becomes the declared one.
     Nested configs check their own."""
     hints = typing.get_type_hints(type(config))
     for field in dataclasses.fields(config):
         hint = hints[field.name]
         if not dataclasses.is_dataclass(hint):
-            _coerce(hint, getattr(config, field.name), prefix + field.name)
+            # (the frozen configs too: this runs in their __post_init__)
+            object.__setattr__(config, field.name, _coerce(hint, getattr(config, field.name), prefix + field.name))
 
 
 def check_signs(config, prefix: str, positive=(), non_negative=()) -> None:

@@ -241,7 +241,8 @@ def test_a_library_user_s_mistakes_are_refused_or_said_and_leave_the_state_as_it
         Slam({"resolution": 0.1})
     with pytest.raises(ValueError, match="minimum_valid_points: expected int"):
         SlamConfig(minimum_valid_points="20")
-    assert SlamConfig(minimum_valid_points=np.int64(20)).minimum_valid_points == 20
+    numpy_numbers = SlamConfig(minimum_valid_points=np.int64(20), resolution=np.float32(0.05))
+    assert type(numpy_numbers.minimum_valid_points) is int and type(numpy_numbers.resolution) is float  # JSON-able
 
 
 def test_a_state_file_that_is_not_one_is_refused_naming_it(tmp_path):
@@ -790,6 +791,10 @@ def test_a_large_loop_correction_must_hold_in_the_submap_s_whole_pass_which_else
     assert found.match is not claimed and np.hypot(*(world[:2] - true_pose[:2])) < 0.1
     # drifted: the estimate 0.5 m off, which the submap's match corrects and the pass confirms
     found, claimed, world = closure(pose + np.array([0.5, 0.0, 0.0]), pose)
+    assert found.match is claimed
+    # a pass of sparse keyframes alone has nothing to say
+    slam._evidence = lambda k: 0.5
+    found, claimed, _ = closure(pose, pose + np.array([1.0, 0.0, 0.0]))
     assert found.match is claimed
 
 

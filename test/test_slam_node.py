@@ -367,6 +367,24 @@ class SparseLateOdometryCorridor(LateOdometryCorridor):
     every = 3
 
 
+class OdometryStopsCorridor(LateOdometryCorridor):
+    def after_scan(self, k, stamp):
+        if k < 10:
+            super().after_scan(k, stamp)
+
+
+def test_scans_stop_waiting_once_the_odometry_has_stopped():
+    with Harness() as h:
+        h.add(OdometryStopsCorridor)
+        slam = h.add(SlamNode)
+        h.start()
+        waiting = []
+        while h.step():
+            waiting.append(len(slam._waiting))
+    assert max(waiting[:10]) <= 1 and max(waiting[20:]) == 0  # at most the first scan after it waits
+    assert "scan without odometry" in slam._notes
+
+
 def test_a_scan_waits_for_the_odometry_of_its_stamp_that_comes_after_it():
     (on_time,) = drive(CorridorDriver)
     for driver in (LateOdometryCorridor, SparseLateOdometryCorridor):

@@ -148,8 +148,8 @@ class OdometryBuffer:
             return
         self.stamps.append(stamp)
         self.poses.append(pose)
-        # one pose older than the horizon stays: a scan between it and the next, waiting for the
-        # next, is interpolated however long the gap
+        # one pose older than the horizon stays: a scan between it and the next (odometry that
+        # comes only with the scans, seconds apart) is interpolated across the gap
         while len(self.stamps) > 2 and self.stamps[-1] - self.stamps[1] > self.horizon_s:
             self.stamps.pop(0)
             self.poses.pop(0)
@@ -376,13 +376,16 @@ class SlamNode(S2LNode):
     def _take_waiting_scans(self, flush: bool = False) -> None:
         """The scans received, in order, each once odometry has reached its stamp (it may come
         just after the scan: a bag recorded on one clock, Gazebo's; tf2's message filter waits
-        the same way), or once waiting longer cannot bring it: a scan odom_max_age_s newer has
-        come, or MAX_SCANS_WAITING wait (a LiDAR much faster than its odometry), or `flush`.
-        Before any odometry, the first NO_ODOMETRY_NOTE_S of scans wait likewise."""
+        the same way), unless it cannot be on its way: it has not kept up with the scans taken
+        (it stopped, or runs on a clock behind), or a scan odom_max_age_s newer has come, or
+        MAX_SCANS_WAITING wait (a LiDAR much faster than its odometry), or `flush`. Before any
+        odometry, scans wait likewise for their first NO_ODOMETRY_NOTE_S."""
         while self._waiting:
             stamp = self._waiting[0][1].stamp_ns * 1e-9
             if self.odometry.stamps:  # (a stamp read from sec + nanosec may round an ulp below the scan's)
-                behind = self.odometry.stamps[-1] < stamp - STAMP_TOLERANCE_S
+                newest = self.odometry.stamps[-1]
+                kept_up = self._last_scan_stamp is None or newest >= self._last_scan_stamp - STAMP_TOLERANCE_S
+                behind = kept_up and newest < stamp - STAMP_TOLERANCE_S
             else:
                 behind = stamp - self._first_scan_stamp < NO_ODOMETRY_NOTE_S
             may_come = (not self.without_odometry and behind
@@ -579,7 +582,8 @@ class SlamNode(S2LNode):
         return path
 
     def close(self) -> None:
-        self._take_waiting_scans(flush=True)  # the last scans of a bag whose odometry ended before them
+        if self.context.ok():  # (after Ctrl-C the context is gone, and nothing could be published)
+            self._take_waiting_scans(flush=True)  # the last scans of a bag whose odometry ended before them
         if self._map_worker is not None:
             self._map_worker.shutdown(wait=True)  # the last map requested is drawn and published
 

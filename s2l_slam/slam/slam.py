@@ -710,13 +710,18 @@ class Slam:
         prediction = between(origin, pose)
         window = max(cfg.loop_search_linear_window,
                      float(np.hypot(*(submap_match.pose[:2] - prediction[:2]))) + cfg.loop_consistency_translation)
-        within = np.hypot(*(self.graph.poses[:n_old, :2] - pose[:2]).T) <= reach + window
+        # driven within as far of the submap as the scan reaches (not the way back, which
+        # carries the very drift in question), and that near the estimate
+        within = ((np.hypot(*(self.graph.poses[:n_old, :2] - pose[:2]).T) <= reach + window)
+                  & (np.abs(travel[:n_old] - travel[anchor]) <= reach + window))
         first, last = anchor, min(anchor + cfg.scan_buffer_size, n_old) - 1
         while first > 0 and within[first - 1]:
             first -= 1
         while last + 1 < n_old and within[last + 1]:
             last += 1
         members = [k for k in range(first, last + 1) if self._evidence(k) >= 1.0]
+        if not members:  # a submap of sparse keyframes alone: no pass to ask
+            return submap_match
         return self._matcher(members, between(origin, self.graph.poses[members]), window).match(
             scan.points, prediction, window, cfg.loop_search_angular_window, min_gain=cfg.search_minimum_gain,
             minimum_response=cfg.loop_match_minimum_response, search_points=scan.surface_points)
