@@ -57,7 +57,7 @@ def test_office_default_run_scan_count_and_smoke_share():
     assert 0.28 <= smoky / scans <= 0.40
 
 
-@pytest.mark.parametrize("name", ["eval_lab", "eval_hall", "eval_ring", "eval_ring_startsmoke"])
+@pytest.mark.parametrize("name", ["eval_lab", "eval_hall", "eval_ring", "eval_ring_startsmoke", "eval_lcorridor"])
 def test_evaluation_worlds_load_and_differ_from_the_office(name):
     world = load_world(WORLDS / f"{name}.yaml")
     assert world.name == name and world.smoke
