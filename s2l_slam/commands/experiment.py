@@ -45,7 +45,7 @@ def run(args) -> int:
         raise ValueError(f"--configs: {twice[0]} is given twice")
     world_path = args.world or str(default_world_path())
     world = load_world(world_path)
-    summary = {"world": world_path, "seeds": seeds}
+    summary = {"world": world_path, "seeds": seeds, "max_steps": args.max_steps}  # null: the whole route
     if any(CONFIGURATIONS[name].predictor for name in args.configs):
         # S2L-Net on a world it was trained on is no held-out measurement: run it, but say so
         model_path = args.model or SHIPPED_WEIGHTS
@@ -57,7 +57,8 @@ def run(args) -> int:
         print(f"experiment: warning: the route of {world_path} never enters its smoke: the smoke configurations' "
               "largest error in smoke is null and their time to recover 0: they say nothing", file=sys.stderr)
     about, warnings = route_notes(world, SimConfig(), args.max_steps)
-    print(f"experiment: {about}; {len(args.configs) * len(seeds)} runs", file=sys.stderr)
+    cut = f", each cut at {args.max_steps} scans" if args.max_steps else ""
+    print(f"experiment: {about}; {len(args.configs) * len(seeds)} runs{cut}", file=sys.stderr)
     for warning in warnings:
         print(f"experiment: warning: {warning}", file=sys.stderr)
     out = Path(args.out)
