@@ -7,6 +7,7 @@ import dataclasses
 import logging
 import math
 import os
+import signal
 import sys
 import time
 import typing
@@ -22,6 +23,7 @@ import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
 from rclpy.logging import LoggingSeverity
+from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.node import Node
@@ -334,12 +336,20 @@ def _format_value(value) -> str:
     return str(value)
 
 
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
 def run_node(node_cls, args: list[str] | None = None, *, until: Callable[[S2LNode], bool] | None = None,
              **kwargs) -> S2LNode:
     """Create and spin a node as its own process until Ctrl-C (or `until(node)`), then close it.
     The entry point of every console script: `ros2 run s2l_slam <node> --ros-args ...`."""
     try:
-        rclpy.init(args=args if args is not None else sys.argv)
+        # Ctrl-C and SIGTERM become a KeyboardInterrupt here rather than rclpy's shutdown of the
+        # context, so that the node closes (a bag, its last word in the log) while it still stands
+        rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+        signal.signal(signal.SIGINT, _interrupt)
+        signal.signal(signal.SIGTERM, _interrupt)
         node = node_cls(**kwargs)
     except (RCLError, OSError, ValueError, ParameterException) as err:  # bad arguments, parameter file or parameter
         rclpy.try_shutdown()
@@ -355,7 +365,7 @@ def run_node(node_cls, args: list[str] | None = None, *, until: Callable[[S2LNod
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     except RCLError:
-        # A Ctrl-C can shut the context down while the executor builds its wait set; only an
+        # The context shut down from elsewhere while the executor built its wait set; only an
         # error while the context is still valid is a real one.
         if rclpy.ok():
             raise
