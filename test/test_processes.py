@@ -91,9 +91,13 @@ def test_recorder_process_records_a_publisher_process_and_closes_on_sigint(tmp_p
         time.sleep(0.3)
     finally:
         recorder.send_signal(signal.SIGINT)
+        time.sleep(0.05)
+        recorder.send_signal(signal.SIGTERM)  # impatient: a second signal while the bag closes
         output, _ = recorder.communicate(timeout=20)
-    assert recorder.returncode == 0, output
-    with Reader(bag) as reader:
+    # closed whole (exit 0), or closed and then ended by the SIGTERM, as any process would be
+    assert recorder.returncode in (0, -signal.SIGTERM) and "Traceback" not in output and "rosout" not in output, output
+    assert "bag closed" in output
+    with Reader(bag) as reader:  # whole: its metadata written
         counts = {c.topic: c.msgcount for c in reader.connections}
     assert counts["/lidar/scan"] == 15 and counts["/sonar/energyscape"] == 15, output
 

@@ -336,23 +336,23 @@ def _format_value(value) -> str:
     return str(value)
 
 
-def _interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt
-
-
 def run_node(node_cls, args: list[str] | None = None, *, until: Callable[[S2LNode], bool] | None = None,
              **kwargs) -> S2LNode:
     """Create and spin a node as its own process until Ctrl-C (or `until(node)`), then close it.
     The entry point of every console script: `ros2 run s2l_slam <node> --ros-args ...`."""
+    # Ctrl-C and SIGTERM ask the loop below to stop, rather than rclpy shutting the context down
+    # under the node: it then closes (a bag, its last word in the log) while the context stands,
+    # and a second signal cannot break into the closing (a bag's metadata half written)
+    stop: list[int] = []
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        # Ctrl-C and SIGTERM become a KeyboardInterrupt here rather than rclpy's shutdown of the
-        # context, so that the node closes (a bag, its last word in the log) while it still stands
         rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-        signal.signal(signal.SIGINT, _interrupt)
-        signal.signal(signal.SIGTERM, _interrupt)
+        for sig in previous:  # after init, which sets the process's first ones back
+            signal.signal(sig, lambda signum, frame: stop.append(signum))
         node = node_cls(**kwargs)
     except (RCLError, OSError, ValueError, ParameterException) as err:  # bad arguments, parameter file or parameter
         rclpy.try_shutdown()
+        _restore(previous)
         print(f"{node_cls.__name__}: error: {err}", file=sys.stderr)
         raise SystemExit(2) from None
     undeclared = node.undeclared_parameters()
@@ -360,9 +360,9 @@ def run_node(node_cls, args: list[str] | None = None, *, until: Callable[[S2LNod
         node.get_logger().warning(f"ignored parameter(s) this node does not have: {', '.join(undeclared)} "
                                   "(misspelt? the node's parameters are listed in config/)")
     try:
-        while rclpy.ok() and not (until and until(node)):
+        while rclpy.ok() and not stop and not (until and until(node)):
             rclpy.spin_once(node, timeout_sec=0.05)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+    except rclpy.executors.ExternalShutdownException:
         pass
     except RCLError:
         # The context shut down from elsewhere while the executor built its wait set; only an
@@ -373,4 +373,10 @@ def run_node(node_cls, args: list[str] | None = None, *, until: Callable[[S2LNod
         node.close()
         node.destroy_node()
         rclpy.try_shutdown()
+        _restore(previous)  # (`s2l bag play` goes on after its node)
     return node
+
+
+def _restore(handlers: dict) -> None:
+    for sig, handler in handlers.items():
+        signal.signal(sig, handler)

@@ -582,7 +582,7 @@ class SlamNode(S2LNode):
         return path
 
     def close(self) -> None:
-        if self.context.ok():  # (after Ctrl-C the context is gone, and nothing could be published)
+        if self.context.ok():  # (shut down from elsewhere, it is gone, and nothing could be published)
             self._take_waiting_scans(flush=True)  # the last scans of a bag whose odometry ended before them
         if self._map_worker is not None:
             self._map_worker.shutdown(wait=True)  # the last map requested is drawn and published
