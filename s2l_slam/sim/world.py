@@ -293,22 +293,28 @@ def _route(world: World) -> np.ndarray:
 def route_meets_smoke(world: World, step: float = 0.1) -> bool:
     """Whether the route (_route) passes through smoke anywhere, in steps of `step` metres
     along its legs."""
-    route = _route(world)
-    points = [np.linspace(a, b, max(2, int(np.hypot(*(b - a)) / step) + 1)) for a, b in zip(route, route[1:])]
-    return bool((world.smoke_density(np.vstack(points)) > 0.0).any())
+    return _first_smoke(world, _route(world), step) is not None
 
 
 def driven_distances(world: World, step: float = 0.1) -> tuple[float, float | None]:
     """(the length of the route as the robot drives it: from the start through the waypoint
     loop `laps` times, to its last waypoint; how far along it the smoke begins, or None)."""
     corners = np.vstack([world.start[:2], np.tile(world.waypoints, (world.laps, 1))])
-    legs = np.hypot(*np.diff(corners, axis=0).T)
-    for a, b, done in zip(corners, corners[1:], np.cumsum(legs) - legs):
-        n = max(2, int(np.hypot(*(b - a)) / step) + 1)
+    return float(np.hypot(*np.diff(corners, axis=0).T).sum()), _first_smoke(world, corners, step)
+
+
+def _first_smoke(world: World, corners: np.ndarray, step: float) -> float | None:
+    """How far along the path through `corners` the smoke begins (sampled every `step` metres
+    along each leg), or None where it never does."""
+    done = 0.0
+    for a, b in zip(corners, corners[1:]):
+        length = float(np.hypot(*(b - a)))
+        n = max(2, int(length / step) + 1)
         smoky = np.flatnonzero(world.smoke_density(np.linspace(a, b, n)) > 0.0)
         if len(smoky):
-            return float(legs.sum()), float(done + smoky[0] / (n - 1) * np.hypot(*(b - a)))
-    return float(legs.sum()), None
+            return float(done + smoky[0] / (n - 1) * length)
+        done += length
+    return None
 
 
 class _Parser:
