@@ -11,6 +11,7 @@ import functools
 import hashlib
 import importlib.metadata
 import json
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -49,6 +50,8 @@ from s2l_slam.sim.world import default_world_path, load_world, world_hash
 from s2l_slam.slam.grid import OccupancyGrid
 from s2l_slam.slam.io import write_map_png, write_map_server, write_tum
 from s2l_slam.slam.pose import compose
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -130,6 +133,8 @@ def run(
     result = _execute(cfg, world_path, seed, source, out_dir, record, max_steps, progress, model)
     if out_dir is not None:
         info = {"configuration": configuration, "seed": seed, "world": world_path,
+                # the weights a replay takes by default (null: the shipped ones)
+                **({"model": str(Path(model).resolve()) if model else None} if cfg.predictor else {}),
                 "inputs": run_inputs(configuration, world_path, seed, model, max_steps)}
         (Path(out_dir) / "run.json").write_text(json.dumps(info, indent=2) + "\n")
     return result
@@ -183,7 +188,9 @@ def replay(
     model: str | Path | None = None,
 ) -> RunResult:
     """Replay a recorded run's sensor data into fresh processing nodes and evaluate it. The
-    configuration, seed and world default to the run.json written beside the bag."""
+    configuration, seed, world and S2L-Net weights default to the run.json written beside the
+    bag; other weights are the recording's sensor data through another network (a warning says
+    that its results are not the live run's)."""
     bag = Path(bag)
     mcap_files(bag)  # a missing or non-MCAP bag is the error to report, before anything else
     info_file = bag.parent / "run.json"
@@ -199,6 +206,13 @@ def replay(
                          f"configuration {'with' if recorded.smoke else 'without'} smoke")
     world_path = str(world_path or info.get("world") or default_world_path())
     _check_recorded_world(bag, world_path, info)
+    if not model and info.get("model") and not Path(info["model"]).is_file():
+        raise ValueError(f"{info['model']}: the S2L-Net weights {bag} was recorded with are not there (--model)")
+    model = model or info.get("model")
+    recorded_model = info.get("inputs", {}).get("model_sha256")
+    if cfg.predictor and recorded_model and _sha256(model or SHIPPED_WEIGHTS) != recorded_model:
+        log.warning("replay: %s is not the S2L-Net the run in %s was recorded with: its results will differ "
+                    "from the live run's", model or SHIPPED_WEIGHTS, bag)
     players: list[PlayerNode] = []
 
     def source(h: Harness) -> PlayerNode:

@@ -1,5 +1,6 @@
 """The `s2l` command: its parser loads no heavy library (`s2l --help` answers at once); its JSON is strict."""
 
+import shutil
 import subprocess
 import sys
 
@@ -92,6 +93,11 @@ def test_demo_replaces_only_a_bag_s2l_recorded_and_checks_its_folder_first(tmp_p
     (tmp_path / "file").write_text("")
     assert main(["demo", "--out", str(tmp_path / "file"), "--no-bag"]) == 2
     assert "cannot write in" in capsys.readouterr().err
+    shutil.copytree(ours, tmp_path / "out2" / "bag")
+    (tmp_path / "out2" / "bag" / "notes.txt").unlink()
+    assert main(["demo", "--out", str(tmp_path / "out2"), "--model", str(tmp_path / "mine.safetensors")]) == 2
+    assert "mine.safetensors: no S2L-Net weights file there" in capsys.readouterr().err
+    assert written_here(tmp_path / "out2" / "bag")  # the weights are checked before the last run's bag goes
 
 
 def test_world_options_take_a_shipped_world_s_name():

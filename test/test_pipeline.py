@@ -42,6 +42,25 @@ def test_replay_reproduces_the_live_run_exactly(tmp_path):
     assert cut.scans < STEPS and len(cut.bag_problems) == 1 and "unreadable after" in cut.bag_problems[0]
 
 
+def test_a_replay_takes_the_weights_its_bag_was_recorded_with(tmp_path, caplog):
+    from s2l_slam.net.model import build_model, improved_config
+    from s2l_slam.net.weights import SHIPPED_WEIGHTS, save_weights
+
+    mine = tmp_path / "mine.safetensors"
+    shutil.copy(SHIPPED_WEIGHTS, mine)
+    live = run("s2l_smoke", seed=1, out_dir=tmp_path / "live", record=True, max_steps=20, model=mine, progress=False)
+    assert json.loads((tmp_path / "live" / "run.json").read_text())["model"] == str(mine.resolve())
+    again = replay(tmp_path / "live" / "bag", progress=False)
+    assert np.array_equal(live.online_poses, again.online_poses) and "not the S2L-Net" not in caplog.text
+    other = tmp_path / "other.safetensors"
+    save_weights(other, build_model(improved_config(channels=(4, 6), input_offset_db=-60, input_scale_db=10)))
+    replay(tmp_path / "live" / "bag", model=other, progress=False)  # the recorded sensors through another network
+    assert f"{other} is not the S2L-Net the run in" in caplog.text
+    mine.unlink()
+    with pytest.raises(ValueError, match="mine.safetensors: the S2L-Net weights .* was recorded with are not there"):
+        replay(tmp_path / "live" / "bag", progress=False)
+
+
 def test_node_outputs_are_byte_identical_with_and_without_ground_truth():
     from nav_msgs.msg import OccupancyGrid, Path
     from tf2_msgs.msg import TFMessage

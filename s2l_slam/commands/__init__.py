@@ -67,6 +67,33 @@ def world_file(text: str) -> str:
     raise argparse.ArgumentTypeError(f"no such file: {text!r} (nor a shipped world: {', '.join(p.stem for p in shipped)})")
 
 
+def add_model_option(parser, default: str = "the shipped model") -> None:
+    parser.add_argument("--model", help=f"S2L-Net weights (default: {default})")
+
+
+def add_max_steps_option(parser) -> None:
+    parser.add_argument("--max-steps", type=positive_int, metavar="N",
+                        help="end each run after N LiDAR scans (0.1 s each; default: the whole route; "
+                             "a quick look at a world)")
+
+
+def check_model_for_world(command: str, model, world, world_path) -> bool:
+    """Before a run with S2L-Net: load its weights (a missing or incompatible file is the error
+    to report, before anything is written). Returns whether the world was in their training,
+    and warns if so: a run there is no held-out measurement."""
+    import sys
+
+    from s2l_slam.net.weights import SHIPPED_WEIGHTS, load_weights, seen_world_hashes
+    from s2l_slam.sim.world import world_hash
+
+    model = model or SHIPPED_WEIGHTS
+    trained_on = world_hash(world) in seen_world_hashes(load_weights(model)[1])
+    if trained_on:
+        print(f"{command}: warning: {world_path} was used to train {model}; the S2L configurations' results on "
+              "it are not held out", file=sys.stderr)
+    return trained_on
+
+
 def check_outputs(outputs, inputs=()) -> None:
     """Before a long run, the errors it would end in: an output that would overwrite one of the
     `inputs` (None ones skipped), that is a folder, or whose folder cannot be written."""

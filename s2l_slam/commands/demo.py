@@ -6,7 +6,7 @@ DEFAULT_CONFIGURATION = "s2l_smoke"
 
 
 def register(sub) -> None:
-    from s2l_slam.commands import seed, world_file
+    from s2l_slam.commands import add_max_steps_option, add_model_option, seed, world_file
     from s2l_slam.configurations import CONFIGURATIONS
 
     p = sub.add_parser("demo", help="the smoke-room scenario on the office world: bag, map, trajectory, metrics, figure")
@@ -16,6 +16,8 @@ def register(sub) -> None:
     p.add_argument("--no-bag", action="store_true", help="do not record the rosbag2 bag")
     p.add_argument("--world", type=world_file,
                    help="world YAML or a shipped world's name (default: the office); its bag replays with `s2l replay`")
+    add_model_option(p)
+    add_max_steps_option(p)
     p.set_defaults(func=run)
 
 
@@ -26,7 +28,8 @@ def run(args) -> int:
     from pathlib import Path
 
     from s2l_slam.bag.io import written_here
-    from s2l_slam.commands import check_outputs
+    from s2l_slam.commands import check_model_for_world, check_outputs
+    from s2l_slam.configurations import CONFIGURATIONS
     from s2l_slam.evaluation.figures import plot_runs
     from s2l_slam.pipeline import run as run_once
     from s2l_slam.sim.scenario import SimConfig, route_notes
@@ -36,7 +39,9 @@ def run(args) -> int:
     check_outputs([out / "metrics.json", out / "figure.png"])
     world_path = args.world or str(default_world_path())
     world = load_world(world_path)  # a malformed file is the error to report, before anything is removed
-    about, warnings = route_notes(world, SimConfig())
+    if CONFIGURATIONS[args.config].predictor:
+        check_model_for_world("demo", args.model, world, world_path)
+    about, warnings = route_notes(world, SimConfig(), args.max_steps)
     print(f"demo: {about}", file=sys.stderr)
     for warning in [*warnings, *([] if route_meets_smoke(world) else ["the route never enters the world's smoke"])]:
         print(f"demo: warning: {warning}", file=sys.stderr)
@@ -44,7 +49,8 @@ def run(args) -> int:
         if not written_here(out / "bag"):
             raise ValueError(f"{out / 'bag'} is there and is not a bag s2l recorded: choose another --out, or move it")
         shutil.rmtree(out / "bag")  # a demo run replaces the previous one (with --no-bag too: it is not this run's)
-    result = run_once(args.config, world_path=world_path, seed=args.seed, out_dir=out, record=not args.no_bag)
+    result = run_once(args.config, world_path=world_path, seed=args.seed, out_dir=out, record=not args.no_bag,
+                      model=args.model, max_steps=args.max_steps)
     plot_runs([result], world, out / "figure.png")
     m = result.metrics
     print(f"{args.config}: {result.scans} scans in {result.wall_s:.0f} s")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    from s2l_slam.commands import positive_int, seed_list, world_file
+    from s2l_slam.commands import add_max_steps_option, add_model_option, seed_list, world_file
     from s2l_slam.configurations import CONFIGURATIONS
 
     p = sub.add_parser("experiment", help="run the configurations over seeds: metrics.json + figure.png")
@@ -13,9 +13,8 @@ def register(sub) -> None:
     p.add_argument("--configs", nargs="+", default=list(CONFIGURATIONS), choices=list(CONFIGURATIONS), metavar="NAME",
                    help=f"configurations (default all: {', '.join(CONFIGURATIONS)})")
     p.add_argument("--out", default="out/experiment", help="output directory")
-    p.add_argument("--model", help="S2L-Net weights (default: the shipped model)")
-    p.add_argument("--max-steps", type=positive_int, metavar="N",
-                   help="end each run after N LiDAR scans (0.1 s each; default: the whole route; a quick look at a world)")
+    add_model_option(p)
+    add_max_steps_option(p)
     p.add_argument("--force", action="store_true",
                    help="rerun every run (default: a complete run under --out is reused when it was made by the "
                         "same code and numeric libraries, from the same world file, weights (for the S2L "
@@ -29,15 +28,14 @@ def run(args) -> int:
 
     import numpy as np
 
-    from s2l_slam.commands import given_twice
+    from s2l_slam.commands import check_model_for_world, given_twice
     from s2l_slam.configurations import CONFIGURATIONS
     from s2l_slam.evaluation.figures import plot_runs
     from s2l_slam.jsonio import to_json
-    from s2l_slam.net.weights import SHIPPED_WEIGHTS, load_weights, seen_world_hashes
     from s2l_slam.pipeline import RunResult, run_inputs
     from s2l_slam.pipeline import run as run_once
     from s2l_slam.sim.scenario import SimConfig, route_notes
-    from s2l_slam.sim.world import default_world_path, load_world, route_meets_smoke, world_hash
+    from s2l_slam.sim.world import default_world_path, load_world, route_meets_smoke
 
     seeds = args.seeds  # parsed and checked by seed_list
     twice = given_twice(args.configs)
@@ -47,12 +45,7 @@ def run(args) -> int:
     world = load_world(world_path)
     summary = {"world": world_path, "seeds": seeds, "max_steps": args.max_steps}  # null: the whole route
     if any(CONFIGURATIONS[name].predictor for name in args.configs):
-        # S2L-Net on a world it was trained on is no held-out measurement: run it, but say so
-        model_path = args.model or SHIPPED_WEIGHTS
-        summary["world_in_model_training"] = world_hash(world) in seen_world_hashes(load_weights(model_path)[1])
-        if summary["world_in_model_training"]:
-            print(f"experiment: warning: {world_path} was used to train {model_path}; the S2L "
-                  "configurations' results on it are not held out", file=sys.stderr)
+        summary["world_in_model_training"] = check_model_for_world("experiment", args.model, world, world_path)
     if any(CONFIGURATIONS[name].smoke for name in args.configs) and not route_meets_smoke(world):
         print(f"experiment: warning: the route of {world_path} never enters its smoke: the smoke configurations' "
               "largest error in smoke is null and their time to recover 0: they say nothing", file=sys.stderr)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    from s2l_slam.commands import world_file
+    from s2l_slam.commands import add_model_option, world_file
     from s2l_slam.configurations import CONFIGURATIONS
 
     p = sub.add_parser(
@@ -16,6 +16,7 @@ def register(sub) -> None:
     p.add_argument("--config", choices=list(CONFIGURATIONS), help="configuration (default: from run.json beside the bag)")
     p.add_argument("--world", type=world_file, help="world YAML of the evaluation (default: from run.json, else the office world)")
     p.add_argument("--out", default="out/replay", help="output directory")
+    add_model_option(p, default="the one the bag was recorded with, from run.json, else the shipped model")
     p.set_defaults(func=run)
 
 
@@ -29,7 +30,7 @@ def run(args) -> int:
 
     out = Path(args.out)
     check_outputs([out / "metrics.json", out / "map.pgm"])
-    result = replay(args.bag, configuration=args.config, world_path=args.world, out_dir=out)
+    result = replay(args.bag, configuration=args.config, world_path=args.world, out_dir=out, model=args.model)
     print(to_json({"configuration": result.configuration, **result.metrics, "bag_problems": result.bag_problems},
                   indent=2))
     print(f"wrote {out}/")
