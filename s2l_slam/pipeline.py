@@ -45,7 +45,7 @@ from s2l_slam.nodes.recorder_node import RecorderConfig, RecorderNode
 from s2l_slam.nodes.selector_node import SelectorNode
 from s2l_slam.nodes.sim_node import SimNode
 from s2l_slam.nodes.slam_node import SlamNode
-from s2l_slam.sim.scenario import SimConfig
+from s2l_slam.sim.scenario import SimConfig, drive_route
 from s2l_slam.sim.world import default_world_path, load_world, world_hash
 from s2l_slam.slam.grid import OccupancyGrid
 from s2l_slam.slam.io import write_map_png, write_map_server, write_tum
@@ -130,7 +130,10 @@ def run(
             **{"world.path": world_path},
         )
 
-    result = _execute(cfg, world_path, seed, source, out_dir, record, max_steps, progress, model)
+    # the bar's total: the route's scans (the robot's true path does not depend on the seed)
+    total = drive_route(load_world(world_path), SimConfig()).scans if progress else None
+    result = _execute(cfg, world_path, seed, source, out_dir, record, max_steps, progress, model,
+                      min(total, max_steps or total) if total else None)
     if out_dir is not None:
         info = {"configuration": configuration, "seed": seed, "world": world_path,
                 # the weights a replay takes by default (null: the shipped ones)
@@ -220,7 +223,9 @@ def replay(
                              exclude_transforms_from=[conventions.FRAME_MAP]))
         return players[-1]
 
-    result = _execute(cfg, world_path, info.get("seed", 0), source, out_dir, False, None, progress, model)
+    scans = bag_topics(bag).get("/" + conventions.TOPIC_LIDAR_SCAN)
+    result = _execute(cfg, world_path, info.get("seed", 0), source, out_dir, False, None, progress, model,
+                      scans.count if scans else None)
     result.bag_problems = players[0].contents.problems
     return result
 
@@ -288,7 +293,7 @@ def _check_topics(bag, wanted: list[tuple[str, str, str, bool]]) -> dict:
     return found
 
 
-def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, progress, model) -> RunResult:
+def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, progress, model, total) -> RunResult:
     world = load_world(world_path)
     out = Path(out_dir) if out_dir else None
     t0 = time.perf_counter()
@@ -309,7 +314,7 @@ def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, prog
         odometry = h.collect(conventions.TOPIC_ODOM, Odometry)
         states = h.collect(conventions.TOPIC_SELECTOR_STATE, SelectorState)
         transforms = h.collect(conventions.TOPIC_TF, TFMessage)
-        _run(h, f"{cfg.name} seed {seed}", " scans", progress, max_steps)
+        _run(h, f"{cfg.name} seed {seed}", " scans", progress, max_steps, total)
         final_stamps, final_poses = slam.slam.path()
         grid = slam.slam.occupancy_grid()
     wall_s = time.perf_counter() - t0

@@ -105,9 +105,20 @@ def test_malformed_world_names_file_and_field(tmp_path, edit, field):
 def test_route_notes_tell_the_route_s_length_and_warn_of_what_would_spoil_the_runs():
     office = load_world(default_world_path())
     about, warnings = route_notes(office, SimConfig())
-    assert about.startswith("the route is 97 m long: about 13") and not warnings  # 1,400-1,650 scans driven
-    assert "before the route reaches its smoke (about scan 8" in route_notes(office, SimConfig(), max_steps=50)[1][0]
     x, y, heading = office.start
+    assert about == "the route is 92 m long: 1552 scans, 2.6 min simulated" and not warnings
+    robot = Robot(office, SimConfig().robot, np.random.default_rng(5))  # another seed's odometry noise
+    ticks = 0
+    while not robot.done:
+        robot.step(1 / SimConfig().robot.control_rate_hz)
+        ticks += 1
+    assert ticks // 5 == 1552
+    assert "before the route reaches its smoke (at scan 85)" in route_notes(office, SimConfig(), max_steps=84)[1][0]
+    assert not route_notes(office, SimConfig(), max_steps=85)[1]
+    circling = dataclasses.replace(SimConfig(), robot=dataclasses.replace(SimConfig().robot, max_turn_rate=0.01))
+    behind = dataclasses.replace(office, waypoints=np.array([[x - 2.0 * math.cos(heading), y - 2.0 * math.sin(heading)]]),
+                                 laps=1)
+    assert "has not finished its route" in route_notes(behind, circling)[1][0]
     millimetres = dataclasses.replace(office, segments=office.segments * 1000.0, start=(1000.0 * x, 1000.0 * y, heading),
                                       waypoints=office.waypoints * 1000.0, smoke=[])
     assert any("in metres?" in w for w in route_notes(millimetres, SimConfig())[1])

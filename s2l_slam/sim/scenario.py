@@ -20,7 +20,7 @@ from s2l_slam.sim.lidar import Lidar, LidarConfig, LidarScan, SmokeConfig
 from s2l_slam.sim.robot import Robot, RobotConfig
 from s2l_slam.sim.sonar import SonarConfig
 from s2l_slam.sim.geometry import ray_cast
-from s2l_slam.sim.world import World, default_world_path, driven_distances, load_world
+from s2l_slam.sim.world import World, default_world_path, load_world
 
 SIM_NODE = "sim_node"  # the node whose parameter file (config/sim.yaml) holds these configs
 
@@ -53,21 +53,67 @@ def load_sim_config(path: str | Path, node_config: type | None = None) -> SimCon
     return load_ros_yaml(SimConfig, path, SIM_NODE, beside=node_config)
 
 
+@dataclass(frozen=True)
+class RouteDrive:
+    """The route as the robot drives it."""
+
+    length_m: float
+    scans: int
+    """LiDAR scans of a whole run (of the part driven, where it is not finished)."""
+    first_smoke_scan: int | None
+    """How many scans come before the first one taken in smoke (None: the robot never enters it)."""
+    finished: bool
+    """False where the robot was still driving at `drive_route`'s time limit."""
+
+
+MAX_DRIVE_S = 1800.0
+"""drive_route's longest drive (simulated s): a few seconds of computing."""
+
+
+def drive_route(world: World, config: SimConfig, limit_factor: float = 20.0) -> RouteDrive:
+    """Drive the route without sensors, as a run would: the true path does not depend on the
+    seed (the odometry's noise only corrupts what it measures). Gives up after `limit_factor`
+    times the time its waypoint legs take at cruise speed (a robot that circles a waypoint it
+    cannot reach), or MAX_DRIVE_S."""
+    if config.world.laps:
+        world = dataclasses.replace(world, laps=config.world.laps)
+    robot = Robot(world, config.robot, np.random.default_rng(0))
+    ticks_per_scan = whole_multiple(config.robot.control_rate_hz, config.lidar.rate_hz,
+                                    "robot.control_rate_hz must be a whole multiple of lidar.rate_hz")
+    dt = 1.0 / config.robot.control_rate_hz
+    legs = np.diff(np.vstack([world.start[:2], robot.route]), axis=0)
+    limit = int(min(limit_factor * np.hypot(*legs.T).sum() / config.robot.speed, MAX_DRIVE_S) / dt) + 1
+    length, tick, first_smoke = 0.0, 0, None
+    while not robot.done and tick < limit:
+        before = robot.pose[:2].copy()
+        robot.step(dt)
+        tick += 1
+        length += float(np.hypot(*(robot.pose[:2] - before)))
+        if first_smoke is None and tick % ticks_per_scan == 0 and world.smoke_density(robot.pose[:2])[0] > 0.0:
+            first_smoke = tick // ticks_per_scan - 1
+    return RouteDrive(length, tick // ticks_per_scan, first_smoke, robot.done)
+
+
 def route_notes(world: World, config: SimConfig, max_steps: int | None = None) -> tuple[str, list[str]]:
     """Before a long run: (how long the route is, in metres, scans and simulated time; warnings
     of what would spoil the run: no wall within the LiDAR's reach of the start, as a world in
-    millimetres has none; `max_steps` scans ending the run before the route reaches its smoke)."""
-    scans_per_metre = config.lidar.rate_hz / config.robot.speed
-    length, to_smoke = driven_distances(world)
-    about = f"the route is {length:.0f} m long: about {length * scans_per_metre:.0f} scans, {length / config.robot.speed / 60:.1f} min simulated"
+    millimetres has none; a robot that does not finish its route; `max_steps` scans ending the
+    run before the route reaches its smoke)."""
+    drive = drive_route(world, config)
+    minutes = drive.scans / config.lidar.rate_hz / 60
+    about = f"the route is {drive.length_m:.0f} m long: {drive.scans} scans, {minutes:.1f} min simulated"
     warnings = []
     directions = np.linspace(-np.pi, np.pi, 72, endpoint=False)
     if not np.isfinite(ray_cast(world.segments, world.start[:2], directions, config.lidar.max_range)[0]).any():
         warnings.append(f"no wall lies within the LiDAR's {config.lidar.max_range:g} m of the start: is the world "
                         "in metres?")
-    if max_steps is not None and to_smoke is not None and max_steps < to_smoke * scans_per_metre:
+    if not drive.finished:
+        about = f"the robot has driven {drive.length_m:.0f} m of its route after {drive.scans} scans ({minutes:.0f} min simulated)"
+        warnings.append(f"the robot has not finished its route after {minutes:.0f} min simulated: is every "
+                        "waypoint within reach (robot.waypoint_radius, max_turn_rate), and the world in metres?")
+    if max_steps is not None and drive.first_smoke_scan is not None and max_steps <= drive.first_smoke_scan:
         warnings.append(f"--max-steps {max_steps} ends each run before the route reaches its smoke "
-                        f"(about scan {to_smoke * scans_per_metre:.0f})")
+                        f"(at scan {drive.first_smoke_scan + 1})")
     return about, warnings
 
 

@@ -296,13 +296,6 @@ def route_meets_smoke(world: World, step: float = 0.1) -> bool:
     return _first_smoke(world, _route(world), step) is not None
 
 
-def driven_distances(world: World, step: float = 0.1) -> tuple[float, float | None]:
-    """(the length of the route as the robot drives it: from the start through the waypoint
-    loop `laps` times, to its last waypoint; how far along it the smoke begins, or None)."""
-    corners = np.vstack([world.start[:2], np.tile(world.waypoints, (world.laps, 1))])
-    return float(np.hypot(*np.diff(corners, axis=0).T).sum()), _first_smoke(world, corners, step)
-
-
 def _first_smoke(world: World, corners: np.ndarray, step: float) -> float | None:
     """How far along the path through `corners` the smoke begins (sampled every `step` metres
     along each leg), or None where it never does."""
