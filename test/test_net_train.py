@@ -1,7 +1,9 @@
 """S2L-Net data loading, training (single process, resumed, two-process DDP) and evaluate()."""
 
+import dataclasses
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -15,7 +17,7 @@ from s2l_slam.net.data import ShardDataset, ShardWindowSampler, read_manifest, s
 from s2l_slam.net.evaluate import evaluate
 from s2l_slam.net.model import build_model, improved_config
 from s2l_slam.net.synthetic import write_toy_dataset
-from s2l_slam.net.train import TrainConfig, train
+from s2l_slam.net.train import TrainConfig, resumed_config, train
 from s2l_slam.net.weights import convert_config_of, load_weights
 
 TINY = TrainConfig(epochs=2, batch_size=8, lr=3e-3, threads=2, validation_fraction=0.25)
@@ -105,6 +107,19 @@ def test_short_training_lowers_the_loss_and_resumes(tmp_path, toy):
     assert out.read_bytes() == kept and not list(tmp_path.glob("*.partial"))
     with pytest.raises(ValueError, match="resume it with --model improved"):
         train(toy, out, TrainConfig(**{**TINY.__dict__, "model": "paper"}), resume=True, log=lambda *_: None)
+    # a resumed run goes on as it was started: its settings, worlds and starting weights
+    with pytest.raises(ValueError, match=r"is a run with other settings: --lr 0.01 \(it has "):
+        train(toy, out, TrainConfig(**{**TINY.__dict__, "lr": 0.01}), resume=True, log=lambda *_: None)
+    assert resumed_config(out, {"threads": 2}) == dataclasses.replace(TINY, epochs=3, threads=2)
+    fewer = tmp_path / "fewer"
+    shutil.copytree(toy, fewer)
+    manifest = json.loads((fewer / "manifest.json").read_text())
+    manifest["worlds"], manifest["shards"] = manifest["worlds"][:-1], manifest["shards"][:-1]
+    (fewer / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match="holds other worlds than the run in"):
+        train(fewer, out, TINY, resume=True, log=lambda *_: None)
+    with pytest.raises(ValueError, match="fine-tunes no weights, not .*: resume it without --init"):
+        train(toy, out, TINY, resume=True, init=tmp_path / "other.safetensors", log=lambda *_: None)
     # a checkpoint cut short is one clear error
     ckpt = out.with_name(out.name + ".ckpt")
     ckpt.write_bytes(ckpt.read_bytes()[:1000])

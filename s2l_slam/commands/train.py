@@ -34,11 +34,12 @@ def run(args) -> int:
     import dataclasses
     import json
 
-    from s2l_slam.net.train import TrainConfig, train
+    from s2l_slam.net.train import TrainConfig, resumed_config, train
 
     given = {f: getattr(args, f) for f in OPTIONS if getattr(args, f) is not None}
-    record = train(args.data, args.out, dataclasses.replace(TrainConfig(), **given),
-                   resume=args.resume, init=args.init, force=args.force)
+    # a resumed run keeps the settings it was started with; the options given must agree
+    config = resumed_config(args.out, given) if args.resume else dataclasses.replace(TrainConfig(), **given)
+    record = train(args.data, args.out, config, resume=args.resume, init=args.init, force=args.force)
     if record["history"]:
         print(json.dumps(record["history"][-1]))
     return 0

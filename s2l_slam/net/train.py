@@ -110,6 +110,27 @@ def checkpoint_path(out: Path) -> Path:
     return out.with_name(out.name + ".ckpt")
 
 
+# What a resumed run may change: how long it goes on (the schedule then spans the new number of
+# epochs) and where and how it computes; everything else defines the run it continues.
+RESUMABLE_CHANGES = ("epochs", "threads", "device", "precision")
+
+
+def _read_checkpoint(ckpt_file: Path) -> dict:
+    if not ckpt_file.is_file():
+        raise FileNotFoundError(f"{ckpt_file}: no checkpoint to resume from")
+    try:
+        return torch.load(ckpt_file, map_location="cpu", weights_only=True)
+    except (RuntimeError, EOFError, OSError) as err:  # a run killed while it wrote one (before 77818af)
+        raise ValueError(f"{ckpt_file}: not a readable checkpoint ({err}); start over with --force") from None
+
+
+def resumed_config(out: str | Path, given: dict) -> TrainConfig:
+    """The config to resume the run of `out` with: its checkpoint's, with the `given` fields
+    (train() refuses those that would make it another run)."""
+    stored = json.loads(_read_checkpoint(checkpoint_path(Path(out))).get("train_config", "{}"))
+    return dataclasses.replace(TrainConfig(**stored), **given)
+
+
 def _cosine_schedule(total_steps: int):
     warmup = max(1, total_steps // 100)
 
@@ -267,16 +288,13 @@ def train(
         raise FileExistsError(f"train: {', '.join(map(str, existing))} exist(s): --resume to continue that run, "
                               "--force to start over and replace it, or another --out")
     checkpoint = None
+    run_worlds = sorted(int(w) for w in train_worlds | val_worlds)
     if resume:
-        if not ckpt_file.is_file():
-            raise FileNotFoundError(f"{ckpt_file}: no checkpoint to resume from")
-        try:
-            checkpoint = torch.load(ckpt_file, map_location="cpu", weights_only=True)
-        except (RuntimeError, EOFError, OSError) as err:  # a run killed while it wrote one (before 77818af)
-            raise ValueError(f"{ckpt_file}: not a readable checkpoint ({err}); start over with --force") from None
+        checkpoint = _read_checkpoint(ckpt_file)
         preset = load_weights(out)[1].get("train_config", {}).get("model") if out.is_file() else None
         if preset not in (None, config.model):  # another preset's loss and scan rule on its weights
             raise ValueError(f"train: {out} is a run of the {preset!r} model: resume it with --model {preset}")
+        _check_resumed_run(ckpt_file, checkpoint, config, run_worlds, data_dir, init)
     init_model, init_record = _load_init(init, config) if init and checkpoint is None else (None, {})
     # fine-tuning goes on from the same sonar: another sweep or gain is another input
     if init_record and (mismatch := energyscape_mismatch(init_record, EnergyscapeAxes.from_record(manifest.energyscape))):
@@ -379,6 +397,7 @@ def train(
                 "schedule": schedule.state_dict(), "epoch": epoch + 1, "best": best,
                 "elapsed_s": elapsed, "history": json.dumps(history),
                 "model_config": model_config.to_json(), "init": json.dumps(init_record),
+                "train_config": json.dumps(dataclasses.asdict(config)), "worlds": json.dumps(run_worlds),
             }, partial)
             os.replace(partial, ckpt_file)
             say("train: " + " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
@@ -388,6 +407,26 @@ def train(
     if distributed:
         dist.destroy_process_group()
     return {**record, "history": history, "best_score": best, "weights": str(out)}
+
+
+def _check_resumed_run(ckpt_file: Path, checkpoint: dict, config: TrainConfig, run_worlds: list[int],
+                       data_dir, init) -> None:
+    """A resumed run goes on as it was started: the same settings (but RESUMABLE_CHANGES), the
+    same worlds, the same weights it fine-tunes (checkpoints before session 32 record neither
+    settings nor worlds)."""
+    stored = json.loads(checkpoint.get("train_config", "{}"))
+    changed = [f"--{name.replace('_', '-')} {getattr(config, name)} (it has {value})" for name, value in stored.items()
+               if name not in RESUMABLE_CHANGES and getattr(config, name) != value]
+    if changed:
+        raise ValueError(f"train: {ckpt_file} is a run with other settings: {', '.join(changed)}; resume it "
+                         "without them, or start another run (another --out, or --force)")
+    if "worlds" in checkpoint and json.loads(checkpoint["worlds"]) != run_worlds:
+        raise ValueError(f"train: {data_dir} holds other worlds than the run in {ckpt_file} started on (another "
+                         "dataset, or one finished since): resume it on its own, or start another run")
+    started_from = json.loads(checkpoint.get("init", "{}")).get("weights")
+    if init and str(Path(init).resolve()) != started_from:
+        raise ValueError(f"train: the run in {ckpt_file} fine-tunes {started_from or 'no weights'}, not {init}: "
+                         "resume it without --init")
 
 
 def _load_init(path: str | Path, config: TrainConfig):
