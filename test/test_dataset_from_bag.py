@@ -8,7 +8,9 @@ import numpy as np
 from s2l_slam.cli import main as s2l
 from s2l_slam.net.data import read_manifest, split_worlds
 from s2l_slam.pipeline import run
+from s2l_slam.net.weights import seen_world_hashes
 from s2l_slam.sim.dataset import load_sample
+from s2l_slam.sim.world import default_world_path, load_world, world_hash
 
 
 def test_dataset_from_a_recorded_bag_pairs_energyscapes_with_reprojected_scans(tmp_path, capsys):
@@ -20,6 +22,10 @@ def test_dataset_from_a_recorded_bag_pairs_energyscapes_with_reprojected_scans(t
     assert sample["energyscape"].shape == (181, 500) and sample["ranges"].shape == (181,)
     ranges = sample["ranges"]
     assert np.all(np.isinf(ranges) | (ranges < 5.0)) and np.isfinite(ranges).sum() > 50
+    # a model trained on it counts the simulated world the bag was recorded in as trained on
+    office = world_hash(load_world(default_world_path()))
+    assert manifest["worlds"][0]["simulated_world"] == office
+    assert office in seen_world_hashes({"training_worlds": manifest["worlds"]})
     # the shipped model scored on it, as on a held-out recording of one's own
     report = tmp_path / "eval.json"
     assert s2l(["eval-net", "--data", str(tmp_path / "ds"), "--samples", "5", "--json", str(report)]) == 0

@@ -8,7 +8,9 @@ arrived while the last /smoke_detected said true are skipped: a smoke-blinded Li
 teacher. The samples are written in `s2l dataset`'s format into a folder of their own, each
 bag counting as one "world" (its hash is the hash of its files, its seed taken from the hash),
 so training holds whole bags out for validation; one bag alone has none to hold out, and
-training on it picks its best epoch by the training loss and fits no return threshold.
+training on it picks its best epoch by the training loss and fits no return threshold. A bag
+that `s2l demo` or `s2l experiment` recorded in a simulated world (its run.json) also records
+that world's hash, so that `s2l eval-net` and `s2l experiment` know the world was trained on.
 """
 
 from __future__ import annotations
@@ -24,11 +26,12 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Bool
 from tf2_msgs.msg import TFMessage
+from tqdm import tqdm
 
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
 from s2l_slam.conventions import EnergyscapeAxes
-from s2l_slam.bag.io import mcap_files, read_bag
+from s2l_slam.bag.io import bag_topics, mcap_files, read_bag
 from s2l_slam.frames import StaticTransforms
 from s2l_slam.nodes.messages import add_static_transforms, energyscape_arrays, scan_from_message, stamp_to_ns
 from s2l_slam.selection.reprojection import AngleGrid, reproject
@@ -91,7 +94,8 @@ def dataset_from_bags(
             shards.append(_write_shard(out, len(shards), energyscapes, targets, seed))
         if len(shards) == first_shard:
             raise ValueError(f"{bag}: no energyscape on {energyscape_topic} could be paired ({skipped})")
-        worlds.append({"seed": seed, "hash": digest, "source": str(Path(bag).resolve())})
+        worlds.append({"seed": seed, "hash": digest, "source": str(Path(bag).resolve()),
+                       **({"simulated_world": simulated} if (simulated := _simulated_world_hash(bag)) else {})})
     manifest = {
         "format": FORMAT,
         "seed": -1,
@@ -103,6 +107,24 @@ def dataset_from_bags(
     }
     (out / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
     return manifest
+
+
+def _simulated_world_hash(bag) -> str | None:
+    """The geometry hash (world_hash) of the simulated world a bag was recorded in, from the
+    run.json beside it, where its world file is still the one recorded."""
+    from s2l_slam.sim.world import load_world, world_hash
+
+    info_file = Path(bag).parent / "run.json"
+    info = json.loads(info_file.read_text()) if info_file.is_file() else {}
+    world = info.get("world")
+    if not world:
+        return None
+    recorded = info.get("inputs", {}).get("world_sha256")
+    if not Path(world).is_file() or (recorded and hashlib.sha256(Path(world).read_bytes()).hexdigest() != recorded):
+        log.warning("%s was recorded in the simulated world %s, which is no longer there as it was: s2l eval-net "
+                    "cannot tell that world was trained on", bag, world)
+        return None
+    return world_hash(load_world(world))
 
 
 def _paired_samples(bag, lidar_topic, energyscape_topic, smoke_topic, base_frame, max_dt, skipped: dict):
@@ -120,9 +142,12 @@ def _paired_samples(bag, lidar_topic, energyscape_topic, smoke_topic, base_frame
         raise ValueError(f"{bag}: /tf_static has no chain {base_frame} -> {frame} to pair the sensors with")
     stamps = np.array(sorted(scans))
     axes, sonar_mount = None, None
+    found = bag_topics(bag).get(energyscape_topic)
+    progress = tqdm(total=found.count if found else None, desc=f"{Path(bag).name}: energyscapes", leave=False)
     for msg in read_bag(bag):
         if msg.topic != energyscape_topic:
             continue
+        progress.update()
         energyscape = deserialize_message(msg.data, Energyscape)
         try:
             image, these = energyscape_arrays(energyscape)
@@ -155,6 +180,7 @@ def _paired_samples(bag, lidar_topic, energyscape_topic, smoke_topic, base_frame
         # labelled no return: a known limitation of bag-made targets (docs/MODEL_CARD.md)
         target[np.isnan(target) | (target >= conventions.RANGE_CLASS_MAX)] = np.inf
         yield image.astype(np.float16), target.astype(np.float32), axes
+    progress.close()
 
 
 def _check_shared_grid(bag, axes: EnergyscapeAxes) -> None:

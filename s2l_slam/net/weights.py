@@ -36,7 +36,9 @@ def energyscape_mismatch(training: dict, axes: EnergyscapeAxes) -> str | None:
 def seen_world_hashes(training: dict) -> set[str]:
     """Geometry hashes (s2l_slam.sim.world.world_hash) of every world a model was trained or
     validated on, from its training record."""
-    return {w["hash"] for w in training.get("training_worlds", []) + training.get("validation_worlds", [])}
+    worlds = training.get("training_worlds", []) + training.get("validation_worlds", [])
+    # a bag recorded in a simulated world (s2l_slam.bag.to_dataset) names that world too
+    return {w["hash"] for w in worlds} | {w["simulated_world"] for w in worlds if "simulated_world" in w}
 
 
 def save_weights(path: str | Path, model: S2LNet, training: dict | None = None) -> None:
