@@ -36,3 +36,11 @@ def test_eval_net_refuses_a_world_the_model_was_trained_on(tmp_path, capsys):
     assert code == 2 and "was used to train" in capsys.readouterr().err
     assert not (tmp_path / "eval.json").exists()
 
+
+
+def test_eval_net_refuses_to_write_its_report_over_an_input(tmp_path, capsys):
+    model = tiny_model(tmp_path / "m.safetensors", {"training_worlds": [], "validation_worlds": []})
+    kept = model.read_bytes()
+    code = s2l(["eval-net", "--model", str(model), "--random-worlds", "1", "--samples", "4", "--seed", "3",
+                "--json", str(model)])
+    assert code == 2 and "is one of the inputs" in capsys.readouterr().err and model.read_bytes() == kept

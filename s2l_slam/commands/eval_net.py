@@ -40,6 +40,7 @@ def run(args) -> int:
     import torch
     from tqdm import tqdm
 
+    from s2l_slam.commands import check_outputs
     from s2l_slam.net.evaluate import evaluate
     from s2l_slam.net.predict import DEFAULT_THREADS
     from s2l_slam.net.weights import SHIPPED_WEIGHTS, convert_config_of, energyscape_mismatch, load_weights, seen_world_hashes
@@ -49,6 +50,8 @@ def run(args) -> int:
     from s2l_slam.sim.world import load_world, world_hash
 
     model_path = Path(args.model) if args.model else SHIPPED_WEIGHTS
+    data_files = sorted(Path(args.data).glob("*")) if args.data else []
+    check_outputs([args.json], inputs=[model_path, args.world, *data_files])  # before the work, not after
     torch.set_num_threads(DEFAULT_THREADS)  # as the predictor node runs it
     model, training = load_weights(model_path)
     seen = seen_world_hashes(training)

@@ -34,8 +34,12 @@ def run(args) -> int:
     import dataclasses
     import json
 
-    from s2l_slam.net.train import TrainConfig, resumed_config, train
+    from pathlib import Path
 
+    from s2l_slam.commands import check_outputs
+    from s2l_slam.net.train import TrainConfig, checkpoint_path, resumed_config, train
+
+    check_outputs([args.out, checkpoint_path(Path(args.out))])  # before the first epoch, not after it
     given = {f: getattr(args, f) for f in OPTIONS if getattr(args, f) is not None}
     # a resumed run keeps the settings it was started with; the options given must agree
     config = resumed_config(args.out, given) if args.resume else dataclasses.replace(TrainConfig(), **given)
