@@ -72,9 +72,13 @@ def main(argv: list[str] | None = None) -> int:
         with log_lines_clear_of_progress_bars():
             return int(args.func(args) or 0)
     except KeyboardInterrupt:
+        # what a long command keeps of its work, and how to go on (its parser's `kept`)
+        kept = getattr(args, "kept", None)
+        print(f"\ns2l {args.command}: stopped" + (f"; {kept}" if kept else ""), file=sys.stderr)
         return 130
     except _user_errors() as err:
-        print(f"s2l {args.command}: error: {err}", file=sys.stderr)
+        message = str(err).removeprefix(f"{args.command}: ")  # the library's own prefix, said once
+        print(f"s2l {args.command}: error: {message}", file=sys.stderr)
         return 2
 
 

@@ -114,3 +114,15 @@ def test_world_options_take_a_shipped_world_s_name():
         assert args.world.endswith("eval_lab.yaml"), argv
     with pytest.raises(argparse.ArgumentTypeError, match="nor a shipped world: eval_hall, eval_lab"):
         world_file("eval_rin")
+
+
+def test_a_stopped_command_says_what_it_kept(tmp_path, monkeypatch, capsys):
+    import s2l_slam.net.train
+    from s2l_slam.cli import main
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(s2l_slam.net.train, "train", interrupted)
+    assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "m.safetensors")]) == 130
+    assert "s2l train: stopped; the checkpoint of the last finished epoch is kept" in capsys.readouterr().err

@@ -53,6 +53,12 @@ def test_same_seed_same_arrays_whatever_the_workers_and_resume_keeps_complete_sh
     assert (tmp_path / shard_name(0)).stat().st_mtime_ns == kept
     with np.load(out / shard_name(1)) as a, np.load(tmp_path / shard_name(1)) as b:
         np.testing.assert_array_equal(a["energyscape"], b["energyscape"])
+    # it may be extended by more worlds, not remade with other samples or cut to fewer worlds
+    for other, why in ((DatasetSpec(worlds=2, samples_per_world=3, seed=9), "holds 2 samples per world, not 3"),
+                       (DatasetSpec(worlds=1, samples_per_world=2, seed=9), "--worlds 1 would drop some")):
+        with pytest.raises(ValueError, match=why):
+            generate_dataset(other, tmp_path, workers=1, progress=False)
+    assert (tmp_path / shard_name(0)).stat().st_mtime_ns == kept
 
 
 def test_a_noise_spread_keeps_the_worlds_and_poses_and_raises_the_noise_of_half_of_them(dataset, tmp_path):

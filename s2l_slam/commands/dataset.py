@@ -32,7 +32,8 @@ def register(sub) -> None:
     bag.add_argument("--base-frame", default="base_link", help="frame the /tf_static chains to both sensors start from")
     bag.add_argument("--max-dt", type=float, default=0.05, help="largest stamp gap of an energyscape and its scan (s)")
     p.add_argument("--index", type=int, default=0, help="sample to draw")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, kept="the worlds generated so far are kept, and the same command completes the dataset "
+                                   "(a --from-bag run keeps nothing: remove its --out)")
 
 
 def run(args) -> int:

@@ -19,7 +19,7 @@ def register(sub) -> None:
                    help="rerun every run (default: a complete run under --out is reused when it was made by the "
                         "same code and numeric libraries, from the same world file, weights (for the S2L "
                         "configurations), seed and --max-steps)")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, kept="the finished runs under --out are kept, and the same command reuses them")
 
 
 def run(args) -> int:

@@ -27,7 +27,8 @@ def register(sub) -> None:
     p.add_argument("--force", action="store_true", help="start over where FILE (or FILE.ckpt) exists, replacing it")
     p.add_argument("--init", metavar="WEIGHTS", help="fine-tune these weights (their model config "
                    "and normalisation) instead of starting from random ones")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, kept="the checkpoint of the last finished epoch is kept beside --out: the same "
+                                   "command with --resume goes on from it")
 
 
 def run(args) -> int:

@@ -280,6 +280,9 @@ def train(
         f"{world_size} process(es), {precision}")
 
     manifest = read_manifest(data_dir)
+    if unfinished := sum(w is None for w in manifest.worlds):
+        say(f"train: warning: {unfinished} of the {len(manifest.worlds)} worlds of {data_dir} are not written yet (an "
+            "s2l dataset run that stopped: the same command completes it); training on the others")
     train_worlds, val_worlds = split_worlds(manifest, config.validation_fraction, config.seed)
     ckpt_file = checkpoint_path(out)
     if init and Path(init).resolve() == out.resolve():

@@ -154,8 +154,8 @@ def _complete_shard(path: Path, n: int) -> bool:
 
 
 def generate_dataset(spec: DatasetSpec, out: str | Path, workers: int = 2, progress: bool = True) -> dict:
-    """Write (or complete) a dataset directory; returns the manifest. Complete shards already
-    there are kept, so an interrupted run resumes where it stopped."""
+    """Write (or complete, or extend by more worlds) a dataset directory; returns the manifest.
+    Complete shards already there are kept, so an interrupted run resumes where it stopped."""
     from tqdm import tqdm
 
     out = Path(out)
@@ -167,6 +167,13 @@ def generate_dataset(spec: DatasetSpec, out: str | Path, workers: int = 2, progr
         if (old.get("seed"), old.get("sonar"), old.get("extra_noise_db", 0.0)) != (
                 spec.seed, as_dict(spec.sonar), spec.extra_noise_db):
             raise ValueError(f"{manifest_path}: holds a dataset with another seed, sonar or noise spread; use another --out")
+        # completing or extending it is fine; remaking its shards or dropping worlds is not
+        if old.get("samples_per_world", spec.samples_per_world) != spec.samples_per_world:
+            raise ValueError(f"{manifest_path}: holds {old['samples_per_world']} samples per world, not "
+                             f"{spec.samples_per_world}; give the same --samples-per-world, or use another --out")
+        if len(old.get("worlds", [])) > spec.worlds:
+            raise ValueError(f"{manifest_path}: holds {len(old['worlds'])} worlds; --worlds {spec.worlds} would drop "
+                             "some; give at least as many, or use another --out")
         done = {i: (w["seed"], w["hash"]) for i, w in enumerate(old.get("worlds", []))
                 if i < spec.worlds and w is not None and _complete_shard(out / shard_name(i), spec.samples_per_world)}
     todo = [i for i in range(spec.worlds) if i not in done]
