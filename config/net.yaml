@@ -15,13 +15,13 @@ convert:  # s2l_slam.net.convert.ConvertConfig
   window_bins: 2
 baseline:  # s2l_slam.net.baseline.BaselineConfig
   threshold_db: null  # null: fitted on the evaluated data
-train:  # s2l_slam.net.train.TrainConfig
+train:  # s2l_slam.net.train_config.TrainConfig
   model: improved
   epochs: 30
   batch_size: 32
   lr: 0.002
   weight_decay: 0.0001
-  threads: 2
+  threads: 0  # 0: the machine's cores shared among its processes (LOCAL_WORLD_SIZE under torchrun)
   seed: 0
   validation_fraction: 0.1
   shard_window: 8

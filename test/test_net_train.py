@@ -181,9 +181,9 @@ def _free_local_port() -> int:
 def test_two_process_ddp_training_on_cpu(tmp_path, toy):
     out = tmp_path / "ddp.safetensors"
     env = {**os.environ, "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(_free_local_port()),
-           "GLOO_SOCKET_IFNAME": "lo", "WORLD_SIZE": "2"}
+           "GLOO_SOCKET_IFNAME": "lo", "WORLD_SIZE": "2", "LOCAL_WORLD_SIZE": "2"}
     command = [sys.executable, "-m", "s2l_slam.cli", "train", "--data", str(toy), "--out",
-               str(out), "--epochs", "1", "--batch-size", "4", "--threads", "1", "--model", "paper"]
+               str(out), "--epochs", "1", "--batch-size", "4", "--model", "paper"]
     workers = [subprocess.Popen(command, env={**env, "RANK": str(r), "LOCAL_RANK": str(r)},
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
                for r in range(2)]
@@ -192,6 +192,8 @@ def test_two_process_ddp_training_on_cpu(tmp_path, toy):
     assert "2 process(es)" in logs[0]
     model, training = load_weights(out)
     assert training["processes"] == 2
+    assert training["threads"] == max(1, len(os.sched_getaffinity(0)) // 2)  # the cores shared between them
+    assert "each of the 2 processes takes" in logs[0]
     # the paper's preset: its model, one-hot targets, the argmax's probability alone
     assert not model.config.skip_connections and not model.config.no_return_class
     assert training["loss_config"]["smoothing_sigma_bins"] == 0.0

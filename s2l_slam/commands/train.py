@@ -1,7 +1,7 @@
 """`s2l train --data DIR --out FILE`: train S2L-Net on a dataset from `s2l dataset`.
 
-Options left out take the defaults of s2l_slam.net.train.TrainConfig (mirrored in
-config/net.yaml). Runs unchanged under torchrun (one process per GPU or CPU share), e.g.
+Options left out take the defaults of s2l_slam.net.train_config.TrainConfig (mirrored in
+config/net.yaml), or with --resume the settings the run was started with. Runs unchanged under torchrun (one process per GPU or CPU share), e.g.
 `torchrun --nproc-per-node 2 -m s2l_slam.cli train --data DIR --out FILE`.
 """
 
@@ -15,6 +15,9 @@ OPTIONS = {
 
 
 def register(sub) -> None:
+    from s2l_slam.net.train_config import TrainConfig
+
+    defaults = TrainConfig()
     p = sub.add_parser("train", help="train S2L-Net on a dataset (CPU by default, GPU if present)")
     p.add_argument("--data", required=True, metavar="DIR", help="dataset directory (manifest.json)")
     p.add_argument("--out", required=True, metavar="FILE", help="output weights (.safetensors)")
@@ -22,7 +25,8 @@ def register(sub) -> None:
                "precision": ("auto", "float32", "bfloat16")}
     for field, kind in OPTIONS.items():
         p.add_argument("--" + field.replace("_", "-"), dest=field, type=kind,
-                       choices=choices.get(field), help=f"default: TrainConfig.{field}")
+                       choices=choices.get(field), help=f"default: {getattr(defaults, field)}"
+                       + (" (the cores shared among the processes)" if field == "threads" else ""))
     p.add_argument("--resume", action="store_true", help="continue from FILE.ckpt")
     p.add_argument("--force", action="store_true", help="start over where FILE (or FILE.ckpt) exists, replacing it")
     p.add_argument("--init", metavar="WEIGHTS", help="fine-tune these weights (their model config "
@@ -45,6 +49,11 @@ def run(args) -> int:
     # a resumed run keeps the settings it was started with; the options given must agree
     config = resumed_config(args.out, given) if args.resume else dataclasses.replace(TrainConfig(), **given)
     record = train(args.data, args.out, config, resume=args.resume, init=args.init, force=args.force)
-    if record["history"]:
-        print(json.dumps(record["history"][-1]))
+    history = record["history"]
+    if history:
+        print(json.dumps(history[-1]))
+        kept = next(e for e in history if e.get("val_loss", e["train_loss"]) == record["best_score"])
+        by = "validation" if "val_loss" in kept else "training (no worlds held out)"
+        print(f"train: {record['weights']} holds epoch {kept['epoch']} of {len(history)}, the lowest {by} loss "
+              f"({record['best_score']:.4g}); its checkpoint {checkpoint_path(Path(args.out))} goes on with --resume")
     return 0

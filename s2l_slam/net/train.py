@@ -31,7 +31,6 @@ import os
 import tempfile
 import time
 from contextlib import nullcontext
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -54,47 +53,8 @@ from s2l_slam.net.data import (
 from s2l_slam.net.loss import LossConfig, s2l_loss
 from s2l_slam.net.model import MODEL_NAMES, ModelConfig, build_model, config_by_name
 from s2l_slam.net.predict import PRECISIONS, resolved_precision
+from s2l_slam.net.train_config import TrainConfig
 from s2l_slam.net.weights import energyscape_mismatch, load_weights, save_weights
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    model: str = "improved"
-    """Model preset: "paper" or "improved" (s2l_slam.net.model)."""
-    epochs: int = 30
-    """Passes over the training worlds."""
-    batch_size: int = 32
-    """Samples per optimiser step and process."""
-    lr: float = 2e-3
-    """Peak AdamW learning rate (linear warm-up over the first 1% of the steps, then cosine
-    decay to zero at the last step)."""
-    weight_decay: float = 1e-4
-    """AdamW weight decay."""
-    threads: int = 2
-    """torch CPU threads per process (fixed, so timings are comparable)."""
-    seed: int = 0
-    """Seeds the model's initialisation, the world split and the sample order."""
-    validation_fraction: float = 0.1
-    """Fraction of the dataset's worlds held out for validation (at least one where there are
-    two, unless 0: none)."""
-    shard_window: int = 8
-    """Shards shuffled together (more mixing, more memory: about 90 MB per 500-sample shard)."""
-    device: str = "auto"
-    """"auto" (a GPU when present), "cpu" or "cuda"."""
-    precision: str = "auto"
-    """Arithmetic of the forward and backward passes: "float32", "bfloat16" (mixed precision:
-    torch.autocast, with the weights, the optimiser, the loss and validation in float32) or
-    "auto": bfloat16 where the device computes it natively (a CPU with AVX512-BF16 or AMX, as
-    for inference; a GPU that supports it), float32 elsewhere."""
-
-    def __post_init__(self) -> None:
-        for name in ("epochs", "batch_size", "threads", "shard_window"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"train: {name} must be at least 1, got {getattr(self, name)}")
-        if not 0.0 <= self.validation_fraction < 1.0:
-            raise ValueError(f"train: validation_fraction must be at least 0 and under 1, got {self.validation_fraction}")
-        if not self.lr > 0.0:
-            raise ValueError(f"train: lr must be > 0, got {self.lr}")
 
 
 # The loss and scan rule that go with each model preset: the paper trains on one-hot targets
@@ -243,7 +203,8 @@ def _start_process(config: TrainConfig) -> tuple[torch.device, int, int]:
         _init_process_group("nccl" if device.type == "cuda" else "gloo")
     if device.type == "cuda":
         torch.cuda.set_device(device)
-    torch.set_num_threads(config.threads)
+    processes_here = int(os.environ.get("LOCAL_WORLD_SIZE", "1"))
+    torch.set_num_threads(config.threads or max(1, len(os.sched_getaffinity(0)) // processes_here))
     torch.manual_seed(config.seed)
     return device, (dist.get_rank() if distributed else 0), (
         dist.get_world_size() if distributed else 1)
@@ -329,6 +290,9 @@ def train(
         shards = sum(1 for samples in sampler.by_shard if len(samples))
         raise ValueError(f"train: {shards} shard(s) of training samples for {world_size} process(es): each process "
                          "needs one; run fewer processes, or make the dataset with more shards")
+    if distributed:
+        say(f"train: each of the {world_size} processes takes {len(sampler)} of the training samples an epoch "
+            "(whole shards, as many for each)")
     loader = DataLoader(train_set, batch_size=config.batch_size, sampler=sampler)
     # an upper bound: with several processes a rank's share of the shards varies by epoch
     steps_per_epoch = math.ceil(len(train_set) / (world_size * config.batch_size))
