@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import os
 import pickle
 from pathlib import Path
 
@@ -121,6 +122,12 @@ def test_weights_round_trip(tmp_path):
     loaded, training = load_weights(path)
     assert loaded.config == model.config
     assert training["training_worlds"] == [{"seed": 5, "hash": "abc"}]
+    umask = os.umask(0o022)
+    try:
+        save_weights(path, model)
+    finally:
+        os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o644  # readable by others, as any file written
     x = energyscapes(1)
     with torch.no_grad():
         assert torch.equal(loaded(x), model(x))

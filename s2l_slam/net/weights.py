@@ -53,6 +53,9 @@ def save_weights(path: str | Path, model: S2LNet, training: dict | None = None) 
     }
     partial = path.with_name(path.name + ".partial")  # a kill mid-write leaves the file before it whole
     save_file(state, str(partial), metadata=metadata)
+    umask = os.umask(0)
+    os.umask(umask)
+    partial.chmod(0o666 & ~umask)  # safetensors writes its file for its owner alone; weights are to share
     os.replace(partial, path)
 
 
