@@ -105,3 +105,5 @@ def test_draw_writes_a_fig2_png(dataset, tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert load_sample(out, 3)["world_seed"] == world_seed(9, 1)
     assert main(["dataset", "--draw", str(out), "--index", "4", "--out", str(png)]) == 2  # out of range
+    with pytest.raises(ValueError, match="no sample -1: it holds 4, 0 to 3"):
+        load_sample(out, -1)

@@ -16,7 +16,7 @@ def register(sub) -> None:
     p = sub.add_parser("dataset", help="generate paired energyscape / LiDAR samples, or draw one")
     p.add_argument("--worlds", type=int, help="number of generated worlds")
     p.add_argument("--samples-per-world", type=int, help="random poses per world")
-    p.add_argument("--seed", type=seed, default=0, help="dataset seed (worlds, poses and noise follow from it)")
+    p.add_argument("--seed", type=seed, help="dataset seed (worlds, poses and noise follow from it; default 0)")
     p.add_argument("--out", required=True, help="dataset directory, or the PNG with --draw")
     p.add_argument("--workers", type=int, default=2, help="worker processes, one world per task")
     p.add_argument("--sim-config", metavar="FILE", help="sim_node parameter file whose 'sonar' section to use (default: built-in defaults, as config/sim.yaml)")
@@ -45,6 +45,12 @@ def run(args) -> int:
         return 0
     if args.from_bag:
         from s2l_slam.bag.to_dataset import dataset_from_bags
+
+        ignored = [option for option, value in (("--worlds", args.worlds), ("--samples-per-world", args.samples_per_world),
+                                                ("--seed", args.seed), ("--sim-config", args.sim_config))
+                   if value is not None] + (["--extra-noise-db"] if args.extra_noise_db else [])
+        if ignored:
+            raise ValueError(f"{', '.join(ignored)}: for generated worlds; a dataset --from-bag is made of the bags' samples")
 
         from pathlib import Path
 
@@ -77,7 +83,7 @@ def run(args) -> int:
         sonar = load_sim_config(args.sim_config, SimNodeConfig).sonar
     else:
         sonar = SonarConfig()
-    spec = DatasetSpec(args.worlds, args.samples_per_world, args.seed, sonar=sonar, extra_noise_db=args.extra_noise_db)
+    spec = DatasetSpec(args.worlds, args.samples_per_world, args.seed or 0, sonar=sonar, extra_noise_db=args.extra_noise_db)
     manifest = generate_dataset(spec, args.out, workers=args.workers)
     total = sum(s["n"] for s in manifest["shards"])
     print(f"dataset: {total} samples from {len(manifest['shards'])} worlds in {args.out}")

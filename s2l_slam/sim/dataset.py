@@ -225,9 +225,11 @@ def load_sample(directory: str | Path, index: int) -> dict:
     manifest = json.loads(manifest_path.read_text())
     if manifest.get("format") != FORMAT:
         raise ValueError(f"{manifest_path}: format {manifest.get('format')!r}, expected {FORMAT!r}")
+    total = sum(shard["n"] for shard in manifest["shards"])
+    if not 0 <= index < total:
+        raise ValueError(f"{directory}: no sample {index}: it holds {total}, 0 to {total - 1}")
     for shard in manifest["shards"]:
         if index < shard["n"]:
             with np.load(directory / shard["file"], allow_pickle=False) as data:
                 return {k: data[k][index] for k in data.files}
         index -= shard["n"]
-    raise ValueError(f"{directory}: index out of range (the dataset holds fewer samples)")
