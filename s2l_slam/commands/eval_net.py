@@ -71,6 +71,7 @@ def run(args) -> int:
             raise ValueError(
                 f"{args.world or f'generated world {world.name}'} was used to train {model_path} "
                 "(its hash is in the training record): evaluate on a world the model never saw"
+                + ("" if args.world else f" (another --seed than {args.seed}: the training dataset's seed makes its worlds)")
             )
     per_world = np.diff(np.linspace(0, args.samples, len(worlds) + 1).round().astype(int))
     sonar_config = _trained_sonar(training, model_path)
@@ -127,7 +128,10 @@ def _dataset_samples(data_dir, limit: int, seen: set, training: dict, model_path
     from s2l_slam.net.weights import energyscape_mismatch
 
     manifest = read_manifest(data_dir)
-    trained = [w for w in manifest.worlds if w["hash"] in seen]
+    import sys
+
+    worlds = [w for w in manifest.worlds if w]  # (a dataset still being written lists its unfinished ones as null)
+    trained = [w for w in worlds if {w["hash"], w.get("simulated_world")} & seen]
     if trained:
         raise ValueError(f"{data_dir}: {len(trained)} of its worlds were used to train {model_path} (their hashes are "
                          "in the training record): evaluate on data the model never saw")
@@ -135,11 +139,14 @@ def _dataset_samples(data_dir, limit: int, seen: set, training: dict, model_path
     if mismatch:
         raise ValueError(f"{data_dir}: its energyscapes are not those {model_path} was trained on: {mismatch}")
     dataset = ShardDataset(manifest)
+    if limit > len(dataset):
+        print(f"eval-net: {data_dir} holds {len(dataset)} samples, fewer than --samples {limit}: scoring them all",
+              file=sys.stderr)
     chosen = np.linspace(0, len(dataset) - 1, min(limit, len(dataset))).round().astype(int)  # distinct: step >= 1
     picked = [dataset[int(i)] for i in chosen]
     energyscapes = np.stack([e.numpy().astype(np.float32) for e, _, _ in picked])
     seeds = {int(s) for shard in np.unique(dataset.index[chosen, 0]) for s in manifest.shards[int(shard)]["world_seeds"]}
-    return energyscapes, np.stack([r.numpy() for _, _, r in picked]), [w for w in manifest.worlds if w["seed"] in seeds]
+    return energyscapes, np.stack([r.numpy() for _, _, r in picked]), [w for w in worlds if w["seed"] in seeds]
 
 
 def _trained_sonar(training: dict, model_path):
