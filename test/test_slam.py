@@ -406,6 +406,20 @@ def test_a_scan_swept_while_the_robot_moved_is_deskewed_onto_its_start_pose():
     assert np.isnan(fixed[10]) and fixed[11] == 0.0 and np.all(np.diff(turned) > 0)
 
 
+def test_a_full_turn_scan_deskewed_while_turning_is_taken():
+    # a 5 Hz 360-degree LiDAR on a robot turning at 2.84 rad/s (a TurtleBot's most): its beams,
+    # deskewed, span the turn and the 0.57 rad the robot turned during the sweep
+    room, mount = box(-4, -3, 6, 5), np.zeros(3)
+    angles = np.linspace(0.0, 2.0 * np.pi, 360, endpoint=False)
+    sweep = np.linspace(0.0, 0.2, len(angles))
+    motion = np.column_stack([0.0 * sweep, 0.0 * sweep, 2.84 * sweep])
+    ranges = np.array([ray_cast(room, (0.0, 0.0, m), np.array([a]))[0] for a, m in zip(angles, motion[:, 2])])
+    fixed, turned = deskewed(ranges, angles, mount, motion)
+    assert np.ptp(turned) > 2.0 * np.pi + 0.5
+    slam = Slam()
+    assert slam.add_scan(0.0, fixed, turned, odom_pose=(0.0, 0.0, 0.0)).status == "keyframe"
+
+
 def test_save_and_resume_continue_exactly_like_an_uninterrupted_run(tmp_path):
     truth = drive([(1, 1), (19, 1), (19, 11), (1, 11), (1, 1), (8, 1)], step=0.3)
     odom = odometry(truth, np.random.default_rng(7), trans_sigma=0.02, rot_sigma=0.01, rot_bias=0.01)

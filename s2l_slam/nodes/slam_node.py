@@ -423,15 +423,20 @@ class SlamNode(S2LNode):
                 times = stamp + scan.time_increment * (beams[::-1] if mounting.upside_down else beams)
                 motion = between(odom, self.odometry.poses_at(times))
                 ranges, angles = deskewed(ranges, angles, mounting.pose, motion, scan.range_min, scan.range_max)
-            result = self.slam.add_scan(
-                stamp,
-                ranges,
-                angles,
-                odom_pose=odom,
-                range_min=scan.range_min,
-                range_max=scan.range_max,
-                sensor_pose=mounting.pose,
-            )
+            try:
+                result = self.slam.add_scan(
+                    stamp,
+                    ranges,
+                    angles,
+                    odom_pose=odom,
+                    range_min=scan.range_min,
+                    range_max=scan.range_max,
+                    sensor_pose=mounting.pose,
+                )
+            except ValueError as err:  # what the core refuses ends one scan, never the node
+                self.rejected += 1
+                self.get_logger().warning(f"dropped a scan: {err}", throttle_duration_sec=5.0)
+                return
         if result.pose is None:
             self.rejected += 1
             if self._last_scan_stamp is not None and stamp < self._last_scan_stamp - TIME_JUMP_BACK_S:

@@ -8,8 +8,10 @@ import numpy as np
 
 from s2l_slam.slam.pose import compose, inverse, transform_points, wrap_angle
 
-# a turn and a little: a 360-degree driver's scans may overlap by a beam or two
-MAX_BEAM_SPAN = 2.0 * np.pi * 1.05
+# a turn and a half: a 360-degree scan deskewed while the robot turns spans a turn plus the
+# turn during the sweep (2.84 rad/s over a 5 Hz sweep adds 0.57 rad); angles in degrees span far
+# more (any scan wider than 9.5 deg)
+MAX_BEAM_SPAN = 3.0 * np.pi
 
 
 @dataclass(frozen=True)
