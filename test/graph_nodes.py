@@ -39,7 +39,7 @@ def corridor_scan(ranges, stamp, **kwargs) -> LaserScan:
 
 class CorridorDriver(S2LNode):
     """Drives along CORRIDOR (y = 2 m) at 0.5 m/s, one tick of 0.1 s per step, with odometry 5 %
-    short and a 181-beam LiDAR `mount` ahead of base_link (on /tf_static unless it is zero).
+    short and a 181-beam LiDAR `mount` ahead of base_link (on /tf_static).
     Subclasses add messages with `before_odometry` / `before_scan` / `after_scan`, or change the scan or the
     static transforms, or publish no odometry."""
 
@@ -75,8 +75,8 @@ class CorridorDriver(S2LNode):
         return True
 
     def static_transforms(self, stamp) -> list:
-        """The LiDAR's mounting, unless it is zero."""
-        return [pose_to_transform(self.mount, stamp, conventions.FRAME_BASE, conventions.FRAME_LIDAR)] if any(self.mount) else []
+        """The LiDAR's mounting."""
+        return [pose_to_transform(self.mount, stamp, conventions.FRAME_BASE, conventions.FRAME_LIDAR)]
 
     def before_odometry(self, k: int, stamp) -> None:
         pass

@@ -93,7 +93,7 @@ def test_a_late_static_tree_is_played_first_for_every_scan(tmp_path, static_firs
         slam = h.add(SlamNode)
         h.run()
     fallback = [note for note in slam._notes if note.startswith("no /tf_static chain")]
-    assert bool(fallback) != static_first  # without it the first scan took the parameters' mounting
+    assert not fallback  # played first, or a tick late, which the first scans wait for
 
 
 def test_a_static_tree_in_several_messages_recorded_without_qos_is_played_whole(tmp_path):

@@ -120,22 +120,32 @@ def test_slam_node_mirrors_an_upside_down_lidar_mounted_through_a_chain():
 
 
 class LateTfStaticCorridor(CorridorDriver):
-    """The LiDAR 0.3 m ahead of base_link, on /tf_static only from the tenth tick."""
+    """The LiDAR 0.3 m ahead of base_link, on /tf_static only from tick `arrives`."""
 
     mount = (0.3, 0.0, 0.0)
+    arrives = 30
 
     def before_scan(self, k, stamp):
-        if k == 10:
+        if k == self.arrives:
             self.tf_static.publish(TFMessage(transforms=CorridorDriver.static_transforms(self, stamp)))
 
     def static_transforms(self, stamp):
         return []
 
 
-def test_a_mounting_that_arrives_after_the_fallback_is_said_and_used():
+class SlightlyLateTfStaticCorridor(LateTfStaticCorridor):
+    arrives = 5  # 0.5 s of scans: another process starting a moment later
+
+
+def test_scans_wait_a_moment_for_their_mounting_and_one_that_comes_after_the_fallback_is_said_and_used():
+    slam, paths = drive(SlightlyLateTfStaticCorridor, (conventions.TOPIC_PATH, Path))
+    assert not [note for note in slam._notes if "tf_static" in note] and slam.scans_received == 80
+    first = paths[-1].poses[0].pose.position
+    assert abs(first.x) < 0.01  # base_link's start, not the LiDAR's 0.3 m ahead of it
     (slam,) = drive(LateTfStaticCorridor)
-    assert "no /tf_static chain from base_link to 'lidar_link': using sensor_x/y/yaw (0.0, 0.0, 0.0)" in slam._notes
-    assert "/tf_static now has the chain from base_link to 'lidar_link': using (0.3, 0.0, 0.0) instead of sensor_x/y/yaw" in slam._notes
+    assert "no /tf_static chain from base_link to 'lidar_link' after 1 s of scans: using sensor_x/y/yaw (0.0, 0.0, 0.0)" in slam._notes
+    assert any(note.startswith("/tf_static now has the chain from base_link to 'lidar_link': using (0.3, 0.0, 0.0) "
+                               "instead of sensor_x/y/yaw; the map drawn before stays") for note in slam._notes)
 
 
 class SweepingCorridor(CorridorDriver):
@@ -189,11 +199,16 @@ def test_slam_node_deskews_a_sweeping_lidar():
     assert lagging[0] < 0.001 and lagging[1] > 0.0015
 
 
+LIDAR_AT_BASE = TFMessage(transforms=[pose_to_transform((0.0, 0.0, 0.0), seconds_to_stamp(0.0), conventions.FRAME_BASE,
+                                                         conventions.FRAME_LIDAR)])
+
+
 def test_outside_the_lock_step_the_map_is_drawn_in_a_worker_that_skips_to_the_newest_request():
     # a redraw after a loop closure takes seconds on a large map: scans (and so map->odom and
     # /pose) must not wait for it; here the worker is held inside its first drawing
     with Harness(use_sim_time=False, lockstep=False) as h:
         node = h.add(SlamNode, map_update_interval=0.0, odom_frame=conventions.FRAME_BASE)  # no odometry to wait for
+        node.on_tf_static(LIDAR_AT_BASE)
         draw, release, drawn = node.slam.occupancy_grid, threading.Event(), []
 
         def held_drawing(map_scans=None):
@@ -216,6 +231,7 @@ def test_a_map_request_older_than_the_grid_drawn_is_skipped(tmp_path):
     # older one after it would take the grid back (or fail: the grid only ever grows)
     with Harness(use_sim_time=False, lockstep=False) as h:
         node = h.add(SlamNode, map_update_interval=1e9, output_directory=str(tmp_path))
+        node.on_tf_static(LIDAR_AT_BASE)
         for k in range(10):
             if k == 5:
                 older = node._map_snapshot()

@@ -77,6 +77,9 @@ NO_SCAN_WARNING_S = 5.0
 # Scans held at most while they wait for odometry at their stamps (a LiDAR far faster than its
 # odometry goes on with the newest odometry rather than fall behind).
 MAX_SCANS_WAITING = 10
+# ... and while /tf_static has not yet given the scan frame's mounting: the LiDAR driver's
+# static transform may come a moment after its first scans (processes starting together)
+MOUNTING_WAIT_S = 1.0
 STAMP_TOLERANCE_S = 1e-6
 
 
@@ -334,20 +337,21 @@ class SlamNode(S2LNode):
         note = None
         if mounting is None:
             mounting = self.default_mounting
-            note = (f"no /tf_static chain from {self.config.base_frame} to {frame_id!r}: "
-                    f"using sensor_x/y/yaw {mounting.pose}")
+            note = (f"no /tf_static chain from {self.config.base_frame} to {frame_id!r} after "
+                    f"{MOUNTING_WAIT_S:g} s of scans: using sensor_x/y/yaw {mounting.pose}")
             self._fallback_frames.add(frame_id)
         elif frame_id in self._fallback_frames:  # a late /tf_static: say that the mounting changed
             self._fallback_frames.discard(frame_id)
             note = (f"/tf_static now has the chain from {self.config.base_frame} to {frame_id!r}: "
-                    f"using {tuple(round(float(v), 4) for v in mounting.pose)} instead of sensor_x/y/yaw")
+                    f"using {tuple(round(float(v), 4) for v in mounting.pose)} instead of sensor_x/y/yaw; the "
+                    "map drawn before stays where those put it (restart slam_node for one drawn with it)")
         elif mounting.tilt > MAX_TILT:
             note = (f"{frame_id} is tilted {math.degrees(mounting.tilt):.0f} deg off the "
                     f"{self.config.base_frame} plane: its scans are used as if level")
         elif mounting.upside_down:
             note = f"{frame_id} is mounted upside down: its scans are mirrored back"
         if note is not None:
-            self._note(note)
+            self._note(note, warn=note.startswith(("no /tf_static", "/tf_static now")))
         return mounting
 
     def _sweep_plausible(self, scan) -> bool:
@@ -379,9 +383,16 @@ class SlamNode(S2LNode):
         the same way), unless it cannot be on its way: it has not kept up with the scans taken
         (it stopped, or runs on a clock behind), or a scan odom_max_age_s newer has come, or
         MAX_SCANS_WAITING wait (a LiDAR much faster than its odometry), or `flush`. Before any
-        odometry, scans wait likewise for their first NO_ODOMETRY_NOTE_S."""
+        odometry, scans wait likewise for their first NO_ODOMETRY_NOTE_S; and for a scan frame
+        /tf_static does not place yet, up to MOUNTING_WAIT_S of scans (a map begun with the
+        fallback mounting would stay shifted by it)."""
         while self._waiting:
             stamp = self._waiting[0][1].stamp_ns * 1e-9
+            frame = self._waiting[0][1].frame_id
+            unmounted = (frame not in self._fallback_frames
+                         and self.static_transforms.mounting(self.config.base_frame, frame) is None)
+            mounting_may_come = (unmounted and len(self._waiting) <= MAX_SCANS_WAITING
+                                 and self._waiting[-1][1].stamp_ns * 1e-9 - stamp <= MOUNTING_WAIT_S)
             if self.odometry.stamps:  # (a stamp read from sec + nanosec may round an ulp below the scan's)
                 newest = self.odometry.stamps[-1]
                 kept_up = self._last_scan_stamp is None or newest >= self._last_scan_stamp - STAMP_TOLERANCE_S
@@ -391,7 +402,7 @@ class SlamNode(S2LNode):
             may_come = (not self.without_odometry and behind
                         and self._waiting[-1][1].stamp_ns * 1e-9 - stamp <= self.config.odom_max_age_s
                         and len(self._waiting) <= MAX_SCANS_WAITING)
-            if may_come and not flush:
+            if (may_come or mounting_may_come) and not flush:
                 return
             self._take_scan(*self._waiting.popleft())
 
