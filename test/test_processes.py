@@ -225,6 +225,11 @@ def test_a_node_started_with_a_bad_parameter_says_so_in_one_line_and_exits_2(tmp
     assert done.returncode == 2
     assert f"SimNode: error: [Errno 2] No such file or directory: '{missing}'" in done.stderr
     assert "Traceback" not in done.stderr
+    for parameter, said in (("scan_topic:=bad topic", "SlamNode: error: Invalid topic name"),
+                            ("odom_frame:=map", "map_frame must differ from odom_frame")):
+        done = subprocess.run([BIN / "slam_node", "--ros-args", "-p", parameter], env=env,
+                              capture_output=True, text=True, timeout=60)
+        assert done.returncode == 2 and "Traceback" not in done.stderr and said in done.stderr, done.stderr
 
 
 def test_a_parameter_the_node_does_not_have_is_warned_about(tmp_path):

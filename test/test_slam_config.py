@@ -55,7 +55,9 @@ def test_partial_file_and_bad_parameters(tmp_path):
     ("resolution", -0.05, "resolution must be > 0"),
     ("max_laser_range", -1.0, "max_laser_range must be > 0"),
     ("search_levels", 0, "search_levels must be > 0"),
-    ("hit_probability", 1.5, "hit_probability must lie between 0 and 1"),
+    ("hit_probability", 1.5, "hit_probability must lie between 0.5 and 1"),
+    ("miss_probability", 0.8, "miss_probability must lie between 0 and 0.5"),  # passing through would fill a cell
+    ("minimum_valid_points", -5, "minimum_valid_points must be > 0"),
 ])
 def test_values_that_would_crash_the_first_scan_or_map_nothing_are_refused(field, value, says):
     import dataclasses

@@ -21,7 +21,7 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 import numpy as np
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.logging import LoggingSeverity
 from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -350,7 +350,8 @@ def run_node(node_cls, args: list[str] | None = None, *, until: Callable[[S2LNod
         for sig in previous:  # after init, which sets the process's first ones back
             signal.signal(sig, lambda signum, frame: stop.append(signum))
         node = node_cls(**kwargs)
-    except (RCLError, OSError, ValueError, ParameterException) as err:  # bad arguments, parameter file or parameter
+    except (RCLError, OSError, ValueError, ParameterException, NameValidationException) as err:  # bad arguments,
+        # parameter file, parameter or a topic or frame name
         rclpy.try_shutdown()
         _restore(previous)
         print(f"{node_cls.__name__}: error: {err}", file=sys.stderr)

@@ -121,8 +121,12 @@ class SlamNodeConfig:
     """A state file from ~/save_state to resume mapping from."""
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.transform_timeout) and self.transform_timeout >= 0.0):
-            raise ValueError(f"slam_node: transform_timeout must be >= 0 s, got {self.transform_timeout}")
+        for name in ("transform_timeout", "odom_max_age_s", "scan_timeout_s"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0.0):
+                raise ValueError(f"slam_node: {name} must be >= 0 s, got {getattr(self, name)}")
+        frames = {"map_frame": self.map_frame, "odom_frame": self.odom_frame, "base_frame": self.base_frame}
+        if self.map_frame in (self.odom_frame, self.base_frame):
+            raise ValueError(f"slam_node: map_frame must differ from odom_frame and base_frame, got {frames}")
 
 
 DIAGNOSTIC_OK, DIAGNOSTIC_WARN = 0, 1  # diagnostic_msgs/DiagnosticStatus levels

@@ -202,10 +202,12 @@ class SlamConfig:
             "resolution", "max_laser_range", "search_resolution", "search_linear_window", "search_angular_window",
             "search_levels", "search_beam_width", "search_max_points", "match_point_sigma", "match_independent_points",
             "loop_search_linear_window", "loop_search_angular_window", "odometry_translation_sigma",
-            "odometry_rotation_sigma"))
-        for name in ("hit_probability", "miss_probability"):
-            if not 0.0 < getattr(self, name) < 1.0:
-                raise ValueError(f"slam: {name} must lie between 0 and 1, got {getattr(self, name)}")
+            "odometry_rotation_sigma", "minimum_valid_points"))
+        # a hit makes a cell more likely occupied, a beam passing through it less
+        if not 0.5 < self.hit_probability < 1.0:
+            raise ValueError(f"slam: hit_probability must lie between 0.5 and 1, got {self.hit_probability}")
+        if not 0.0 < self.miss_probability < 0.5:
+            raise ValueError(f"slam: miss_probability must lie between 0 and 0.5, got {self.miss_probability}")
         # the faded travel only approaches `memory`: a min_travel at or above it is never reached
         if not 0.0 <= self.odometry_calibration_min_travel < self.odometry_calibration_memory:
             raise ValueError(
