@@ -476,3 +476,12 @@ def test_diagnostics_warn_where_most_scans_are_rejected_or_none_makes_a_keyframe
     assert health(0, 0, 0) == (DIAGNOSTIC_OK, "ok")  # nothing came: nothing to judge
     assert health(121, 120, 5) == (DIAGNOSTIC_WARN, "120 of the last 121 scans rejected")
     assert health(131, 0, 0)[0] == DIAGNOSTIC_WARN
+
+
+def test_a_resumed_map_says_which_parameters_its_own_settings_overrule(tmp_path):
+    slam, = drive(ShortCorridor, output_directory=str(tmp_path))
+    state = slam.save_state()
+    with Harness() as h:
+        resumed = h.add(SlamNode, resume_state=str(state), resolution=0.1, map_update_interval=2.0)
+    assert len(resumed.slam.path()[0]) == len(slam.slam.path()[0])
+    assert f"{state} goes on with its own settings: resolution 0.05 (the parameter says 0.1)" in resumed._notes

@@ -22,6 +22,7 @@ ranges are invalid beams (REP-117), and only those beams are left out.
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 import threading
 from collections import deque
@@ -194,6 +195,8 @@ class SlamNode(S2LNode):
         self.config: SlamNodeConfig = self.declare_config(SlamNodeConfig)
         cfg = self.config
         self.slam = Slam.load_state(cfg.resume_state) if cfg.resume_state else Slam(self.slam_config)
+        if cfg.resume_state:
+            self._note_resumed_settings()
         self.odometry = OdometryBuffer()
         self._odom_from_topic = False
         self._odom_child: str | None = None  # the frame odom -> X on /tf tracks, once one connected
@@ -241,6 +244,18 @@ class SlamNode(S2LNode):
         self.create_service(Trigger, "~/save_state", self._service(self.save_state))
 
     # --- inputs ----------------------------------------------------------------------------------
+    def _note_resumed_settings(self) -> None:
+        """A resumed map goes on with the settings it was made with (its grid, its graph): the
+        parameters that differ from them are said, not silently ignored; map_update_interval,
+        which only paces the publishing, is the parameter's."""
+        state = dataclasses.asdict(self.slam.config)
+        differ = [f"{name} {value} (the parameter says {getattr(self.slam_config, name)})" for name, value in state.items()
+                  if name != "map_update_interval" and getattr(self.slam_config, name) != value]
+        self._note(f"resumed from {self.config.resume_state}: {len(self.slam.path()[0])} poses; the robot must go on "
+                   "in the odometry frame it was saved in (its odometry not restarted)")
+        if differ:
+            self._note(f"{self.config.resume_state} goes on with its own settings: {', '.join(differ)}", warn=True)
+
     def on_odom(self, msg: Odometry) -> None:
         pose = odometry_to_pose(msg)
         child = msg.child_frame_id or self.config.base_frame
