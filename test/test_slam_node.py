@@ -8,6 +8,7 @@ import threading
 import numpy as np
 import pytest
 from graph_nodes import CORRIDOR, CorridorDriver, UpsideDownCorridor, corridor_scan
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped, Quaternion
 from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -485,3 +486,26 @@ def test_a_resumed_map_says_which_parameters_its_own_settings_overrule(tmp_path)
         resumed = h.add(SlamNode, resume_state=str(state), resolution=0.1, map_update_interval=2.0)
     assert len(resumed.slam.path()[0]) == len(slam.slam.path()[0])
     assert f"{state} goes on with its own settings: resolution 0.05 (the parameter says 0.1)" in resumed._notes
+
+
+class GappyCorridor(CorridorDriver):
+    """Five scans lost on the way (ticks 40-44), as from a player or a LiDAR that fell behind."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        publisher = self.scan
+
+        class Lossy:
+            def publish(_, msg):
+                if not 40 <= self.k < 45:
+                    publisher.publish(msg)
+
+        self.scan = Lossy()
+
+
+def test_scans_missing_from_the_stream_are_counted_and_said():
+    slam, diagnostics = drive(GappyCorridor, (conventions.TOPIC_DIAGNOSTICS, DiagnosticArray), map_update_interval=1.0)
+    assert slam.missed_scans == 5 and slam.scans_received == 75
+    assert "missed scans" in slam._notes
+    values = {v.key: v.value for v in diagnostics[-1].status[0].values}
+    assert values["missed_scans"] == "5"

@@ -209,6 +209,9 @@ class SlamNode(S2LNode):
         self.latency = LatencyMeter()
         self.rejected = 0
         self.scans_received = 0
+        self.missed_scans = 0  # by the gaps in the scans' stamps
+        self._scan_periods: deque[float] = deque(maxlen=50)
+        self._previous_scan_stamp: float | None = None
         self._reported = (0, 0)  # (scans_received, rejected) at the last /diagnostics
         self.rejected_odometry = 0
         self.odometry_messages = 0  # odometry poses taken (messages or transforms)
@@ -393,8 +396,25 @@ class SlamNode(S2LNode):
             return
         if self._first_scan_stamp is None:
             self._first_scan_stamp = scan.stamp_ns * 1e-9
+        self._count_missed(scan.stamp_ns * 1e-9)
         self._waiting.append((msg, scan))
         self._take_waiting_scans()
+
+    def _count_missed(self, stamp: float) -> None:
+        """Scans missing from the stream, by gaps of 1.5 periods and more between stamps: a
+        LiDAR, player or selector falling behind, or this node's queue overflowing, which
+        otherwise only shows as a worse map."""
+        previous, self._previous_scan_stamp = self._previous_scan_stamp, stamp
+        if previous is None or stamp <= previous:
+            return
+        gap = stamp - previous
+        if len(self._scan_periods) >= 10 and gap >= 1.5 * (period := float(np.median(self._scan_periods))):
+            self.missed_scans += round(gap / period) - 1
+            self._note(f"no scan for {gap:.2f} s before the one at {stamp:.3f} s (scans come every {period:.3f} s): "
+                       "the LiDAR, its player or the selector falling behind or stopped, or this node's queue "
+                       "overflowing? /diagnostics counts the scans missed (missed_scans)", kind="missed scans")
+        else:
+            self._scan_periods.append(gap)
 
     def _take_waiting_scans(self, flush: bool = False) -> None:
         """The scans received, in order, each once odometry has reached its stamp (it may come
@@ -576,6 +596,7 @@ class SlamNode(S2LNode):
                 "keyframes": len(self.slam.keyframes),
                 "map_rebuilds": self.slam.map_rebuilds,
                 "rejected_scans": self.rejected,
+                "missed_scans": self.missed_scans,
                 "rejected_odometry": self.rejected_odometry,
                 "odometry_only_poses": self.odometry_poses,
             },
