@@ -239,3 +239,12 @@ def test_a_parameter_the_node_does_not_have_is_warned_about(tmp_path):
     time.sleep(3.0)  # started and spinning
     output = stop(process)
     assert "ignored parameter(s) this node does not have: source_timout_s" in output, output
+
+
+def test_nodes_stay_on_loopback_unless_s2l_discovery_range_says_otherwise():
+    probe = "import os, s2l_slam.nodes.base; print(os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'])"
+    for extra, expected in (({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}, "LOCALHOST"),
+                            ({"S2L_DISCOVERY_RANGE": "SUBNET"}, "SUBNET")):
+        done = subprocess.run([sys.executable, "-c", probe], env={**os.environ, **extra}, capture_output=True,
+                              text=True, timeout=60)
+        assert done.stdout.strip() == expected, done.stderr

@@ -14,9 +14,11 @@ import typing
 from collections import deque
 from collections.abc import Callable
 
-# DDS must never leave loopback. rmw reads this at rclpy.init(), which always comes after
-# this module is imported (every node and the harness import it).
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+# DDS stays on loopback, whatever ROS_AUTOMATIC_DISCOVERY_RANGE says, unless S2L_DISCOVERY_RANGE
+# asks for another range on purpose (SUBNET: a robot whose RViz or Nav2 runs on another machine).
+# rmw reads it at rclpy.init(), which always comes after this module is imported (every node and
+# the harness import it); the `s2l` command keeps its lock-step runs on loopback regardless.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = os.environ.get("S2L_DISCOVERY_RANGE", "LOCALHOST")
 
 import numpy as np
 import rclpy
