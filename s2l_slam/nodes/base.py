@@ -255,8 +255,10 @@ class S2LNode(Node):
             self._parameter_overrides[name] = rclpy.Parameter(name, value=[float(v) for v in given.value])
 
     # --- diagnostics -------------------------------------------------------------------------
-    def publish_diagnostics(self, values: dict[str, object], level: int = 0, message: str = "ok") -> None:
-        """Publish one DiagnosticStatus for this node on /diagnostics."""
+    def publish_diagnostics(self, values: dict[str, object], level: int = 0, message: str = "ok",
+                            stamp=None) -> None:
+        """Publish one DiagnosticStatus for this node on /diagnostics, stamped `stamp` (default:
+        the node's clock now)."""
         status = DiagnosticStatus(
             level=bytes([level]),
             name=self.get_fully_qualified_name(),
@@ -265,7 +267,7 @@ class S2LNode(Node):
             values=[KeyValue(key=k, value=_format_value(v)) for k, v in values.items()],
         )
         array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
+        array.header.stamp = stamp or self.get_clock().now().to_msg()
         self._diagnostics_pub.publish(array)
 
 

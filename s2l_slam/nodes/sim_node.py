@@ -148,6 +148,7 @@ class SimNode(S2LNode):
                 {"scans": self.scans, "step_ms": busy * 1e3, "ticks_behind_real_time": self._behind},
                 level=1 if busy > self._period else 0,
                 message="falling behind real time" if busy > self._period else "ok",
+                stamp=seconds_to_stamp(self.scenario.time),  # the simulated clock it publishes, as the other nodes use
             )
 
     # --- publishing -----------------------------------------------------------------------------
