@@ -30,3 +30,16 @@ def test_unknown_field_and_wrong_type_name_the_field():
     with pytest.raises(ValueError, match=r"cfg.rate: expected float"):
         from_dict(PlayerConfig, {"rate": "fast"}, "cfg")
     assert from_dict(PlayerConfig, {"rate": 2, "topics": ["/a"]}).topics == ("/a",)
+
+
+def test_a_list_parameter_left_empty_answers_a_query_with_its_empty_list(tmp_path):
+    from rclpy.parameter import Parameter
+
+    from s2l_slam.harness import Harness
+    from s2l_slam.nodes.recorder_node import RecorderNode
+
+    with Harness() as h:
+        recorder = h.add(RecorderNode, output=str(tmp_path / "bag"))
+        topics = recorder.get_parameter("topics")
+        assert topics.type_ == Parameter.Type.STRING_ARRAY and list(topics.value) == []
+        assert recorder.config.topics == ()

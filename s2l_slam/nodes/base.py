@@ -232,6 +232,9 @@ class S2LNode(Node):
             # An empty array has no type of its own: declare the type, without a value.
             initial = rclpy.Parameter.Type(ptype) if default == () else _to_parameter_value(default)
             value = self.declare_parameter(name, initial, ParameterDescriptor(type=ptype)).value
+            if value is None and default == ():  # ... then give it its empty value, which a query returns
+                self.set_parameters([rclpy.Parameter(name, rclpy.Parameter.Type(ptype), [])])
+                value = ()
             self._config_parameters.add(name)
             if isinstance(default, tuple):
                 value = tuple(value) if value is not None else ()
