@@ -509,3 +509,4 @@ def test_scans_missing_from_the_stream_are_counted_and_said():
     assert "missed scans" in slam._notes
     values = {v.key: v.value for v in diagnostics[-1].status[0].values}
     assert values["missed_scans"] == "5"
+

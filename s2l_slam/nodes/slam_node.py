@@ -210,6 +210,7 @@ class SlamNode(S2LNode):
         self.rejected = 0
         self.scans_received = 0
         self.missed_scans = 0  # by the gaps in the scans' stamps
+        self.loop_closures = 0
         self._scan_periods: deque[float] = deque(maxlen=50)
         self._previous_scan_stamp: float | None = None
         self._reported = (0, 0)  # (scans_received, rejected) at the last /diagnostics
@@ -233,13 +234,17 @@ class SlamNode(S2LNode):
         self._path_poses = np.zeros((0, 3))  # the poses _path_msg holds
         self.pose_pub = self.create_publisher(PoseWithCovarianceStamped, conventions.TOPIC_POSE, RELIABLE_QOS)
         self.tf_pub = self.create_publisher(TFMessage, conventions.TOPIC_TF, RELIABLE_QOS)
-        self.create_subscription(LaserScan, cfg.scan_topic, self.on_scan, SENSOR_QOS)
+        scans = self.create_subscription(LaserScan, cfg.scan_topic, self.on_scan, SENSOR_QOS)
         # odom_frame = base_frame: a robot without odometry (as hector_mapping has it), whose
         # base_frame the node places in the map itself
         self.without_odometry = cfg.odom_frame.lstrip("/") == cfg.base_frame.lstrip("/")
+        odometry = f"no odometry ({cfg.base_frame} placed in {cfg.map_frame} by the scans alone)"
         if not self.without_odometry:
-            self.create_subscription(Odometry, cfg.odom_topic, self.on_odom, ODOMETRY_QOS)
+            odometry = self.create_subscription(Odometry, cfg.odom_topic, self.on_odom, ODOMETRY_QOS).topic_name
+            odometry = f"odometry from {odometry} or /tf {cfg.odom_frame} -> {cfg.base_frame}"
             self.create_subscription(TFMessage, conventions.TOPIC_TF, self.on_tf, ODOMETRY_QOS)
+        self.get_logger().info(f"mapping the scans on {scans.topic_name} into {cfg.map_frame} "
+                               f"({self.slam.config.resolution:g} m cells), {odometry}")
         self.create_subscription(TFMessage, conventions.TOPIC_TF_STATIC, self.on_tf_static, STATIC_TF_QOS)
         self.forward_core_log("s2l_slam.slam")
         self.create_service(Trigger, "~/save_map", self._service(self.save_map))
@@ -495,6 +500,11 @@ class SlamNode(S2LNode):
                            kind="time jumped back")
             return
         self._last_scan_stamp = stamp
+        for closure in result.loop_closures:
+            self.loop_closures += 1
+            self._note(f"first loop closure, at {stamp:.3f} s: keyframe {closure.keyframe} to the submap of keyframe "
+                       f"{closure.anchor}, a correction of {closure.correction_m:.3f} m (/diagnostics counts them: "
+                       "loop_closures)", kind="loop closure")
         if odom is not None:
             self.map_to_odom = compose(result.pose, inverse(odom))
         elif self.without_odometry:
@@ -597,6 +607,7 @@ class SlamNode(S2LNode):
                 "map_rebuilds": self.slam.map_rebuilds,
                 "rejected_scans": self.rejected,
                 "missed_scans": self.missed_scans,
+                "loop_closures": self.loop_closures,
                 "rejected_odometry": self.rejected_odometry,
                 "odometry_only_poses": self.odometry_poses,
             },
