@@ -144,7 +144,7 @@ def test_scans_wait_a_moment_for_their_mounting_and_one_that_comes_after_the_fal
     first = paths[-1].poses[0].pose.position
     assert abs(first.x) < 0.01  # base_link's start, not the LiDAR's 0.3 m ahead of it
     (slam,) = drive(LateTfStaticCorridor)
-    assert "no /tf_static chain from base_link to 'lidar_link' after 1 s of scans: using sensor_x/y/yaw (0.0, 0.0, 0.0)" in slam._notes
+    assert "no /tf_static chain from base_link to 'lidar_link' after a wait of up to 1 s (10 scans): using sensor_x/y/yaw (0.0, 0.0, 0.0)" in slam._notes
     assert any(note.startswith("/tf_static now has the chain from base_link to 'lidar_link': using (0.3, 0.0, 0.0) "
                                "instead of sensor_x/y/yaw; the map drawn before stays") for note in slam._notes)
 
@@ -489,7 +489,8 @@ def test_a_resumed_map_says_which_parameters_its_own_settings_overrule(tmp_path)
 
 
 class GappyCorridor(CorridorDriver):
-    """Five scans lost on the way (ticks 40-44), as from a player or a LiDAR that fell behind."""
+    """Three scans lost on the way (ticks 40-42), as from a player or a LiDAR that fell behind,
+    and a pause of six (ticks 60-65), as the selector makes while it trusts neither source."""
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -497,7 +498,7 @@ class GappyCorridor(CorridorDriver):
 
         class Lossy:
             def publish(_, msg):
-                if not 40 <= self.k < 45:
+                if not (40 <= self.k < 43 or 60 <= self.k < 66):
                     publisher.publish(msg)
 
         self.scan = Lossy()
@@ -505,8 +506,8 @@ class GappyCorridor(CorridorDriver):
 
 def test_scans_missing_from_the_stream_are_counted_and_said():
     slam, diagnostics = drive(GappyCorridor, (conventions.TOPIC_DIAGNOSTICS, DiagnosticArray), map_update_interval=1.0)
-    assert slam.missed_scans == 5 and slam.scans_received == 75
+    assert slam.missed_scans == 3 and slam.scans_received == 71
     assert "missed scans" in slam._notes
     values = {v.key: v.value for v in diagnostics[-1].status[0].values}
-    assert values["missed_scans"] == "5"
+    assert values["missed_scans"] == "3"
 

@@ -126,7 +126,7 @@ class SlamNodeConfig:
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0.0):
                 raise ValueError(f"slam_node: {name} must be >= 0 s, got {getattr(self, name)}")
         frames = {"map_frame": self.map_frame, "odom_frame": self.odom_frame, "base_frame": self.base_frame}
-        if self.map_frame in (self.odom_frame, self.base_frame):
+        if self.map_frame.lstrip("/") in (self.odom_frame.lstrip("/"), self.base_frame.lstrip("/")):
             raise ValueError(f"slam_node: map_frame must differ from odom_frame and base_frame, got {frames}")
 
 
@@ -356,16 +356,17 @@ class SlamNode(S2LNode):
     def on_tf_static(self, msg: TFMessage) -> None:
         for refused in add_static_transforms(self.static_transforms, msg):
             self.get_logger().warning(f"ignored a static transform: {refused}")
+        self._take_waiting_scans()  # those that waited for their mounting
 
     def _mounting(self, frame_id: str) -> Mounting:
         """The scan frame's mounting in base_frame (the parameters' while /tf_static has none);
         reports, once per frame, a fallback, an upside-down LiDAR or a tilted one."""
         mounting = self.static_transforms.mounting(self.config.base_frame, frame_id)
-        note = None
+        note, warn = None, True
         if mounting is None:
             mounting = self.default_mounting
-            note = (f"no /tf_static chain from {self.config.base_frame} to {frame_id!r} after "
-                    f"{MOUNTING_WAIT_S:g} s of scans: using sensor_x/y/yaw {mounting.pose}")
+            note = (f"no /tf_static chain from {self.config.base_frame} to {frame_id!r} after a wait of up to "
+                    f"{MOUNTING_WAIT_S:g} s ({MAX_SCANS_WAITING} scans): using sensor_x/y/yaw {mounting.pose}")
             self._fallback_frames.add(frame_id)
         elif frame_id in self._fallback_frames:  # a late /tf_static: say that the mounting changed
             self._fallback_frames.discard(frame_id)
@@ -376,9 +377,9 @@ class SlamNode(S2LNode):
             note = (f"{frame_id} is tilted {math.degrees(mounting.tilt):.0f} deg off the "
                     f"{self.config.base_frame} plane: its scans are used as if level")
         elif mounting.upside_down:
-            note = f"{frame_id} is mounted upside down: its scans are mirrored back"
+            note, warn = f"{frame_id} is mounted upside down: its scans are mirrored back", False
         if note is not None:
-            self._note(note, warn=note.startswith(("no /tf_static", "/tf_static now")))
+            self._note(note, warn=warn)
         return mounting
 
     def _sweep_plausible(self, scan) -> bool:
@@ -406,20 +407,22 @@ class SlamNode(S2LNode):
         self._take_waiting_scans()
 
     def _count_missed(self, stamp: float) -> None:
-        """Scans missing from the stream, by gaps of 1.5 periods and more between stamps: a
-        LiDAR, player or selector falling behind, or this node's queue overflowing, which
-        otherwise only shows as a worse map."""
+        """Scans missing from the stream, by gaps of 1.5 periods and more between stamps (but
+        shorter than scan_timeout_s: a longer silence is a source that paused, as the selector
+        does while it trusts neither): a LiDAR or player falling behind, or this node's queue
+        overflowing, which otherwise only shows as a worse map."""
         previous, self._previous_scan_stamp = self._previous_scan_stamp, stamp
         if previous is None or stamp <= previous:
             return
         gap = stamp - previous
+        if self.config.scan_timeout_s and gap >= self.config.scan_timeout_s:
+            return
         if len(self._scan_periods) >= 10 and gap >= 1.5 * (period := float(np.median(self._scan_periods))):
             self.missed_scans += round(gap / period) - 1
             self._note(f"no scan for {gap:.2f} s before the one at {stamp:.3f} s (scans come every {period:.3f} s): "
-                       "the LiDAR, its player or the selector falling behind or stopped, or this node's queue "
-                       "overflowing? /diagnostics counts the scans missed (missed_scans)", kind="missed scans")
-        else:
-            self._scan_periods.append(gap)
+                       "the LiDAR or its player falling behind, or this node's queue overflowing? /diagnostics "
+                       "counts the scans missed (missed_scans)", kind="missed scans")
+        self._scan_periods.append(gap)  # (every gap: a LiDAR set to a lower rate is soon its median)
 
     def _take_waiting_scans(self, flush: bool = False) -> None:
         """The scans received, in order, each once odometry has reached its stamp (it may come
@@ -478,20 +481,21 @@ class SlamNode(S2LNode):
                 times = stamp + scan.time_increment * (beams[::-1] if mounting.upside_down else beams)
                 motion = between(odom, self.odometry.poses_at(times))
                 ranges, angles = deskewed(ranges, angles, mounting.pose, motion, scan.range_min, scan.range_max)
-            try:
-                result = self.slam.add_scan(
-                    stamp,
-                    ranges,
-                    angles,
-                    odom_pose=odom,
-                    range_min=scan.range_min,
-                    range_max=scan.range_max,
-                    sensor_pose=mounting.pose,
-                )
-            except ValueError as err:  # what the core refuses ends one scan, never the node
-                self.rejected += 1
-                self.get_logger().warning(f"dropped a scan: {err}", throttle_duration_sec=5.0)
-                return
+                try:
+                    beam_angles(len(ranges), angles)  # a sweep turned past what the core takes
+                except ValueError as err:
+                    self.rejected += 1
+                    self.get_logger().warning(f"dropped a deskewed scan: {err}", throttle_duration_sec=5.0)
+                    return
+            result = self.slam.add_scan(
+                stamp,
+                ranges,
+                angles,
+                odom_pose=odom,
+                range_min=scan.range_min,
+                range_max=scan.range_max,
+                sensor_pose=mounting.pose,
+            )
         if result.pose is None:
             self.rejected += 1
             if self._last_scan_stamp is not None and stamp < self._last_scan_stamp - TIME_JUMP_BACK_S:

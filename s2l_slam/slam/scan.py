@@ -41,7 +41,7 @@ class Scan:
 
 def beam_angles(count: int, angles=None, angle_min=None, angle_increment=None) -> np.ndarray:
     """The beams' angles (rad), given or as angle_min + k * angle_increment; ValueError where
-    they are not finite or span more than a turn (degrees, most likely)."""
+    they are not finite or span more than MAX_BEAM_SPAN (degrees, most likely)."""
     if angles is not None:
         angles = np.asarray(angles, dtype=np.float64)
         if angles.shape != (count,):
@@ -54,7 +54,8 @@ def beam_angles(count: int, angles=None, angle_min=None, angle_increment=None) -
         raise ValueError("beam angles are not all finite")
     span = float(np.ptp(angles)) if count else 0.0
     if span > MAX_BEAM_SPAN:
-        raise ValueError(f"beam angles span {span:.1f} rad, more than a full turn: are they in degrees? (radians expected)")
+        raise ValueError(f"beam angles span {span:.1f} rad, more than a turn and a half: are they in degrees? "
+                         "(radians expected)")
     return angles
 
 
