@@ -148,7 +148,7 @@ class Slam:
         k * angle_increment; odom_pose: (x, y, theta) of the robot in the odometry frame, or None
         to rely on scan matching alone; sensor_pose: the sensor in the robot frame. Input that no
         scan can have (a stamp or pose that is not finite numbers, beams spanning more than a
-        turn) raises ValueError and leaves the state as it was.
+        turn and a half) raises ValueError and leaves the state as it was.
         """
         stamp = float(stamp)
         if not np.isfinite(stamp):
