@@ -116,7 +116,7 @@ def test_short_training_lowers_the_loss_and_resumes(tmp_path, toy):
     manifest = json.loads((fewer / "manifest.json").read_text())
     manifest["worlds"], manifest["shards"] = manifest["worlds"][:-1], manifest["shards"][:-1]
     (fewer / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(ValueError, match="holds other worlds than the run in"):
+    with pytest.raises(ValueError, match="holds other worlds or another sonar.s energyscapes than the run in"):
         train(fewer, out, TINY, resume=True, log=lambda *_: None)
     with pytest.raises(ValueError, match="fine-tunes no weights, not .*: resume it without --init"):
         train(toy, out, TINY, resume=True, init=tmp_path / "other.safetensors", log=lambda *_: None)

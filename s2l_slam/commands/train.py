@@ -52,8 +52,9 @@ def run(args) -> int:
     history = record["history"]
     if history:
         print(json.dumps(history[-1]))
-        kept = next(e for e in history if e.get("val_loss", e["train_loss"]) == record["best_score"])
-        by = "validation" if "val_loss" in kept else "training (no worlds held out)"
-        print(f"train: {record['weights']} holds epoch {kept['epoch']} of {len(history)}, the lowest {by} loss "
-              f"({record['best_score']:.4g}); its checkpoint {checkpoint_path(Path(args.out))} goes on with --resume")
+        kept = next((e for e in history if e.get("val_loss", e["train_loss"]) == record["best_score"]), None)
+        if kept is not None:
+            by = "validation" if "val_loss" in kept else "training (no worlds held out)"
+            print(f"train: {record['weights']} holds epoch {kept['epoch']} of {len(history)}, the lowest {by} loss "
+                  f"({record['best_score']:.4g}); its checkpoint {checkpoint_path(Path(args.out))} goes on with --resume")
     return 0

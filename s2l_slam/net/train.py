@@ -252,13 +252,18 @@ def train(
         raise FileExistsError(f"train: {', '.join(map(str, existing))} exist(s): --resume to continue that run, "
                               "--force to start over and replace it, or another --out")
     checkpoint = None
-    run_worlds = sorted(int(w) for w in train_worlds | val_worlds)
+    # what the run learns from: its worlds (seed and geometry) and their sonar
+    run_data = json.loads(json.dumps({
+        "worlds": sorted([int(w["seed"]), w["hash"]] for w in manifest.worlds
+                         if w and int(w["seed"]) in train_worlds | val_worlds),
+        "sonar": manifest.sonar, "energyscape": manifest.energyscape,
+        "extra_noise_db": json.loads(manifest.path.read_text()).get("extra_noise_db", 0.0)}))
     if resume:
         checkpoint = _read_checkpoint(ckpt_file)
         preset = load_weights(out)[1].get("train_config", {}).get("model") if out.is_file() else None
         if preset not in (None, config.model):  # another preset's loss and scan rule on its weights
             raise ValueError(f"train: {out} is a run of the {preset!r} model: resume it with --model {preset}")
-        _check_resumed_run(ckpt_file, checkpoint, config, run_worlds, data_dir, init)
+        _check_resumed_run(ckpt_file, checkpoint, config, run_data, data_dir, init)
     init_model, init_record = _load_init(init, config) if init and checkpoint is None else (None, {})
     # fine-tuning goes on from the same sonar: another sweep or gain is another input
     if init_record and (mismatch := energyscape_mismatch(init_record, EnergyscapeAxes.from_record(manifest.energyscape))):
@@ -364,7 +369,7 @@ def train(
                 "schedule": schedule.state_dict(), "epoch": epoch + 1, "best": best,
                 "elapsed_s": elapsed, "history": json.dumps(history),
                 "model_config": model_config.to_json(), "init": json.dumps(init_record),
-                "train_config": json.dumps(dataclasses.asdict(config)), "worlds": json.dumps(run_worlds),
+                "train_config": json.dumps(dataclasses.asdict(config)), "data": json.dumps(run_data),
             }, partial)
             os.replace(partial, ckpt_file)
             say("train: " + " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
@@ -373,13 +378,14 @@ def train(
             dist.barrier()
     if distributed:
         dist.destroy_process_group()
-    return {**record, "history": history, "best_score": best, "weights": str(out)}
+    # (the other processes' history is the checkpoint's, of a resumed run: the lead's alone is the run's)
+    return {**record, "history": history if lead else [], "best_score": best, "weights": str(out)}
 
 
-def _check_resumed_run(ckpt_file: Path, checkpoint: dict, config: TrainConfig, run_worlds: list[int],
+def _check_resumed_run(ckpt_file: Path, checkpoint: dict, config: TrainConfig, run_data: dict,
                        data_dir, init) -> None:
     """A resumed run goes on as it was started: the same settings (but RESUMABLE_CHANGES), the
-    same worlds, the same weights it fine-tunes (checkpoints before session 32 record neither
+    same worlds and sonar, the same weights it fine-tunes (checkpoints before session 32 record neither
     settings nor worlds)."""
     stored = json.loads(checkpoint.get("train_config", "{}"))
     changed = [f"--{name.replace('_', '-')} {getattr(config, name)} (it has {value})" for name, value in stored.items()
@@ -387,9 +393,10 @@ def _check_resumed_run(ckpt_file: Path, checkpoint: dict, config: TrainConfig, r
     if changed:
         raise ValueError(f"train: {ckpt_file} is a run with other settings: {', '.join(changed)}; resume it "
                          "without them, or start another run (another --out, or --force)")
-    if "worlds" in checkpoint and json.loads(checkpoint["worlds"]) != run_worlds:
-        raise ValueError(f"train: {data_dir} holds other worlds than the run in {ckpt_file} started on (another "
-                         "dataset, or one finished since): resume it on its own, or start another run")
+    if "data" in checkpoint and json.loads(checkpoint["data"]) != run_data:
+        raise ValueError(f"train: {data_dir} holds other worlds or another sonar's energyscapes than the run in "
+                         f"{ckpt_file} started on (another dataset, or one finished since): resume it on its own, or "
+                         "start another run")
     started_from = json.loads(checkpoint.get("init", "{}")).get("weights")
     if init and str(Path(init).resolve()) != started_from:
         raise ValueError(f"train: the run in {ckpt_file} fine-tunes {started_from or 'no weights'}, not {init}: "
