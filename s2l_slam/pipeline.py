@@ -130,17 +130,23 @@ def run(
             **{"world.path": world_path},
         )
 
-    # the bar's total: the route's scans (the robot's true path does not depend on the seed)
-    total = drive_route(load_world(world_path), SimConfig()).scans if progress else None
+    total = _route_scans(_sha256(world_path), world_path) if progress else None
     result = _execute(cfg, world_path, seed, source, out_dir, record, max_steps, progress, model,
                       min(total, max_steps or total) if total else None)
     if out_dir is not None:
-        info = {"configuration": configuration, "seed": seed, "world": world_path,
+        info = {"configuration": configuration, "seed": seed, "world": str(Path(world_path).resolve()),
                 # the weights a replay takes by default (null: the shipped ones)
                 **({"model": str(Path(model).resolve()) if model else None} if cfg.predictor else {}),
                 "inputs": run_inputs(configuration, world_path, seed, model, max_steps)}
         (Path(out_dir) / "run.json").write_text(json.dumps(info, indent=2) + "\n")
     return result
+
+
+@functools.cache
+def _route_scans(world_sha256: str, world_path: str) -> int:
+    """A progress bar's total: the scans of a run of the route (the robot's true path does not
+    depend on the seed), once per world file's content."""
+    return drive_route(load_world(world_path), SimConfig()).scans
 
 
 def _sha256(path: str | Path) -> str:
@@ -209,7 +215,9 @@ def replay(
                          f"configuration {'with' if recorded.smoke else 'without'} smoke")
     world_path = str(world_path or info.get("world") or default_world_path())
     _check_recorded_world(bag, world_path, info)
-    if not model and info.get("model") and not Path(info["model"]).is_file():
+    if model and not cfg.predictor:
+        raise ValueError(f"--model: {configuration} runs no S2L-Net")
+    if cfg.predictor and not model and info.get("model") and not Path(info["model"]).is_file():
         raise ValueError(f"{info['model']}: the S2L-Net weights {bag} was recorded with are not there (--model)")
     model = model or info.get("model")
     recorded_model = info.get("inputs", {}).get("model_sha256")

@@ -9,7 +9,7 @@ teacher. The samples are written in `s2l dataset`'s format into a folder of thei
 bag counting as one "world" (its hash is the hash of its files, its seed taken from the hash),
 so training holds whole bags out for validation; one bag alone has none to hold out, and
 training on it picks its best epoch by the training loss and fits no return threshold. A bag
-that `s2l demo` or `s2l experiment` recorded in a simulated world (its run.json) also records
+that `s2l demo` recorded in a simulated world (its run.json) also records
 that world's hash, so that `s2l eval-net` and `s2l experiment` know the world was trained on.
 """
 

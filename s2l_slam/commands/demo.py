@@ -41,6 +41,8 @@ def run(args) -> int:
     world = load_world(world_path)  # a malformed file is the error to report, before anything is removed
     if CONFIGURATIONS[args.config].predictor:
         check_model_for_world("demo", args.model, world, world_path)
+    elif args.model:
+        raise ValueError(f"--model: {args.config} runs no S2L-Net")
     about, warnings = route_notes(world, SimConfig(), args.max_steps)
     print(f"demo: {about}", file=sys.stderr)
     for warning in [*warnings, *([] if route_meets_smoke(world) else ["the route never enters the world's smoke"])]:

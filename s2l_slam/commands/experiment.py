@@ -46,6 +46,8 @@ def run(args) -> int:
     summary = {"world": world_path, "seeds": seeds, "max_steps": args.max_steps}  # null: the whole route
     if any(CONFIGURATIONS[name].predictor for name in args.configs):
         summary["world_in_model_training"] = check_model_for_world("experiment", args.model, world, world_path)
+    elif args.model:
+        raise ValueError(f"--model: none of {', '.join(args.configs)} runs S2L-Net")
     if any(CONFIGURATIONS[name].smoke for name in args.configs) and not route_meets_smoke(world):
         print(f"experiment: warning: the route of {world_path} never enters its smoke: the smoke configurations' "
               "largest error in smoke is null and their time to recover 0: they say nothing", file=sys.stderr)

@@ -18,7 +18,7 @@ from collections.abc import Callable
 # asks for another range on purpose (SUBNET: a robot whose RViz or Nav2 runs on another machine).
 # rmw reads it at rclpy.init(), which always comes after this module is imported (every node and
 # the harness import it); the `s2l` command keeps its lock-step runs on loopback regardless.
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = os.environ.get("S2L_DISCOVERY_RANGE", "LOCALHOST")
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = os.environ.get("S2L_DISCOVERY_RANGE") or "LOCALHOST"
 
 import numpy as np
 import rclpy

@@ -85,6 +85,7 @@ class SimNode(S2LNode):
                                   separate_process=self.config.sonar_process)
                       if self.config.simulate_sonar else None)
         self.scans = 0
+        self._published_stamp = None  # of the last frame published
         self._static_sent = False
 
         self.clock_pub = self.create_publisher(ClockMsg, conventions.TOPIC_CLOCK, RELIABLE_QOS)
@@ -148,12 +149,12 @@ class SimNode(S2LNode):
                 {"scans": self.scans, "step_ms": busy * 1e3, "ticks_behind_real_time": self._behind},
                 level=1 if busy > self._period else 0,
                 message="falling behind real time" if busy > self._period else "ok",
-                stamp=seconds_to_stamp(self.scenario.time),  # the simulated clock it publishes, as the other nodes use
+                stamp=self._published_stamp,  # the simulated clock it publishes, as the other nodes use
             )
 
     # --- publishing -----------------------------------------------------------------------------
     def _publish(self, frame: SimFrame, energyscape: bool) -> None:
-        stamp = seconds_to_stamp(frame.time)
+        stamp = self._published_stamp = seconds_to_stamp(frame.time)
         self.clock_pub.publish(ClockMsg(clock=stamp))
         if not self._static_sent:
             self._static_sent = True

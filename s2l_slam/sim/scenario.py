@@ -66,23 +66,27 @@ class RouteDrive:
     """False where the robot was still driving at `drive_route`'s time limit."""
 
 
-MAX_DRIVE_S = 1800.0
-"""drive_route's longest drive (simulated s): a few seconds of computing."""
+MAX_DRIVE_S = 7200.0
+"""drive_route drives no route whose legs take longer than this at cruise speed (simulated s;
+about 20 s of computing): a world in millimetres, say."""
 
 
 def drive_route(world: World, config: SimConfig, limit_factor: float = 20.0) -> RouteDrive:
     """Drive the route without sensors, as a run would: the true path does not depend on the
     seed (the odometry's noise only corrupts what it measures). Gives up after `limit_factor`
     times the time its waypoint legs take at cruise speed (a robot that circles a waypoint it
-    cannot reach), or MAX_DRIVE_S."""
+    cannot reach); a route of legs longer than MAX_DRIVE_S is not driven (its length is the
+    legs', unfinished)."""
     if config.world.laps:
         world = dataclasses.replace(world, laps=config.world.laps)
     robot = Robot(world, config.robot, np.random.default_rng(0))
     ticks_per_scan = whole_multiple(config.robot.control_rate_hz, config.lidar.rate_hz,
                                     "robot.control_rate_hz must be a whole multiple of lidar.rate_hz")
     dt = 1.0 / config.robot.control_rate_hz
-    legs = np.diff(np.vstack([world.start[:2], robot.route]), axis=0)
-    limit = int(min(limit_factor * np.hypot(*legs.T).sum() / config.robot.speed, MAX_DRIVE_S) / dt) + 1
+    legs = float(np.hypot(*np.diff(np.vstack([world.start[:2], robot.route]), axis=0).T).sum())
+    if legs / config.robot.speed > MAX_DRIVE_S:
+        return RouteDrive(legs, 0, None, False)
+    limit = int(limit_factor * legs / config.robot.speed / dt) + 1
     length, tick, first_smoke = 0.0, 0, None
     while not robot.done and tick < limit:
         before = robot.pose[:2].copy()
@@ -107,10 +111,12 @@ def route_notes(world: World, config: SimConfig, max_steps: int | None = None) -
     if not np.isfinite(ray_cast(world.segments, world.start[:2], directions, config.lidar.max_range)[0]).any():
         warnings.append(f"no wall lies within the LiDAR's {config.lidar.max_range:g} m of the start: is the world "
                         "in metres?")
-    if not drive.finished:
+    if not drive.finished and not drive.scans:
+        about = f"the route's legs are {drive.length_m:.0f} m long, more than {MAX_DRIVE_S / 3600:g} h to drive"
+    elif not drive.finished:
         about = f"the robot has driven {drive.length_m:.0f} m of its route after {drive.scans} scans ({minutes:.0f} min simulated)"
         warnings.append(f"the robot has not finished its route after {minutes:.0f} min simulated: is every "
-                        "waypoint within reach (robot.waypoint_radius, max_turn_rate), and the world in metres?")
+                        "waypoint within reach (robot.waypoint_radius, max_turn_rate)?")
     if max_steps is not None and drive.first_smoke_scan is not None and max_steps <= drive.first_smoke_scan:
         warnings.append(f"--max-steps {max_steps} ends each run before the route reaches its smoke "
                         f"(at scan {drive.first_smoke_scan + 1})")
