@@ -238,13 +238,13 @@ class SlamNode(S2LNode):
         # odom_frame = base_frame: a robot without odometry (as hector_mapping has it), whose
         # base_frame the node places in the map itself
         self.without_odometry = cfg.odom_frame.lstrip("/") == cfg.base_frame.lstrip("/")
-        odometry = f"no odometry ({cfg.base_frame} placed in {cfg.map_frame} by the scans alone)"
+        odometry_from = f"no odometry ({cfg.base_frame} placed in {cfg.map_frame} by the scans alone)"
         if not self.without_odometry:
-            odometry = self.create_subscription(Odometry, cfg.odom_topic, self.on_odom, ODOMETRY_QOS).topic_name
-            odometry = f"odometry from {odometry} or /tf {cfg.odom_frame} -> {cfg.base_frame}"
+            odometry = self.create_subscription(Odometry, cfg.odom_topic, self.on_odom, ODOMETRY_QOS)
+            odometry_from = f"odometry from {odometry.topic_name} or /tf {cfg.odom_frame} -> {cfg.base_frame}"
             self.create_subscription(TFMessage, conventions.TOPIC_TF, self.on_tf, ODOMETRY_QOS)
         self.get_logger().info(f"mapping the scans on {scans.topic_name} into {cfg.map_frame} "
-                               f"({self.slam.config.resolution:g} m cells), {odometry}")
+                               f"({self.slam.config.resolution:g} m cells), {odometry_from}")
         self.create_subscription(TFMessage, conventions.TOPIC_TF_STATIC, self.on_tf_static, STATIC_TF_QOS)
         self.forward_core_log("s2l_slam.slam")
         self.create_service(Trigger, "~/save_map", self._service(self.save_map))

@@ -53,6 +53,19 @@ def load_sim_config(path: str | Path, node_config: type | None = None) -> SimCon
     return load_ros_yaml(SimConfig, path, SIM_NODE, beside=node_config)
 
 
+def _driven_world(world: World, config: SimConfig) -> World:
+    """The world with the number of laps the config asks for (0: the world file's own)."""
+    return dataclasses.replace(world, laps=config.world.laps) if config.world.laps else world
+
+
+def _ticks_per_scan(config: SimConfig) -> int:
+    return whole_multiple(
+        config.robot.control_rate_hz, config.lidar.rate_hz,
+        f"robot.control_rate_hz ({config.robot.control_rate_hz}) must be a whole multiple "
+        f"of lidar.rate_hz ({config.lidar.rate_hz})",
+    )
+
+
 @dataclass(frozen=True)
 class RouteDrive:
     """The route as the robot drives it."""
@@ -77,11 +90,8 @@ def drive_route(world: World, config: SimConfig, limit_factor: float = 20.0) -> 
     times the time its waypoint legs take at cruise speed (a robot that circles a waypoint it
     cannot reach); a route of legs longer than MAX_DRIVE_S is not driven (its length is the
     legs', unfinished)."""
-    if config.world.laps:
-        world = dataclasses.replace(world, laps=config.world.laps)
+    world, ticks_per_scan = _driven_world(world, config), _ticks_per_scan(config)
     robot = Robot(world, config.robot, np.random.default_rng(0))
-    ticks_per_scan = whole_multiple(config.robot.control_rate_hz, config.lidar.rate_hz,
-                                    "robot.control_rate_hz must be a whole multiple of lidar.rate_hz")
     dt = 1.0 / config.robot.control_rate_hz
     legs = float(np.hypot(*np.diff(np.vstack([world.start[:2], robot.route]), axis=0).T).sum())
     if legs / config.robot.speed > MAX_DRIVE_S:
@@ -166,13 +176,7 @@ class Scenario:
     def __init__(self, config: SimConfig = SimConfig(), world: World | None = None, seed: int = 0):
         if world is None:
             world = load_world(config.world.path or default_world_path())
-        if config.world.laps:
-            world = dataclasses.replace(world, laps=config.world.laps)
-        self.ticks_per_scan = whole_multiple(
-            config.robot.control_rate_hz, config.lidar.rate_hz,
-            f"robot.control_rate_hz ({config.robot.control_rate_hz}) must be a whole multiple "
-            f"of lidar.rate_hz ({config.lidar.rate_hz})",
-        )
+        world, self.ticks_per_scan = _driven_world(world, config), _ticks_per_scan(config)
         self.config = config
         self.world = world
         self.dt = 1.0 / config.robot.control_rate_hz
