@@ -11,6 +11,7 @@ sim_node:
     sonar_process: true          # the sonar in a process of its own, a tick ahead (another core); false: in this thread
     sonar_mount: [0.1, -0.08, 0.0]  # sonar_link in base_link: x, y, yaw (beside the LiDAR)
     realtime_factor: 1.0         # as its own process: simulated seconds per wall second
+    start_delay_s: 5.0           # as its own process: wait this long (s) for subscribers to the sensors, at most
     publish_ground_truth: true   # /ground_truth/odom, for evaluation only
     lidar_until: -1.0            # fault injection: the LiDAR falls silent after this sim time (s); < 0: never
     sonar_until: -1.0            # fault injection: the sonar falls silent after this sim time (s); < 0: never

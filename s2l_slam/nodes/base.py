@@ -274,6 +274,12 @@ class S2LNode(Node):
         self._diagnostics_pub.publish(array)
 
 
+def subscribed_or_waited(publishers, since: float, wait_s: float) -> bool:
+    """Whether a free-running source may start: every publisher has a subscriber, or `wait_s`
+    of wall-clock time have gone by since `since` (time.monotonic())."""
+    return time.monotonic() - since >= wait_s or all(pub.get_subscription_count() > 0 for pub in publishers)
+
+
 class LatencyMeter:
     """Wall-clock latency of a node's work per message, for /diagnostics."""
 

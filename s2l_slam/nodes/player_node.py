@@ -26,7 +26,7 @@ from tf2_msgs.msg import TFMessage
 from s2l_slam import conventions
 from s2l_slam.bag.io import BagContents, BagMessage, bag_topics, read_bag, read_topic
 from s2l_slam.bag.types import import_message_class
-from s2l_slam.nodes.base import RELIABLE_QOS, STATIC_TF_QOS, S2LNode, run_node
+from s2l_slam.nodes.base import RELIABLE_QOS, STATIC_TF_QOS, S2LNode, run_node, subscribed_or_waited
 from s2l_slam.nodes.qos import from_bag_qos
 
 
@@ -197,10 +197,7 @@ class PlayerNode(S2LNode):
                                "playing on without waiting for it", kind="unacknowledged", warn=True)
 
     def _subscribers_ready(self) -> bool:
-        """Whether playback may start: start_delay_s gone by, or every topic matched."""
-        if time.monotonic() - self._created >= self.config.start_delay_s:
-            return True
-        return all(pub.get_subscription_count() > 0 for pub in self._topic_publishers.values())
+        return subscribed_or_waited(self._topic_publishers.values(), self._created, self.config.start_delay_s)
 
 
 def main(args=None) -> None:

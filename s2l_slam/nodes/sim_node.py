@@ -26,7 +26,7 @@ from tf2_msgs.msg import TFMessage
 
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
-from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, S2LNode, run_node
+from s2l_slam.nodes.base import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, S2LNode, run_node, subscribed_or_waited
 from s2l_slam.nodes.messages import (
     make_energyscape,
     make_scan,
@@ -51,6 +51,10 @@ class SimNodeConfig:
     """Simulate the world's smoke; false gives the clean-air control run."""
     realtime_factor: float = 1.0
     """As its own process: simulated seconds per wall-clock second."""
+    start_delay_s: float = 5.0
+    """As its own process: wall-clock wait before the first tick, so that the nodes started
+    beside it subscribe before the route begins (scans they miss would start the map later);
+    cut short once the LiDAR, odometry and (when simulated) sonar topics each have a subscriber."""
     publish_ground_truth: bool = True
     """Publish /ground_truth/odom (read by evaluation only, never by a processing node)."""
     simulate_sonar: bool = True
@@ -105,6 +109,8 @@ class SimNode(S2LNode):
         period = 1.0 / (self.sim_config.lidar.rate_hz * self.config.realtime_factor)
         self._period = period
         self._behind = 0
+        self._created = time.monotonic()
+        self._started = False
         self._timer = self.create_timer(period, self._tick_free_running, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._ahead = self._next_scan()
 
@@ -134,8 +140,9 @@ class SimNode(S2LNode):
             self.sonar.close()
 
     def _tick_free_running(self) -> None:
-        if self._lockstep is not None:
+        if self._lockstep is not None or not (self._started or self._subscribers_ready()):
             return
+        self._started = True
         t0 = time.perf_counter()
         if not self.step():
             self._timer.cancel()
@@ -151,6 +158,10 @@ class SimNode(S2LNode):
                 message="falling behind real time" if busy > self._period else "ok",
                 stamp=self._published_stamp,  # the simulated clock it publishes, as the other nodes use
             )
+
+    def _subscribers_ready(self) -> bool:
+        sensors = [self.scan_pub, self.odom_pub] + ([self.es_pub] if self.config.simulate_sonar else [])
+        return subscribed_or_waited(sensors, self._created, self.config.start_delay_s)
 
     # --- publishing -----------------------------------------------------------------------------
     def _publish(self, frame: SimFrame, energyscape: bool) -> None:
