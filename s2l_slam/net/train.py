@@ -87,7 +87,12 @@ def _read_checkpoint(ckpt_file: Path) -> dict:
 def resumed_config(out: str | Path, given: dict) -> TrainConfig:
     """The config to resume the run of `out` with: its checkpoint's, with the `given` fields
     (train() refuses those that would make it another run)."""
-    stored = json.loads(_read_checkpoint(checkpoint_path(Path(out))).get("train_config", "{}"))
+    ckpt_file = checkpoint_path(Path(out))
+    stored = json.loads(_read_checkpoint(ckpt_file).get("train_config", "{}"))
+    unknown = sorted(set(stored) - {f.name for f in dataclasses.fields(TrainConfig)})
+    if unknown:
+        raise ValueError(f"train: {ckpt_file} has settings this code does not know ({', '.join(unknown)}): a run of "
+                         "other code; start over with --force")
     return dataclasses.replace(TrainConfig(**stored), **given)
 
 
@@ -388,8 +393,8 @@ def _check_resumed_run(ckpt_file: Path, checkpoint: dict, config: TrainConfig, r
     same worlds and sonar, the same weights it fine-tunes (checkpoints before session 32 record neither
     settings nor worlds)."""
     stored = json.loads(checkpoint.get("train_config", "{}"))
-    changed = [f"--{name.replace('_', '-')} {getattr(config, name)} (it has {value})" for name, value in stored.items()
-               if name not in RESUMABLE_CHANGES and getattr(config, name) != value]
+    changed = [f"--{name.replace('_', '-')} {getattr(config, name, None)} (it has {value})"
+               for name, value in stored.items() if name not in RESUMABLE_CHANGES and getattr(config, name, None) != value]
     if changed:
         raise ValueError(f"train: {ckpt_file} is a run with other settings: {', '.join(changed)}; resume it "
                          "without them, or start another run (another --out, or --force)")
