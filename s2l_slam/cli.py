@@ -65,10 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    # DDS must stay on loopback whatever the caller's environment says (S2L_DISCOVERY_RANGE too:
-    # the command's runs are its own, in one process).
+    # DDS must stay on loopback whatever the caller's environment says.
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ.pop("S2L_DISCOVERY_RANGE", None)
     args = build_parser().parse_args(argv)
     try:
         with log_lines_clear_of_progress_bars():

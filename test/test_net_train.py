@@ -118,6 +118,12 @@ def test_short_training_lowers_the_loss_and_resumes(tmp_path, toy):
     (fewer / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(ValueError, match="holds other worlds or another sonar.s energyscapes than the run in"):
         train(fewer, out, TINY, resume=True, log=lambda *_: None)
+    ckpt = out.with_name(out.name + ".ckpt")
+    state = torch.load(ckpt, weights_only=True)
+    torch.save({**{k: v for k, v in state.items() if k != "data"}, "worlds": json.dumps([1, 2])}, ckpt)
+    with pytest.raises(ValueError, match="holds other worlds"):  # a checkpoint that named the seeds alone
+        train(toy, out, TINY, resume=True, log=lambda *_: None)
+    torch.save(state, ckpt)
     with pytest.raises(ValueError, match="fine-tunes no weights, not .*: resume it without --init"):
         train(toy, out, TINY, resume=True, init=tmp_path / "other.safetensors", log=lambda *_: None)
     # a checkpoint cut short is one clear error

@@ -242,9 +242,14 @@ def test_a_parameter_the_node_does_not_have_is_warned_about(tmp_path):
 
 
 def test_nodes_stay_on_loopback_unless_s2l_discovery_range_says_otherwise():
-    probe = "import os, s2l_slam.nodes.base; print(os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'])"
-    for extra, expected in (({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}, "LOCALHOST"),
-                            ({"S2L_DISCOVERY_RANGE": "SUBNET"}, "SUBNET")):
-        done = subprocess.run([sys.executable, "-c", probe], env={**os.environ, **extra}, capture_output=True,
+    # a harness (and so every test and `s2l` run) stays on loopback whatever the environment says;
+    # a node run as its own process leaves it where S2L_DISCOVERY_RANGE asks
+    probe = ("import os, s2l_slam.harness; from s2l_slam.nodes.base import own_process_discovery_range; "
+             "print(os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'], own_process_discovery_range())")
+    for extra, expected in (({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}, "LOCALHOST LOCALHOST"),
+                            ({"S2L_DISCOVERY_RANGE": "SUBNET"}, "LOCALHOST SUBNET"),
+                            ({"S2L_DISCOVERY_RANGE": ""}, "LOCALHOST LOCALHOST")):
+        env = {k: v for k, v in os.environ.items() if k != "S2L_DISCOVERY_RANGE"}
+        done = subprocess.run([sys.executable, "-c", probe], env={**env, **extra}, capture_output=True,
                               text=True, timeout=60)
         assert done.stdout.strip() == expected, done.stderr

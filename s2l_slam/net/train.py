@@ -398,7 +398,10 @@ def _check_resumed_run(ckpt_file: Path, checkpoint: dict, config: TrainConfig, r
     if changed:
         raise ValueError(f"train: {ckpt_file} is a run with other settings: {', '.join(changed)}; resume it "
                          "without them, or start another run (another --out, or --force)")
-    if "data" in checkpoint and json.loads(checkpoint["data"]) != run_data:
+    recorded = json.loads(checkpoint.get("data", "null"))
+    seeds = json.loads(checkpoint.get("worlds", "null"))  # (session 32's first checkpoints: the worlds' seeds alone)
+    if (recorded is not None and recorded != run_data) or (
+            seeds is not None and seeds != [seed for seed, _ in run_data["worlds"]]):
         raise ValueError(f"train: {data_dir} holds other worlds or another sonar's energyscapes than the run in "
                          f"{ckpt_file} started on (another dataset, or one finished since): resume it on its own, or "
                          "start another run")

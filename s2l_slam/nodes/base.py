@@ -14,11 +14,17 @@ import typing
 from collections import deque
 from collections.abc import Callable
 
-# DDS stays on loopback, whatever ROS_AUTOMATIC_DISCOVERY_RANGE says, unless S2L_DISCOVERY_RANGE
-# asks for another range on purpose (SUBNET: a robot whose RViz or Nav2 runs on another machine).
-# rmw reads it at rclpy.init(), which always comes after this module is imported (every node and
-# the harness import it); the `s2l` command keeps its lock-step runs on loopback regardless.
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = os.environ.get("S2L_DISCOVERY_RANGE") or "LOCALHOST"
+# DDS stays on loopback, whatever ROS_AUTOMATIC_DISCOVERY_RANGE says. rmw reads it at
+# rclpy.init(), which always comes after this module is imported (every node and the harness
+# import it). Only a node run as its own process (run_node) may leave it, on purpose.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+def own_process_discovery_range() -> str:
+    """The discovery range of a node run as its own process: LOCALHOST, unless
+    S2L_DISCOVERY_RANGE asks for another on purpose (SUBNET: a robot whose RViz or Nav2 runs on
+    another machine)."""
+    return os.environ.get("S2L_DISCOVERY_RANGE") or "LOCALHOST"
 
 import numpy as np
 import rclpy
@@ -358,6 +364,7 @@ def run_node(node_cls, args: list[str] | None = None, *, until: Callable[[S2LNod
     # and a second signal cannot break into the closing (a bag's metadata half written)
     stop: list[int] = []
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = own_process_discovery_range()
     try:
         rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
         for sig in previous:  # after init, which sets the process's first ones back

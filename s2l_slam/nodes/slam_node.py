@@ -82,6 +82,9 @@ MAX_SCANS_WAITING = 10
 # static transform may come a moment after its first scans (processes starting together)
 MOUNTING_WAIT_S = 1.0
 STAMP_TOLERANCE_S = 1e-6
+# A gap in the scans of this many periods (and scan_timeout_s) or more is a source that paused,
+# not scans lost on the way
+PAUSE_PERIODS = 5
 
 
 @dataclass
@@ -374,8 +377,8 @@ class SlamNode(S2LNode):
                     f"using {tuple(round(float(v), 4) for v in mounting.pose)} instead of sensor_x/y/yaw; the "
                     "map drawn before stays where those put it (restart slam_node for one drawn with it)")
         elif mounting.tilt > MAX_TILT:
-            note = (f"{frame_id} is tilted {math.degrees(mounting.tilt):.0f} deg off the "
-                    f"{self.config.base_frame} plane: its scans are used as if level")
+            note, warn = (f"{frame_id} is tilted {math.degrees(mounting.tilt):.0f} deg off the "
+                          f"{self.config.base_frame} plane: its scans are used as if level"), False
         elif mounting.upside_down:
             note, warn = f"{frame_id} is mounted upside down: its scans are mirrored back", False
         if note is not None:
@@ -408,20 +411,22 @@ class SlamNode(S2LNode):
 
     def _count_missed(self, stamp: float) -> None:
         """Scans missing from the stream, by gaps of 1.5 periods and more between stamps (but
-        shorter than scan_timeout_s: a longer silence is a source that paused, as the selector
-        does while it trusts neither): a LiDAR or player falling behind, or this node's queue
-        overflowing, which otherwise only shows as a worse map."""
+        shorter than scan_timeout_s and PAUSE_PERIODS periods: a longer silence is a source that
+        paused, as the selector does while it trusts neither): a LiDAR or player falling behind,
+        or this node's queue overflowing, which otherwise only shows as a worse map."""
         previous, self._previous_scan_stamp = self._previous_scan_stamp, stamp
         if previous is None or stamp <= previous:
             return
         gap = stamp - previous
-        if self.config.scan_timeout_s and gap >= self.config.scan_timeout_s:
+        period = float(np.median(self._scan_periods)) if len(self._scan_periods) >= 10 else None
+        pause = max(self.config.scan_timeout_s, PAUSE_PERIODS * (period or 0.0))
+        if self.config.scan_timeout_s and gap >= pause - STAMP_TOLERANCE_S:
             return
-        if len(self._scan_periods) >= 10 and gap >= 1.5 * (period := float(np.median(self._scan_periods))):
+        if period is not None and gap >= 1.5 * period:
             self.missed_scans += round(gap / period) - 1
             self._note(f"no scan for {gap:.2f} s before the one at {stamp:.3f} s (scans come every {period:.3f} s): "
-                       "the LiDAR or its player falling behind, or this node's queue overflowing? /diagnostics "
-                       "counts the scans missed (missed_scans)", kind="missed scans")
+                       "the LiDAR, its player or the selector falling behind, or this node's queue overflowing? "
+                       "/diagnostics counts the scans missed (missed_scans)", kind="missed scans")
         self._scan_periods.append(gap)  # (every gap: a LiDAR set to a lower rate is soon its median)
 
     def _take_waiting_scans(self, flush: bool = False) -> None:

@@ -82,21 +82,24 @@ class RouteDrive:
 MAX_DRIVE_S = 7200.0
 """drive_route drives no route whose legs take longer than this at cruise speed (simulated s;
 about 20 s of computing): a world in millimetres, say."""
+DRIVE_SLACK_S = 600.0
+"""... and gives up on a robot still driving this long after its legs' time at cruise speed."""
 
 
 def drive_route(world: World, config: SimConfig, limit_factor: float = 20.0) -> RouteDrive:
     """Drive the route without sensors, as a run would: the true path does not depend on the
     seed (the odometry's noise only corrupts what it measures). Gives up after `limit_factor`
-    times the time its waypoint legs take at cruise speed (a robot that circles a waypoint it
-    cannot reach); a route of legs longer than MAX_DRIVE_S is not driven (its length is the
-    legs', unfinished)."""
+    times the time its waypoint legs take at cruise speed, or DRIVE_SLACK_S more than it,
+    whichever comes first (a robot that circles a waypoint it cannot reach); a route of legs
+    longer than MAX_DRIVE_S is not driven (its length is the legs', unfinished)."""
     world, ticks_per_scan = _driven_world(world, config), _ticks_per_scan(config)
     robot = Robot(world, config.robot, np.random.default_rng(0))
     dt = 1.0 / config.robot.control_rate_hz
     legs = float(np.hypot(*np.diff(np.vstack([world.start[:2], robot.route]), axis=0).T).sum())
     if legs / config.robot.speed > MAX_DRIVE_S:
         return RouteDrive(legs, 0, None, False)
-    limit = int(limit_factor * legs / config.robot.speed / dt) + 1
+    cruise = legs / config.robot.speed
+    limit = int(min(limit_factor * cruise, cruise + DRIVE_SLACK_S) / dt) + 1
     length, tick, first_smoke = 0.0, 0, None
     while not robot.done and tick < limit:
         before = robot.pose[:2].copy()
