@@ -221,9 +221,10 @@ def replay(
         raise ValueError(f"{info['model']}: the S2L-Net weights {bag} was recorded with are not there (--model)")
     model = model or info.get("model")
     recorded_model = info.get("inputs", {}).get("model_sha256")
-    if cfg.predictor and recorded_model and _sha256(model or SHIPPED_WEIGHTS) != recorded_model:
+    weights = model or SHIPPED_WEIGHTS
+    if cfg.predictor and recorded_model and _sha256(weights) != recorded_model:
         log.warning("replay: %s is not the S2L-Net the run in %s was recorded with: its results will differ "
-                    "from the live run's", model or SHIPPED_WEIGHTS, bag)
+                    "from the live run's", weights, bag)
     players: list[PlayerNode] = []
 
     def source(h: Harness) -> PlayerNode:

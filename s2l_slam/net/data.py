@@ -50,6 +50,8 @@ class Manifest:
     sonar: dict
     energyscape: dict
     shards: list[dict]
+    extra_noise_db: float = 0.0
+    """The spread of extra sonar noise its worlds were given (s2l dataset --extra-noise-db)."""
 
     @property
     def directory(self) -> Path:
@@ -67,7 +69,7 @@ def read_manifest(data_dir: str | Path) -> Manifest:
             raise ValueError(f"format is {raw.get('format')!r}, expected {DATASET_FORMAT!r}")
         manifest = Manifest(
             path, int(raw["seed"]), list(raw["worlds"]), dict(raw["sonar"]),
-            dict(raw["energyscape"]), list(raw["shards"]),
+            dict(raw["energyscape"]), list(raw["shards"]), float(raw.get("extra_noise_db", 0.0)),
         )
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
         raise ValueError(f"{path}: not a valid {DATASET_FORMAT} manifest: {err}") from None

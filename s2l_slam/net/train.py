@@ -262,7 +262,7 @@ def train(
         "worlds": sorted([int(w["seed"]), w["hash"]] for w in manifest.worlds
                          if w and int(w["seed"]) in train_worlds | val_worlds),
         "sonar": manifest.sonar, "energyscape": manifest.energyscape,
-        "extra_noise_db": json.loads(manifest.path.read_text()).get("extra_noise_db", 0.0)}))
+        "extra_noise_db": manifest.extra_noise_db}))
     if resume:
         checkpoint = _read_checkpoint(ckpt_file)
         preset = load_weights(out)[1].get("train_config", {}).get("model") if out.is_file() else None

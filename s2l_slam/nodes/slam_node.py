@@ -439,21 +439,20 @@ class SlamNode(S2LNode):
         /tf_static does not place yet, up to MOUNTING_WAIT_S of scans (a map begun with the
         fallback mounting would stay shifted by it)."""
         while self._waiting:
-            stamp = self._waiting[0][1].stamp_ns * 1e-9
-            frame = self._waiting[0][1].frame_id
-            unmounted = (frame not in self._fallback_frames
-                         and self.static_transforms.mounting(self.config.base_frame, frame) is None)
-            mounting_may_come = (unmounted and len(self._waiting) <= MAX_SCANS_WAITING
-                                 and self._waiting[-1][1].stamp_ns * 1e-9 - stamp <= MOUNTING_WAIT_S)
+            scan = self._waiting[0][1]
+            stamp = scan.stamp_ns * 1e-9
+            waited = self._waiting[-1][1].stamp_ns * 1e-9 - stamp  # the newer scans' span
+            room = len(self._waiting) <= MAX_SCANS_WAITING
+            unmounted = (scan.frame_id not in self._fallback_frames
+                         and self.static_transforms.mounting(self.config.base_frame, scan.frame_id) is None)
+            mounting_may_come = room and unmounted and waited <= MOUNTING_WAIT_S
             if self.odometry.stamps:  # (a stamp read from sec + nanosec may round an ulp below the scan's)
                 newest = self.odometry.stamps[-1]
                 kept_up = self._last_scan_stamp is None or newest >= self._last_scan_stamp - STAMP_TOLERANCE_S
                 behind = kept_up and newest < stamp - STAMP_TOLERANCE_S
             else:
                 behind = stamp - self._first_scan_stamp < NO_ODOMETRY_NOTE_S
-            may_come = (not self.without_odometry and behind
-                        and self._waiting[-1][1].stamp_ns * 1e-9 - stamp <= self.config.odom_max_age_s
-                        and len(self._waiting) <= MAX_SCANS_WAITING)
+            may_come = room and not self.without_odometry and behind and waited <= self.config.odom_max_age_s
             if (may_come or mounting_may_come) and not flush:
                 return
             self._take_scan(*self._waiting.popleft())

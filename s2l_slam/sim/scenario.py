@@ -96,9 +96,9 @@ def drive_route(world: World, config: SimConfig, limit_factor: float = 20.0) -> 
     robot = Robot(world, config.robot, np.random.default_rng(0))
     dt = 1.0 / config.robot.control_rate_hz
     legs = float(np.hypot(*np.diff(np.vstack([world.start[:2], robot.route]), axis=0).T).sum())
-    if legs / config.robot.speed > MAX_DRIVE_S:
-        return RouteDrive(legs, 0, None, False)
     cruise = legs / config.robot.speed
+    if cruise > MAX_DRIVE_S:
+        return RouteDrive(legs, 0, None, False)
     limit = int(min(limit_factor * cruise, cruise + DRIVE_SLACK_S) / dt) + 1
     length, tick, first_smoke = 0.0, 0, None
     while not robot.done and tick < limit:
