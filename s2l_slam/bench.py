@@ -27,6 +27,8 @@ BENCHMARKS: dict[str, str] = {
     "slam": "s2l_slam.slam.bench:run",
     "soak": "s2l_slam.slam.soak:run",
 }
+MODEL_BENCHMARKS = ("graph", "net")
+"""The components that run S2L-Net: their function also takes `model` (weights; None: the shipped ones)."""
 
 
 def percentiles(samples_ms) -> dict[str, float]:
@@ -46,14 +48,16 @@ def timed(fn: Callable[[], object], repeats: int, warmup: int = 1) -> list[float
     return out
 
 
-def run_benchmarks(components: list[str] | None = None, quick: bool = False, log=print) -> dict:
+def run_benchmarks(components: list[str] | None = None, quick: bool = False, log=print,
+                   model: str | Path | None = None) -> dict:
     report: dict[str, object] = {}
     for component, target in BENCHMARKS.items():
         if components and component not in components:
             continue
         module, func = target.split(":")
-        log(f"bench: {component} ...")
-        results = getattr(importlib.import_module(module), func)(quick=quick)
+        options = {"model": model} if component in MODEL_BENCHMARKS else {}
+        log(f"bench: {component} ..." + (f" (weights {model})" if model and options else ""))
+        results = getattr(importlib.import_module(module), func)(quick=quick, **options)
         for metric, value in results.items():
             if isinstance(value, (int, float)):
                 report[f"{component}.{metric}"] = float(value)

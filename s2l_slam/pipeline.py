@@ -400,10 +400,10 @@ def _run(h: Harness, description: str, unit: str, progress: bool, steps: int | N
         h.run(steps=steps, progress=lambda n: bar.update((done() if done else n) - bar.n))
 
 
-def bench(quick: bool = False) -> dict:
+def bench(quick: bool = False, model: str | Path | None = None) -> dict:
     """graph.realtime_factor: simulated seconds per wall-clock second of the whole default
     scenario (s2l_smoke: simulator with sonar, predictor, selector, SLAM) in lock-step (quick:
-    its first 100 scans)."""
-    result = run("s2l_smoke", max_steps=100 if quick else None, progress=False)
+    its first 100 scans; model: S2L-Net weights, default the shipped ones)."""
+    result = run("s2l_smoke", max_steps=100 if quick else None, progress=False, model=model)
     sim_seconds = result.scans / SimConfig().lidar.rate_hz
     return {"realtime_factor": sim_seconds / result.wall_s}
