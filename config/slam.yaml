@@ -77,3 +77,4 @@ slam_node:
     scan_timeout_s: 0.5            # no scan this long: map->odom and /pose ride on odometry; 0 = off
     output_directory: out/slam
     resume_state: ''
+    map_start_pose: []             # [x, y, yaw] of the robot in the map at its first scan (a resumed map's robot restarted)

@@ -15,7 +15,7 @@ from s2l_slam.slam.config import SlamConfig
 from s2l_slam.slam.graph import LOOP, MATCH, ODOMETRY, PoseGraph
 from s2l_slam.slam.grid import log_odds
 from s2l_slam.slam.matcher import GAUSSIAN_TRUNCATE, LikelihoodField, MatchResult, ScanMatcher
-from s2l_slam.slam.pose import between, compose, wrap_angle
+from s2l_slam.slam.pose import between, compose, inverse, wrap_angle
 from s2l_slam.slam.scan import Seers, deskewed, make_scan, rays, seen_through, small_objects
 from s2l_slam.slam.slam import Slam, _PendingClosure
 
@@ -438,6 +438,44 @@ def test_save_and_resume_continue_exactly_like_an_uninterrupted_run(tmp_path):
     np.testing.assert_allclose(resumed.path()[1], whole.path()[1], atol=1e-9)
     np.testing.assert_array_equal(resumed.path()[0], whole.path()[0])
     np.testing.assert_allclose(resumed.occupancy_grid().log_odds, whole.occupancy_grid().log_odds, atol=1e-4)
+
+
+def test_a_resumed_map_goes_on_from_a_given_pose_after_the_odometry_restarted(tmp_path):
+    # A new session on a saved map: the robot rebooted (its odometry starts at zero) somewhere
+    # along the ring, and the pose it is given is 0.3 m and 5 deg off.
+    first = drive([(1, 1), (19, 1), (19, 11), (1, 11), (1, 1)], step=0.3)
+    mapped = Slam()
+    run(mapped, RING, first, odometry(first, np.random.default_rng(3), rot_bias=0.005), np.random.default_rng(4))
+    mapped.save_state(tmp_path / "state.npz")
+    second = drive([(19, 3), (19, 11), (6, 11)], step=0.3)
+    odom = odometry(second, np.random.default_rng(5), rot_bias=0.005)
+    odom = compose(inverse(odom[0]), odom)  # its own frame, from where it restarted
+
+    def go_on(slam):
+        rng, t0 = np.random.default_rng(6), 0.1 * len(first)
+        for k, (pose, o) in enumerate(zip(second, odom)):
+            ranges = ray_cast(RING, pose) + rng.normal(0, 0.01, len(azimuths()))
+            slam.add_scan(t0 + 0.1 * (k + 1), ranges, angle_min=AZIMUTH_MIN, angle_increment=AZIMUTH_INCREMENT,
+                          odom_pose=o, range_max=LIDAR_RANGE)
+        _, path = slam.path()
+        return np.hypot(*(path[len(first):, :2] - second[:, :2]).T)
+
+    resumed = Slam.load_state(tmp_path / "state.npz")
+    resumed.restart_at(second[0] + (0.25, -0.15, np.radians(5)))
+    resumed.save_state(tmp_path / "restarted.npz")  # a restart not yet taken up is part of the state
+    errors = go_on(resumed)
+    assert errors.max() < 0.1 and errors.mean() < 0.05
+    np.testing.assert_allclose(go_on(Slam.load_state(tmp_path / "restarted.npz")), errors, atol=1e-9)
+    assert go_on(Slam.load_state(tmp_path / "state.npz")).mean() > 3.0  # without the pose it is lost
+
+
+def test_a_new_map_starts_at_the_pose_given():
+    slam = Slam()
+    slam.restart_at((2.0, -1.0, 0.5))
+    ranges = ray_cast(RING, (3.0, 1.0, 0.0))
+    result = slam.add_scan(0.0, ranges, angle_min=AZIMUTH_MIN, angle_increment=AZIMUTH_INCREMENT,
+                           odom_pose=(7.0, 7.0, 1.0), range_max=LIDAR_RANGE)
+    np.testing.assert_allclose(result.pose, (2.0, -1.0, 0.5))
 
 
 def test_a_pending_loop_closure_resumes_with_how_weakly_it_is_pinned(tmp_path):
@@ -869,7 +907,7 @@ def _front_end_pose_after(shift, constraint, odometry=True, direction=(1.0, 0.0)
     expected = compose(previous, between(truth[-2], truth[-1])) if odometry else previous
     m = MatchResult(expected + np.array([*shift, turn]), 0.9, inliers, np.eye(3) * 1e-6, weakest_constraint=constraint,
                     weakest_direction=np.array(direction), on_window_edge=on_edge)
-    slam._local_matcher = lambda window: SimpleNamespace(match=lambda *args, **kwargs: m)
+    slam._local_matcher = lambda window, near=None: SimpleNamespace(match=lambda *args, **kwargs: m)
     return run(slam, RING, truth, truth if odometry else None, rng, start=len(truth) - 1)[0].pose - expected
 
 
@@ -972,7 +1010,7 @@ def test_a_sparse_scan_needs_as_many_points_pinning_a_direction_as_a_full_one():
             return MatchResult(predictions[-1] + (0.1, 0.0, 0.0), 0.9, inlier_fraction, np.eye(3) * 1e-4,
                                weakest_constraint=0.12, weakest_direction=np.array([1.0, 0.0]))
 
-        slam._local_matcher = lambda window: SimpleNamespace(match=match)
+        slam._local_matcher = lambda window, near=None: SimpleNamespace(match=match)
         add_between = slam.graph.add_between
         slam.graph.add_between = lambda kind, *args, **kwargs: (factors.append((kind, args[3])), add_between(kind, *args, **kwargs))
         full = ray_cast(CORRIDOR, truth[-1])

@@ -488,6 +488,19 @@ def test_a_resumed_map_says_which_parameters_its_own_settings_overrule(tmp_path)
     assert f"{state} goes on with its own settings: resolution 0.05 (the parameter says 0.1)" in resumed._notes
 
 
+def test_map_start_pose_places_the_robot_on_the_map_and_is_checked(tmp_path):
+    # The corridor's robot starts at (1, 2) facing along it; its odometry says (0, 0, 0).
+    slam, poses = drive(ShortCorridor, (conventions.TOPIC_POSE, PoseWithCovarianceStamped), map_start_pose=[1.0, 2.0, 0.0])
+    xy = np.array([(p.pose.pose.position.x, p.pose.pose.position.y) for p in poses])
+    np.testing.assert_allclose(xy, np.column_stack([1.0 + 0.05 * np.arange(ShortCorridor.ticks), np.full(ShortCorridor.ticks, 2.0)]), atol=0.02)
+    state = slam.save_state()
+    with Harness() as h:
+        resumed = h.add(SlamNode, resume_state=str(state), map_start_pose=[1.5, 2.0, 0.0])
+    assert any("starts over at map_start_pose [1.5, 2.0, 0.0]" in n for n in resumed._notes)
+    with Harness() as h, pytest.raises(ValueError, match=r"map_start_pose must be \[x, y, yaw\]"):
+        h.add(SlamNode, map_start_pose=[1.0, 2.0])
+
+
 class GappyCorridor(CorridorDriver):
     """Three scans lost on the way (ticks 40-42), as from a player or a LiDAR that fell behind,
     and a pause of six (ticks 60-65), as the selector makes while it trusts neither source."""

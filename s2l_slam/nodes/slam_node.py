@@ -123,11 +123,19 @@ class SlamNodeConfig:
     """Where the save services write map.pgm/.yaml, trajectory.tum and state.npz."""
     resume_state: str = ""
     """A state file from ~/save_state to resume mapping from."""
+    map_start_pose: tuple[float, ...] = ()
+    """x, y, yaw (m, rad) of the robot in map_frame at its first scan (slam_toolbox's
+    map_start_pose): a resumed map whose robot restarted, odometry and all, is searched for
+    around it (within loop_search_linear_window / loop_search_angular_window) and goes on from
+    there; a new map starts there. Empty: a new map starts at the odometry's pose, and a resumed
+    one goes on in the odometry frame it was saved in."""
 
     def __post_init__(self) -> None:
         for name in ("transform_timeout", "odom_max_age_s", "scan_timeout_s"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0.0):
                 raise ValueError(f"slam_node: {name} must be >= 0 s, got {getattr(self, name)}")
+        if len(self.map_start_pose) not in (0, 3) or not all(map(math.isfinite, self.map_start_pose)):
+            raise ValueError(f"slam_node: map_start_pose must be [x, y, yaw] or [], got {list(self.map_start_pose)}")
         frames = {"map_frame": self.map_frame, "odom_frame": self.odom_frame, "base_frame": self.base_frame}
         if self.map_frame.lstrip("/") in (self.odom_frame.lstrip("/"), self.base_frame.lstrip("/")):
             raise ValueError(f"slam_node: map_frame must differ from odom_frame and base_frame, got {frames}")
@@ -200,6 +208,8 @@ class SlamNode(S2LNode):
         self.slam = Slam.load_state(cfg.resume_state) if cfg.resume_state else Slam(self.slam_config)
         if cfg.resume_state:
             self._note_resumed_settings()
+        if cfg.map_start_pose:
+            self.slam.restart_at(cfg.map_start_pose)
         self.odometry = OdometryBuffer()
         self._odom_from_topic = False
         self._odom_child: str | None = None  # the frame odom -> X on /tf tracks, once one connected
@@ -262,8 +272,11 @@ class SlamNode(S2LNode):
         state = dataclasses.asdict(self.slam.config)
         differ = [f"{name} {value} (the parameter says {getattr(self.slam_config, name)})" for name, value in state.items()
                   if name != "map_update_interval" and getattr(self.slam_config, name) != value]
-        self._note(f"resumed from {self.config.resume_state}: {len(self.slam.path()[0])} poses; the robot must go on "
-                   "in the odometry frame it was saved in (its odometry not restarted)")
+        start = self.config.map_start_pose
+        self._note(f"resumed from {self.config.resume_state}: {len(self.slam.path()[0])} poses; " + (
+            f"the robot starts over at map_start_pose {list(start)}, searched for on the map" if start else
+            "the robot must go on in the odometry frame it was saved in (its odometry not restarted; "
+            "else give map_start_pose)"))
         if differ:
             self._note(f"{self.config.resume_state} goes on with its own settings: {', '.join(differ)}", warn=True)
 

@@ -117,6 +117,12 @@ class CalibratedOdometry:
         self._matched_pose = None if matched_pose is None else np.asarray(matched_pose, dtype=np.float64).copy()
         self._path_since_keyframe = 0.0
 
+    def restart(self) -> None:
+        """The odometry starts over in a frame of its own (the robot restarted): its next pose
+        is no motion from the last; what it has learnt of its errors stays."""
+        self._raw = self._stamp = None
+        self.break_chain()
+
     def break_chain(self) -> None:
         """The motion from the last match to the next one is no evidence: the map was corrected
         in between (a loop closure: the next match is in another frame), or scans too sparse to

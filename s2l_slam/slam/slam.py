@@ -116,6 +116,8 @@ class Slam:
         self._odometry = CalibratedOdometry(cfg.odometry_calibration_memory, min_travel, cfg.odometry_max_speed)
         self._last_odom: np.ndarray | None = None  # calibrated, as all odometry below add_scan
         self._last_motion = np.zeros(3)
+        self._restart_pose: np.ndarray | None = None  # where restart_at put the robot, until its next scan
+        self._session_start: int | None = None  # the first keyframe since the last restart_at
         self._closure_travel = 0.0  # trajectory length at the last accepted loop closure ...
         self._closure_keyframe: int | None = None  # ... and its keyframe
         self._pending: list[_PendingClosure] = []
@@ -166,8 +168,8 @@ class Slam:
         odom = self._odometry.correct(odom_pose, stamp)
         prediction = self._predict(odom)
         predicted_by_odometry = odom is not None and self._last_odom is not None
-        previous = self._last_pose()
-        self._last_odom = odom
+        previous = None if self._restart_pose is not None else self._last_pose()  # no motion from there
+        self._last_odom, self._restart_pose = odom, None
 
         if len(scan.points) < cfg.minimum_valid_points:
             log.info("scan at %.6f skipped: %d valid points (< %d); pose from odometry",
@@ -186,8 +188,10 @@ class Slam:
         # jump along it). It is a prior only: no minimum gain to leave it, which held a robot
         # that set off at speed where it had stood.
         window = (cfg.search_linear_window, cfg.search_angular_window)
+        if self._session_start == len(self.keyframes):  # restarted: placed on the map as a loop closure would be
+            window = (cfg.loop_search_linear_window, cfg.loop_search_angular_window)
         search = dict(prior_weight=cfg.search_prior_weight, min_gain=cfg.search_minimum_gain if odom is not None else 0.0)
-        matcher = self._local_matcher(window[0])
+        matcher = self._local_matcher(window[0], near=prediction)
         matched = scan
         match = matcher.match(scan.points, prediction, *window, **search, search_points=scan.surface_points)
         # What the local map's keyframes saw through, where the match put it, has moved (people
@@ -196,7 +200,7 @@ class Slam:
         moved, movable = np.zeros(len(scan.points), dtype=bool), None
         if len(scan.points) >= cfg.match_independent_points:  # only a full scan's returns are judged
             movable = self._movable_returns(scan)
-            moved[movable[self._seen_through(scan.points[movable], scan.normals[movable], match.pose, self._local_members())]] = True
+            moved[movable[self._seen_through(scan.points[movable], scan.normals[movable], match.pose, self._local_members(prediction))]] = True
         if moved.sum() >= SEEN_THROUGH_REMATCH_POINTS:
             matched = self._keeping(scan, ~moved)
             match = matcher.match(matched.points, prediction, *window, **search, search_points=matched.surface_points)
@@ -335,7 +339,23 @@ class Slam:
             or elapsed >= cfg.keyframe_time_interval
         )
 
+    def restart_at(self, pose) -> None:
+        """The robot starts over at `pose` (x, y, yaw in the map frame) with odometry of its own:
+        a resumed map's new session, after the odometry restarted with the robot, or a new map
+        whose frame is not where the robot starts. Its next scan is searched around `pose`
+        (within the loop-closure windows) against the keyframes mapped nearest it, and its first
+        keyframe is linked to the graph by that match alone, not by odometry."""
+        pose = _planar_pose("pose", pose)
+        self._restart_pose = pose
+        self._session_start = len(self.keyframes)
+        self._odometry.restart()
+        self._last_odom, self._last_motion, self._local = None, np.zeros(3), {}
+        if self._keyframe_odom:
+            self._keyframe_odom[-1] = None  # in an odometry frame that is gone
+
     def _predict(self, odom: np.ndarray | None) -> np.ndarray:
+        if self._restart_pose is not None:
+            return self._restart_pose.copy()
         last = self._last_pose()
         if last is None:
             return odom.copy() if odom is not None else np.zeros(3)
@@ -476,27 +496,38 @@ class Slam:
         sr = cfg.odometry_rotation_sigma + cfg.odometry_rotation_sigma_per_radian * abs(step[2])
         return np.diag([st**2, st**2, sr**2])
 
-    def _local_matcher(self, linear_window: float) -> ScanMatcher:
+    def _local_matcher(self, linear_window: float, near=None) -> ScanMatcher:
         if linear_window not in self._local:
-            members = self._local_members()
+            members = self._local_members(near)
             self._local[linear_window] = self._matcher(members, [self.graph.poses[k] for k in members], linear_window)
         return self._local[linear_window]
 
-    def _local_members(self) -> list[int]:
+    def _local_members(self, near=None) -> list[int]:
         """The newest keyframes, back until they hold scan_buffer_size full keyframes' worth of
         points or leave scan_buffer_maximum_scan_distance: after a stretch of sparse keyframes
         (predicted scans, a degraded LiDAR) the local map still holds the dense ones before it,
-        so the first full scan after the stretch can be placed against them."""
+        so the first full scan after the stretch can be placed against them. After restart_at
+        the newest are those since; until they hold enough, the keyframes before it nearest
+        the robot (`near`, else the newest keyframe) make up the rest."""
         cfg = self.config
         newest = len(self.keyframes) - 1
+        start = self._session_start or 0
+        centre = self.graph.poses[newest, :2] if near is None or newest >= start else np.asarray(near)[:2]
         members, evidence = [], 0.0
-        for k in range(newest, -1, -1):
-            far = np.hypot(*(self.graph.poses[k, :2] - self.graph.poses[newest, :2])) > cfg.scan_buffer_maximum_scan_distance
+        for k in range(newest, start - 1, -1):
+            far = np.hypot(*(self.graph.poses[k, :2] - centre)) > cfg.scan_buffer_maximum_scan_distance
             if evidence >= cfg.scan_buffer_size or far:
                 break
             members.append(k)
             evidence += self._evidence(k)
-        return members[::-1]
+        if start and evidence < cfg.scan_buffer_size:
+            distance = np.hypot(*(self.graph.poses[:start, :2] - centre).T)
+            for k in np.argsort(distance, kind="stable"):
+                if evidence >= cfg.scan_buffer_size or distance[k] > cfg.scan_buffer_maximum_scan_distance:
+                    break
+                members.append(int(k))
+                evidence += self._evidence(int(k))
+        return sorted(members)
 
     def _evidence(self, k: int) -> float:
         """Keyframe k's points as a fraction of a full scan's (match_independent_points)."""
@@ -756,6 +787,8 @@ class Slam:
             "last_odom": nan3 if self._last_odom is None else self._last_odom,
             "odometry_calibration": self._odometry.to_array(),
             "last_motion": self._last_motion,
+            "restart_pose": nan3 if self._restart_pose is None else self._restart_pose,
+            "session_start": np.array(-1 if self._session_start is None else self._session_start),
             "closure_travel": np.array(self._closure_travel),
             "closure_keyframe": np.array(-1 if self._closure_keyframe is None else self._closure_keyframe),
             "pending_ints": np.array([(p.keyframe, p.anchor) for p in self._pending], dtype=np.int64).reshape(-1, 2),
@@ -827,6 +860,9 @@ class Slam:
         if "odometry_calibration" in a:  # else saved before the calibration: it starts afresh
             slam._odometry.restore(a["odometry_calibration"])
         slam._last_motion = a["last_motion"]
+        restart_pose = a.get("restart_pose", np.full(3, np.nan))  # none before restart_at
+        slam._restart_pose = None if np.isnan(restart_pose).any() else restart_pose
+        slam._session_start = int(a["session_start"]) if int(a.get("session_start", -1)) >= 0 else None
         slam._closure_travel = float(a["closure_travel"])
         slam._closure_keyframe = None if int(a["closure_keyframe"]) < 0 else int(a["closure_keyframe"])
         slam._pending = [  # saved before 8b0fc89 without the weakest direction: taken as well pinned
