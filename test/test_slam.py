@@ -245,7 +245,7 @@ def test_a_library_user_s_mistakes_are_refused_or_said_and_leave_the_state_as_it
     assert type(numpy_numbers.minimum_valid_points) is int and type(numpy_numbers.resolution) is float  # JSON-able
 
 
-def test_a_state_file_that_is_not_one_is_refused_naming_it(tmp_path):
+def test_a_state_file_that_is_not_one_is_refused_naming_it(tmp_path, monkeypatch):
     slam = Slam()
     slam.add_scan(0.0, ray_cast(CORRIDOR, (2.0, 0.5, 0.0)), azimuths(), odom_pose=(0.0, 0.0, 0.0))
     slam.save_state(tmp_path / "state.npz")
@@ -256,6 +256,11 @@ def test_a_state_file_that_is_not_one_is_refused_naming_it(tmp_path):
     for name in ("truncated.npz", "other.npz", "pickled.npy"):
         with pytest.raises(ValueError, match=f"{tmp_path / name}: not a SLAM state"):
             Slam.load_state(tmp_path / name)
+    # arrays that would inflate beyond what any state holds are not read at all
+    np.savez_compressed(tmp_path / "inflating.npz", a=np.zeros(4096))
+    monkeypatch.setattr("s2l_slam.slam.slam.MAX_STATE_BYTES", 16 << 10)
+    with pytest.raises(ValueError, match="inflating.npz: not a SLAM state .* uncompressed"):
+        Slam.load_state(tmp_path / "inflating.npz")
 
 
 def test_without_odometry_a_featureless_corridor_neither_breaks_the_graph_nor_runs_away():

@@ -35,6 +35,9 @@ NO_KEYFRAME = -1  # a path entry before the first keyframe holds an absolute pos
 SEEN_THROUGH_MAX_EXTENT = 0.8  # m: what is wider (a wall) does not walk away
 SEEN_THROUGH_REMATCH_POINTS = 3  # fewer returns seen through cannot drag a full scan's match
 SUBMAP_CACHE_SIZE = 32  # loop-closure submaps kept (a few MB each); others are rebuilt on demand
+# A state's arrays uncompressed, at most: a file declaring more is no state of this SLAM's (a
+# 10,000-scan run's is about 0.1 GB) and is not inflated into memory
+MAX_STATE_BYTES = 4 << 30
 UNITS_WARNING_SCANS = 10  # scans in a row with every reading out of reach before _check_units says so
 
 
@@ -818,7 +821,7 @@ class Slam:
             return cls._from_state(path)
         except FileNotFoundError:
             raise
-        except (OSError, EOFError, zipfile.BadZipFile, KeyError, IndexError, TypeError, ValueError) as err:
+        except (OSError, EOFError, zipfile.BadZipFile, KeyError, IndexError, TypeError, ValueError, MemoryError) as err:
             if str(path) in str(err):  # said already
                 raise
             why = "it holds pickled objects, which are never loaded" if "pickled" in str(err) else f"{type(err).__name__}: {err}"
@@ -826,6 +829,12 @@ class Slam:
 
     @classmethod
     def _from_state(cls, path: str | Path) -> "Slam":
+        if zipfile.is_zipfile(path):
+            with zipfile.ZipFile(path) as archive:
+                size = sum(member.file_size for member in archive.infolist())
+            if size > MAX_STATE_BYTES:
+                raise ValueError(f"{path}: not a SLAM state ({size / 2**30:.1f} GiB of arrays uncompressed, over the "
+                                 f"{MAX_STATE_BYTES / 2**30:g} GiB a state can hold); not loaded")
         with np.load(path, allow_pickle=False) as data:
             a = {k: data[k] for k in data.files}
         if int(a["format"]) not in (1, STATE_FORMAT):
