@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 from types import SimpleNamespace
 
 import numpy as np
@@ -445,7 +446,7 @@ def test_save_and_resume_continue_exactly_like_an_uninterrupted_run(tmp_path):
     np.testing.assert_allclose(resumed.occupancy_grid().log_odds, whole.occupancy_grid().log_odds, atol=1e-4)
 
 
-def test_a_resumed_map_goes_on_from_a_given_pose_after_the_odometry_restarted(tmp_path):
+def test_a_resumed_map_goes_on_from_a_given_pose_after_the_odometry_restarted(tmp_path, caplog):
     # A new session on a saved map: the robot rebooted (its odometry starts at zero) somewhere
     # along the ring, and the pose it is given is 0.3 m and 5 deg off.
     first = drive([(1, 1), (19, 1), (19, 11), (1, 11), (1, 1)], step=0.3)
@@ -472,6 +473,11 @@ def test_a_resumed_map_goes_on_from_a_given_pose_after_the_odometry_restarted(tm
     assert errors.max() < 0.1 and errors.mean() < 0.05
     np.testing.assert_allclose(go_on(Slam.load_state(tmp_path / "restarted.npz")), errors, atol=1e-9)
     assert go_on(Slam.load_state(tmp_path / "state.npz")).mean() > 3.0  # without the pose it is lost
+    lost = Slam.load_state(tmp_path / "state.npz")
+    lost.restart_at(second[0] + (4.0, 0.0, 0.0))  # outside the building: nothing there to match
+    with caplog.at_level(logging.WARNING, logger="s2l_slam.slam.slam"):
+        go_on(lost)
+    assert "the first keyframe since restart_at, matched nothing on the map" in caplog.text
 
 
 def test_a_new_map_starts_at_the_pose_given():

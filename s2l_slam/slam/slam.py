@@ -382,6 +382,13 @@ class Slam:
         _movable_returns(), where add_scan has worked them out already (None: not yet)."""
         cfg = self.config
         j = self.graph.add_node(pose)
+        if j and j == self._session_start:
+            if match is None:
+                log.warning("scan at %.6f, the first keyframe since restart_at, matched nothing on the map around "
+                            "the pose given: mapping goes on from that pose (is it right?)", scan.stamp)
+            else:
+                log.info("scan at %.6f, the first keyframe since restart_at, placed on the map (response %.2f)",
+                         scan.stamp, match.response)
         travel = 0.0
         if j > 0:
             i = j - 1
