@@ -499,6 +499,8 @@ def test_map_start_pose_places_the_robot_on_the_map_and_is_checked(tmp_path):
     assert any("starts over at map_start_pose [1.5, 2.0, 0.0]" in n for n in resumed._notes)
     with Harness() as h, pytest.raises(ValueError, match=r"map_start_pose must be \[x, y, yaw\]"):
         h.add(SlamNode, map_start_pose=[1.0, 2.0])
+    with Harness() as h:  # a parameter file's [] (rclpy takes an empty list for bytes)
+        assert h.add(SlamNode, map_start_pose=[]).config.map_start_pose == ()
 
 
 class GappyCorridor(CorridorDriver):

@@ -234,7 +234,7 @@ class S2LNode(Node):
                 values[field.name] = self.declare_config(hints[field.name], prefix=f"{name}.")
                 continue
             ptype = _parameter_type(hints[field.name])
-            self._integer_override_as_double(name, ptype)
+            self._override_as_declared(name, ptype)
             # An empty array has no type of its own: declare the type, without a value.
             initial = rclpy.Parameter.Type(ptype) if default == () else _to_parameter_value(default)
             value = self.declare_parameter(name, initial, ParameterDescriptor(type=ptype)).value
@@ -252,11 +252,16 @@ class S2LNode(Node):
         declared: ROS ignores them without a word, so a misspelt name would run on its default."""
         return sorted(set(self._parameter_overrides) - set(self._parameters))
 
-    def _integer_override_as_double(self, name: str, ptype: int) -> None:
+    def _override_as_declared(self, name: str, ptype: int) -> None:
         """`-p resolution:=5` (or `5` in a parameter file) for a double parameter means 5.0, as
-        the user meant it; rclpy would refuse it as an integer."""
+        the user meant it; rclpy would refuse it as an integer. An empty list, which has no type
+        of its own (rclpy takes it for bytes, whatever type it is given), is left to the
+        declaration's empty array."""
         given = self._parameter_overrides.get(name)
         if given is None:
+            return
+        if isinstance(given.value, (list, tuple)) and not len(given.value) and ptype in _ARRAY_TYPES.values():
+            del self._parameter_overrides[name]
             return
         if ptype == ParameterType.PARAMETER_DOUBLE and given.type_ == rclpy.Parameter.Type.INTEGER:
             self._parameter_overrides[name] = rclpy.Parameter(name, value=float(given.value))
