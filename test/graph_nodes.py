@@ -46,6 +46,7 @@ class CorridorDriver(S2LNode):
     ticks = 80
     mount = (0.0, 0.0, 0.0)
     odometry = True
+    start_x, start_time = 1.0, 0.0  # where and when the drive (and its odometry, from zero) begins
 
     def __init__(self, **kwargs):
         super().__init__("corridor_driver", **kwargs)
@@ -59,14 +60,14 @@ class CorridorDriver(S2LNode):
         if self.k >= self.ticks:
             return False
         k = self.k
-        stamp = seconds_to_stamp(0.1 * (k + 1))
-        x = 1.0 + 0.05 * k
+        stamp = seconds_to_stamp(self.start_time + 0.1 * (k + 1))
+        x = self.start_x + 0.05 * k
         self.clock.publish(Clock(clock=stamp))
         if k == 0 and (transforms := self.static_transforms(stamp)):
             self.tf_static.publish(TFMessage(transforms=transforms))
         self.before_odometry(k, stamp)
         if self.odometry:
-            self.odom.publish(pose_to_odometry((0.95 * (x - 1.0), 0.0, 0.0), stamp, conventions.FRAME_ODOM, conventions.FRAME_BASE))
+            self.odom.publish(pose_to_odometry((0.95 * (x - self.start_x), 0.0, 0.0), stamp, conventions.FRAME_ODOM, conventions.FRAME_BASE))
         self.before_scan(k, stamp)
         ranges, _ = ray_cast(CORRIDOR, np.array([x + self.mount[0], 2.0]), conventions.azimuths(), 10.0)
         self.scan.publish(self.scan_message(k, ranges, stamp))

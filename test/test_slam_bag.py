@@ -6,7 +6,7 @@ import shutil
 
 import numpy as np
 import pytest
-from graph_nodes import UpsideDownCorridor
+from graph_nodes import CorridorDriver, UpsideDownCorridor
 from rclpy.serialization import deserialize_message, serialize_message
 from tf2_msgs.msg import TFMessage
 
@@ -120,3 +120,29 @@ def test_a_static_tree_in_several_messages_recorded_without_qos_is_played_whole(
         h.run()
     assert not [note for note in slam._notes if note.startswith("no /tf_static chain")]
     assert any("upside down" in note for note in slam._notes)
+
+
+class LaterSession(CorridorDriver):
+    """The corridor robot another day: restarted (odometry from zero) 2 m along, 20 s later."""
+
+    ticks, start_x, start_time = 40, 3.0, 20.0
+
+
+def test_slam_bag_maps_a_second_session_onto_the_first_ones_state(tmp_path):
+    first, second = tmp_path / "first", tmp_path / "second"
+    for driver, bag in ((CorridorDriver, first), (LaterSession, second)):
+        with Harness() as h:
+            h.add(driver)
+            h.add(RecorderNode, output=str(bag))
+            h.run()
+    assert s2l(["slam-bag", str(first), "--out", str(tmp_path / "o1"), "--json", str(tmp_path / "m1.json")]) == 0
+    state = tmp_path / "o1" / "state.npz"
+    # the map frame is where the first session began: 2 m back along the corridor
+    assert s2l(["slam-bag", str(second), "--resume", str(state), "--start-pose", "2.2", "0.1", "0.05",
+                "--out", str(tmp_path / "o2"), "--json", str(tmp_path / "m2.json")]) == 0
+    m = json.loads((tmp_path / "m2.json").read_text())
+    assert m["scans"] == LaterSession.ticks and m["scans_resumed"] == CorridorDriver.ticks
+    stamps, poses = read_tum(tmp_path / "o2" / "trajectory.tum")
+    assert len(stamps) == CorridorDriver.ticks + LaterSession.ticks
+    k = np.arange(LaterSession.ticks)
+    np.testing.assert_allclose(poses[CorridorDriver.ticks:, :2], np.column_stack([2.0 + 0.05 * k, 0.0 * k]), atol=0.05)

@@ -1,6 +1,7 @@
-"""`s2l slam-bag BAG [--truth TUM] [--config YAML] [--out DIR] --json OUT`: slam_node on a
-recorded robot's rosbag2 (MCAP) bag, lock-step and as fast as it goes; writes the TUM
-trajectory, the map (PGM + YAML + PNG) and, against a ground-truth TUM trajectory, the ATE."""
+"""`s2l slam-bag BAG [--truth TUM] [--config YAML] [--resume STATE [--start-pose X Y YAW]] [--out DIR]
+--json OUT`: slam_node on a recorded robot's rosbag2 (MCAP) bag, lock-step and as fast as it goes;
+writes the TUM trajectory, the map (PGM + YAML + PNG), the SLAM's state (to map the next
+session's bag onto) and, against a ground-truth TUM trajectory, the ATE."""
 
 from __future__ import annotations
 
@@ -17,6 +18,11 @@ def register(sub) -> None:
     p.add_argument("--base-frame", help="the robot's frame (default: base_link)")
     p.add_argument("--odom-frame", help="the odometry's frame (default: odom)")
     p.add_argument("--config", metavar="YAML", help="slam_node's parameter file (default: config/slam.yaml's values)")
+    p.add_argument("--resume", metavar="STATE", help="go on mapping from a state.npz an earlier run wrote (a bag "
+                   "recorded after that run's; slam_node's resume_state)")
+    p.add_argument("--start-pose", nargs=3, type=float, metavar=("X", "Y", "YAW"),
+                   help="the robot's pose in the map (m, m, rad) at the bag's first scan, where its odometry "
+                   "restarted since the resumed run (slam_node's map_start_pose); searched for within 1.5 m / 0.5 rad")
     p.add_argument("--truth", metavar="TUM", help="ground-truth trajectory (TUM: stamp x y z qx qy qz qw)")
     p.add_argument("--max-dt", type=float, default=0.05, help="largest stamp offset of a truth pose's match (s)")
     p.add_argument("--out", metavar="DIR", default="out/slam_bag", help="output folder")
@@ -36,31 +42,37 @@ def run(args) -> int:
     from s2l_slam.pipeline import slam_on_bag
     from s2l_slam.slam.config import NODE_NAME, SlamConfig, load_slam_config
     from s2l_slam.slam.io import read_tum, write_map_png, write_map_server, write_tum
+    from s2l_slam.slam.slam import Slam
 
     slam, node = SlamConfig(), SlamNodeConfig()
     if args.config:
         slam = load_slam_config(args.config, SlamNodeConfig)
         node = load_ros_yaml(SlamNodeConfig, args.config, NODE_NAME, beside=SlamConfig)
     given = {"scan_topic": args.scan_topic, "odom_topic": args.odom_topic, "base_frame": args.base_frame,
-             "odom_frame": args.odom_frame}
+             "odom_frame": args.odom_frame, "resume_state": args.resume, "map_start_pose": args.start_pose}
     parameters = {**as_dict(slam), **as_dict(node), **{k: v for k, v in given.items() if v is not None}}
     for topic in ("scan_topic", "odom_topic"):  # absolute, as the bag names its topics
         parameters[topic] = "/" + parameters[topic].lstrip("/")
     out = Path(args.out)
     # before the run, the errors it would otherwise end in
-    check_outputs([out / name for name in SLAM_OUTPUTS] + [Path(args.json)], inputs=[args.bag, args.truth, args.config])
+    check_outputs([out / name for name in (*SLAM_OUTPUTS, "state.npz")] + [Path(args.json)],
+                  inputs=[args.bag, args.truth, args.config, args.resume])
     truth = read_tum(args.truth) if args.truth else None
+    resumed = len(Slam.load_state(args.resume).path()[0]) if args.resume else 0  # a bad state is the error, now
 
     result = slam_on_bag(args.bag, parameters)
-    stamps, poses = result.slam.path()  # a pose for every scan slam_node took
-    if not len(stamps):
+    stamps, poses = result.slam.path()  # a pose for every scan slam_node took (after the resumed run's)
+    if len(stamps) == resumed:
         why = f"{result.rejected} dropped: see the warnings above" if result.rejected else "the bag holds no message on it"
+        if resumed and result.rejected:
+            why += f"; were they recorded before the last scan of {args.resume}?"
         raise ValueError(f"{args.bag}: slam_node took none of its {parameters['scan_topic']} scans ({why})")
-    if result.rejected > len(stamps):
-        print(f"slam-bag: warning: {result.rejected} of the bag's {result.rejected + len(stamps)} scans dropped "
+    if result.rejected > len(stamps) - resumed:
+        print(f"slam-bag: warning: {result.rejected} of the bag's {result.rejected + len(stamps) - resumed} scans dropped "
               "(see the warnings above); the results stand on the rest", file=sys.stderr)
     report = {
-        "scans": len(stamps),
+        "scans": len(stamps) - resumed,
+        "scans_resumed": resumed,  # poses from --resume's state, before this bag's (trajectory.tum holds both)
         "scans_dropped": result.rejected,
         "odometry_messages": result.odometry_messages,  # 0: scan matching alone
         "bag_problems": result.bag_problems,  # where the bag's damage ended the playback early
@@ -78,6 +90,7 @@ def run(args) -> int:
         fitted_truth = align_se2(paired_truth, estimate)  # drawn in the map frame
     grid = result.slam.occupancy_grid()
     write_tum(out / "trajectory.tum", stamps, poses)
+    result.slam.save_state(out / "state.npz")
     write_map_server(grid, out / "map")
     write_map_png(grid, out / "map.png")
     plot_path_on_map(grid, poses, out / "map_path.png", fitted_truth, title=Path(args.bag).name)
