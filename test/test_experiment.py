@@ -27,8 +27,8 @@ def test_experiment_writes_metrics_per_configuration_and_seed_and_reuses_finishe
             cell = metrics[key]
             assert len(cell["per_seed"]) == 2
             per_seed, summary_cells = ([np.nan if v is None else v for v in values]  # null: nothing to measure
-                                       for values in (cell["per_seed"], [cell["mean"], cell["max"]]))
-            np.testing.assert_equal(summary_cells, [np.mean(per_seed), np.max(per_seed)])  # NaN equals NaN here
+                                       for values in (cell["per_seed"], [cell["mean"], cell["max"], cell["min"]]))
+            np.testing.assert_equal(summary_cells, [np.mean(per_seed), np.max(per_seed), np.min(per_seed)])  # NaN equals NaN here
     assert (out / "figure.png").stat().st_size > 0
 
     runs = sorted(out.glob("*/seed*/run.json"))

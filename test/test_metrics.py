@@ -36,12 +36,40 @@ def test_trajectory_metrics_anchor_smoke_and_recovery():
     smoke = [np.array([[-1, 5.5], [5, 5.5], [5, 7.5], [-1, 7.5]])]  # world y 5.5..7.5 = local x 4.5..6.5
     m = trajectory_metrics(t, world, start, t, online, t, local, smoke)
     assert np.isclose(m.max_error_in_smoke_m, 0.5)
-    assert np.isclose(m.time_to_recover_s, 2.0)  # leaves smoke after step 6; error < 0.1 at step 8
+    assert np.isclose(m.time_to_recover_s, 1.0)  # first out of smoke at step 7; error < 0.1 at step 8
     assert np.isclose(m.ate_rmse_m, np.sqrt((0.09 + 0.25 + 0.04 + 0.0225) / 10))
     assert np.isclose(m.final_ate_rmse_m, 0.0)
     never_in_smoke = trajectory_metrics(t, world, start, t, online, t, local, [])
     assert np.isnan(never_in_smoke.max_error_in_smoke_m)  # nothing to measure, not an error of 0
-    assert never_in_smoke.time_to_recover_s == 0.0
+    assert np.isnan(never_in_smoke.time_to_recover_s)
+
+
+def test_recovery_is_the_worst_exit_from_smoke_and_none_where_no_exit_is_measured():
+    start = np.zeros(3)
+    t = np.arange(12) * 1.0
+    truth = np.column_stack([t, np.zeros(12), np.zeros(12)])
+    smoke = [np.array([[1.5, -1], [3.5, -1], [3.5, 1], [1.5, 1]]), np.array([[7.5, -1], [9.5, -1], [9.5, 1], [7.5, 1]])]
+    online = truth.copy()
+    online[2:6, 1] = 0.3  # the first pass (x 2, 3) leaves 0.3 m off until step 6
+    m = trajectory_metrics(t, truth, start, t, online, t, truth, smoke)
+    assert np.isclose(m.time_to_recover_s, 2.0)  # out at 4, back at 6; the second pass is right at once (0 s)
+    cut = trajectory_metrics(t[:9], truth[:9], start, t[:9], online[:9], t[:9], truth[:9], smoke)
+    assert np.isclose(cut.time_to_recover_s, 2.0)  # ends in the second smoke: its first exit still counts
+    stays = trajectory_metrics(t[:4], truth[:4], start, t[:4], online[:4], t[:4], truth[:4], smoke)
+    assert np.isnan(stays.time_to_recover_s)  # out at step 4 is past the end: no exit to measure
+
+
+def test_the_final_path_rides_on_the_online_estimate_where_the_slam_took_no_scan():
+    start = np.zeros(3)
+    t = np.arange(10) * 1.0
+    truth = np.column_stack([t, np.zeros(10), np.zeros(10)])
+    online = truth + [0.0, 0.05, 0.0]
+    online[4:7] += [0.0, 0.2, 0.0]  # riding on odometry, drifting
+    scanned = np.r_[0:4, 7:10]  # no scans at steps 4-6 (odom_smoke in the smoke)
+    final = truth[scanned]  # where it saw, the optimised path is right
+    m = trajectory_metrics(t, truth, start, t, online, t[scanned], final, [])
+    # steps 4-6 carry on from step 3's final pose as the online estimate moved: 0.2 m off
+    assert np.isclose(m.final_ate_rmse_m, np.sqrt(3 * 0.2**2 / 10))
 
 
 def test_map_metrics_precision_recall():

@@ -79,11 +79,13 @@ def run(args) -> int:
     summary["configs"] = {}
     for name, runs in per_config.items():
         # a seed whose metric is undefined (a recovery that never came) leaves the mean and the
-        # worst undefined too, rather than a summary of the other seeds
+        # extremes undefined too, rather than a summary of the other seeds; min is the worst seed
+        # of the scores where higher is better (map_f1)
         summary["configs"][name] = {
             key: {
                 "mean": float(np.mean([r[key] for r in runs])),
                 "max": float(np.max([r[key] for r in runs])),
+                "min": float(np.min([r[key] for r in runs])),
                 "per_seed": [r[key] for r in runs],
             }
             for key in runs[0]

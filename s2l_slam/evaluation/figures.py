@@ -51,7 +51,8 @@ def plot_runs(results, world, path: str | Path, title: str = "") -> Path:
             polygon = transform_points(inverse(start), np.asarray(region.polygon))  # into the map frame
             ax.add_patch(Polygon(polygon, closed=True, color="tab:orange", alpha=0.3, label="smoke"))
         ax.plot(result.truth_anchored[:, 0], result.truth_anchored[:, 1], color="tab:green", lw=1.0, label="ground truth")
-        ax.plot(result.final_poses[:, 0], result.final_poses[:, 1], color="tab:red", lw=1.0, label="SLAM path")
+        slam_path = _broken_at_gaps(result.final_stamps, result.final_poses[:, :2])
+        ax.plot(slam_path[:, 0], slam_path[:, 1], color="tab:red", lw=1.0, label="SLAM path (broken where it took no scans)")
         m = result.metrics
         ax.set_title(f"{result.configuration}\nATE {m['ate_rmse_m']:.3f} m, map F1 {m['map_f1']:.2f}", fontsize=10)
         ax.set_aspect("equal")
@@ -78,6 +79,15 @@ def plot_runs(results, world, path: str | Path, title: str = "") -> Path:
     plt.close(fig)
     return path
 
+
+
+def _broken_at_gaps(stamps: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """xy with a NaN row wherever the stamps skip a scan (the SLAM took none in between, as in
+    odom_smoke's smoke room): drawn as a gap, not as a chord across where it never saw."""
+    steps = np.diff(np.asarray(stamps, float))
+    if not len(steps):
+        return xy
+    return np.insert(np.asarray(xy, float), np.flatnonzero(steps > 1.5 * np.median(steps)) + 1, np.nan, axis=0)
 
 
 def plot_path_on_map(grid, poses: np.ndarray, path: str | Path, truth: np.ndarray | None = None,

@@ -106,34 +106,53 @@ def trajectory_metrics(
     smoke_polygons: list[np.ndarray],
 ) -> TrajectoryMetrics:
     """Online = what the robot believes at each stamp (map->odom as the SLAM had it then,
-    composed with odometry); final = the optimised path at the end.
+    composed with odometry); final = the optimised path at the end (final_at: carried on through
+    the stamps the SLAM took no scan at). Both are scored at every ground-truth stamp; the
+    aligned error is the final path's.
     max_error_in_smoke_m: largest online error while the robot is inside a smoke polygon (NaN if it
     never is: a run without smoke, or a route that misses it, has nothing to measure);
-    time_to_recover_s: after the robot last leaves smoke, the time until the online error is
-    back under 0.1 m (NaN if it never is, 0 if it never entered smoke)."""
+    time_to_recover_s: the longest, over the robot's exits from smoke, from its first stamp
+    outside until the online error is under 0.1 m (0 where it already is); NaN where an exit
+    never recovers, or where the run has no exit to measure (it never entered smoke, or ends
+    in the smoke it entered)."""
     truth = anchor(start_pose, truth_world)
     truth_stamps = np.asarray(truth_stamps, float)
     io, it = match_by_stamp(online_stamps, truth_stamps)
-    online_err = position_errors(np.asarray(online_poses)[io], truth[it])
-    fo, ft = match_by_stamp(final_stamps, truth_stamps)
-    final = np.asarray(final_poses)[fo]
+    online = np.asarray(online_poses, float)[io]
+    online_err = position_errors(online, truth[it])
+    final = final_at(np.asarray(online_stamps, float)[io], online, final_stamps, final_poses)
     inside = np.zeros(len(it), bool)
     for polygon in smoke_polygons:
         inside |= points_in_polygon(np.asarray(truth_world)[it, :2], polygon)
     in_smoke_err = online_err[inside]
-    recover = 0.0
-    if inside.any():
-        last_in = np.flatnonzero(inside)[-1]
-        after = np.flatnonzero(online_err[last_in + 1 :] < RECOVERED_M)
-        t_exit = truth_stamps[it[last_in]]
-        recover = float(truth_stamps[it[last_in + 1 + after[0]]] - t_exit) if len(after) else float("nan")
+    exits = np.flatnonzero(inside[:-1] & ~inside[1:]) + 1  # each pass's first stamp out of the smoke
+    recoveries = []
+    for first_out in exits:
+        back = np.flatnonzero(online_err[first_out:] < RECOVERED_M)
+        recoveries.append(truth_stamps[it[first_out + back[0]]] - truth_stamps[it[first_out]] if len(back) else np.nan)
     return TrajectoryMetrics(
         ate_rmse_m=rmse(online_err),
-        final_ate_rmse_m=rmse(position_errors(final, truth[ft])),
-        ate_rmse_aligned_m=rmse(position_errors(align_se2(final, truth[ft]), truth[ft])),
+        final_ate_rmse_m=rmse(position_errors(final, truth[it])),
+        ate_rmse_aligned_m=rmse(position_errors(align_se2(final, truth[it]), truth[it])),
         max_error_in_smoke_m=float(in_smoke_err.max()) if len(in_smoke_err) else float("nan"),
-        time_to_recover_s=recover,
+        time_to_recover_s=float(np.max(recoveries)) if recoveries else float("nan"),
     )
+
+
+def final_at(stamps, online, final_stamps, final_poses) -> np.ndarray:
+    """The final path at each of `stamps` (the online estimate `online` is at each): where the
+    SLAM took no scan (odom_smoke's smoke room, a pause of both sources), its optimised pose at
+    the last stamp before that it took (the first, before any), moved on as the online estimate
+    moved from there: by the odometry, corrected as the SLAM corrects it, as the robot rode on
+    it. Without it the final path's error would be scored only where the SLAM saw."""
+    has, at = match_by_stamp(stamps, final_stamps)
+    if not len(has):
+        return np.full_like(online, np.nan)
+    source = np.full(len(stamps), -1)
+    source[has] = at
+    last = np.maximum.accumulate(np.where(source >= 0, np.arange(len(stamps)), -1))
+    last[last < 0] = has[0]
+    return compose(np.asarray(final_poses, float)[source[last]], between(online[last], online))
 
 
 @dataclass(frozen=True)
