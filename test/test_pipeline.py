@@ -62,27 +62,37 @@ def test_a_replay_takes_the_weights_its_bag_was_recorded_with(tmp_path, caplog):
 
 
 def test_node_outputs_are_byte_identical_with_and_without_ground_truth():
+    from geometry_msgs.msg import PoseWithCovarianceStamped
     from nav_msgs.msg import OccupancyGrid, Path
+    from sensor_msgs.msg import LaserScan
     from tf2_msgs.msg import TFMessage
 
+    from s2l_interfaces.msg import SelectorState
     from s2l_slam import conventions
     from s2l_slam.harness import Harness
+    from s2l_slam.nodes.predictor_node import PredictorNode
     from s2l_slam.nodes.selector_node import SelectorNode
     from s2l_slam.nodes.sim_node import SimNode
     from s2l_slam.nodes.slam_node import SlamNode
 
+    # the whole S2L graph into the smoke room: the selector switches to the predicted scans
     def outputs(publish_truth: bool):
         with Harness() as h:
-            h.add(SimNode, seed=2, simulate_sonar=False, publish_ground_truth=publish_truth)
-            h.add(SelectorNode, mode="lidar")
+            h.add(SimNode, seed=2, publish_ground_truth=publish_truth)
+            h.add(PredictorNode)
+            h.add(SelectorNode, mode="switch")
             h.add(SlamNode)
-            got = {t: h.collect(t, m, raw=True) for t, m in
-                   [(conventions.TOPIC_MAP, OccupancyGrid), (conventions.TOPIC_PATH, Path), (conventions.TOPIC_TF, TFMessage)]}
-            h.run(steps=STEPS)
-        return got
+            got = {t: h.collect(t, m, raw=True) for t, m in [
+                (conventions.TOPIC_MAP, OccupancyGrid), (conventions.TOPIC_PATH, Path), (conventions.TOPIC_TF, TFMessage),
+                (conventions.TOPIC_SCAN, LaserScan), (conventions.TOPIC_PREDICTED_SCAN, LaserScan),
+                (conventions.TOPIC_POSE, PoseWithCovarianceStamped), (conventions.TOPIC_SELECTOR_STATE, SelectorState)]}
+            states = h.collect(conventions.TOPIC_SELECTOR_STATE, SelectorState)
+            h.run(steps=120)
+        return got, states
 
-    with_truth, without = outputs(True), outputs(False)
+    (with_truth, states), (without, _) = outputs(True), outputs(False)
     assert all(len(v) > 0 for v in with_truth.values())
+    assert sum(s.source == SelectorState.SOURCE_PREDICTED for s in states) > 20
     assert with_truth == without
 
 
