@@ -44,6 +44,8 @@ def test_slam_bag_maps_a_recorded_robot_and_scores_it_against_its_truth(tmp_path
         (["--scan-topic", "/odom"], "/odom (--scan-topic) is nav_msgs/msg/Odometry, not sensor_msgs/msg/LaserScan"),
         (["--truth", str(out / "trajectory.tum")], "is one of the inputs: writing it would overwrite it"),
         (["--json", str(out)], "is a folder, not a file to write"),
+        (["--json", str(bag / "metadata.yaml")], f"is inside the input {bag}: writing it would change that input"),
+        (["--json", str(elsewhere / "trajectory.tum")], "would be written twice"),
     ]:
         assert s2l(["slam-bag", str(bag), "--out", str(out if "--truth" in argv else elsewhere),
                     "--json", str(elsewhere / "m.json"), *argv]) == 2

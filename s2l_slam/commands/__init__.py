@@ -96,11 +96,21 @@ def check_model_for_world(command: str, model, world, world_path) -> bool:
 
 def check_outputs(outputs, inputs=()) -> None:
     """Before a long run, the errors it would end in: an output that would overwrite one of the
-    `inputs` (None ones skipped), that is a folder, or whose folder cannot be written."""
+    `inputs` (None ones skipped) or write into one (a bag's folder), that two outputs share (--json
+    named as a file --out holds), that is a folder, or whose folder cannot be written."""
     given = {Path(p).resolve() for p in inputs if p}
+    written: set[Path] = set()
     for path in map(Path, outputs):
-        if path.resolve() in given:
+        resolved = path.resolve()
+        if resolved in given:
             raise ValueError(f"{path} is one of the inputs: writing it would overwrite it (choose another --out or --json)")
+        inside = next((g for g in given if g.is_dir() and g in resolved.parents), None)
+        if inside is not None:
+            raise ValueError(f"{path} is inside the input {inside}: writing it would change that input "
+                             "(choose another --out or --json)")
+        if resolved in written:
+            raise ValueError(f"{path} would be written twice, as two of the outputs (choose another --out or --json)")
+        written.add(resolved)
         if path.is_dir():
             raise ValueError(f"{path} is a folder, not a file to write")
         folder = next(parent for parent in path.resolve().parents if parent.exists())

@@ -29,7 +29,7 @@ def run(args) -> int:
     from s2l_slam.pipeline import replay
 
     out = Path(args.out)
-    check_outputs([out / "metrics.json", out / "map.pgm"])
+    check_outputs([out / "metrics.json", out / "map.pgm"], inputs=[args.bag])
     result = replay(args.bag, configuration=args.config, world_path=args.world, out_dir=out, model=args.model)
     print(to_json({"configuration": result.configuration, **result.metrics, "bag_problems": result.bag_problems},
                   indent=2))
