@@ -370,6 +370,13 @@ def test_people_walking_along_a_corridor_do_not_drag_the_estimate_with_them():
     assert along[SlamConfig().seen_through_margin] < 0.25
 
 
+def test_a_reading_of_range_max_is_no_return_as_many_drivers_write_it():
+    scan = make_scan(0.0, np.array([2.0, 8.0, 7.99, np.inf, 9.0]), np.radians([-20.0, -10.0, 0.0, 10.0, 20.0]),
+                     range_max=8.0, max_laser_range=10.0)
+    np.testing.assert_allclose(np.hypot(*scan.points.T), [2.0, 7.99])  # 9 m is beyond range_max: invalid
+    np.testing.assert_allclose(np.hypot(*scan.free_ends.T), [8.0, 8.0])  # the 8.0 and the +inf: free to 8 m
+
+
 def test_no_return_clears_free_space_up_to_range_max_and_nan_does_not():
     slam = Slam()
     angles = np.radians([-30.0, 0.0, 30.0] + list(np.linspace(-90, 90, 60)))

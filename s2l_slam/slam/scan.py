@@ -91,15 +91,17 @@ def make_scan(
     max_point_gap: float = 0.5,
 ) -> Scan:
     """Valid readings become points; NaN, zero, negative, below range_min and finite readings
-    beyond range_max are dropped. +inf (no return) and finite readings beyond max_laser_range
-    say the beam was free up to min(range_max, max_laser_range)."""
+    beyond range_max are dropped. +inf (no return), a reading of range_max itself (the "no
+    return" of many drivers: ROS 1's, a SICK's in its 8 m mode; a real surface exactly there is
+    all but impossible) and finite readings beyond max_laser_range say the beam was free up to
+    min(range_max, max_laser_range)."""
     # Beam order, so that neighbours in the arrays are neighbours on the surfaces.
     order = np.argsort(angles, kind="stable")
     r, angles = np.asarray(ranges, dtype=np.float64).ravel()[order], np.asarray(angles)[order]
     clear_range = min(range_max, max_laser_range)
     with np.errstate(invalid="ignore"):
-        hit = np.isfinite(r) & (r > max(range_min, 0.0)) & (r <= min(range_max, max_laser_range))
-        free = (np.isposinf(r) | (np.isfinite(r) & (r > max_laser_range) & (r <= range_max)))
+        hit = np.isfinite(r) & (r > max(range_min, 0.0)) & (r < range_max) & (r <= max_laser_range)
+        free = np.isposinf(r) | (np.isfinite(r) & (r <= range_max) & ((r > max_laser_range) | (r == range_max)))
     unit = np.column_stack([np.cos(angles), np.sin(angles)])
     points = transform_points(sensor_pose, unit[hit] * r[hit, None])
     free_ends = transform_points(sensor_pose, unit[free] * clear_range)
