@@ -503,6 +503,22 @@ def test_map_start_pose_places_the_robot_on_the_map_and_is_checked(tmp_path):
         assert h.add(SlamNode, map_start_pose=[]).config.map_start_pose == ()
 
 
+class GlitchedCorridor(CorridorDriver):
+    """Scan 40 stamped an hour ahead (a driver's bad stamp), and the last one 5 s late (after a
+    pause, with nothing after it to tell)."""
+
+    def scan_message(self, k, ranges, stamp):
+        late = {40: 3600.0, self.ticks - 1: 5.0}.get(k, 0.0)
+        return corridor_scan(ranges, seconds_to_stamp(0.1 * (k + 1) + late))
+
+
+def test_a_scan_stamped_far_ahead_of_the_ones_after_it_is_left_out():
+    slam, = drive(GlitchedCorridor)
+    stamps, _ = slam.slam.path()
+    assert slam.rejected == 1 and len(stamps) == GlitchedCorridor.ticks - 1  # the glitch alone, not the 39 after it
+    assert "scan ahead" in slam._notes and np.isclose(stamps[-1], 0.1 * GlitchedCorridor.ticks + 5.0)
+
+
 class GappyCorridor(CorridorDriver):
     """Three scans lost on the way (ticks 40-42), as from a player or a LiDAR that fell behind,
     and a pause of six (ticks 60-65), as the selector makes while it trusts neither source."""

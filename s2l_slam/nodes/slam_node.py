@@ -65,8 +65,11 @@ from s2l_slam.slam.slam import Slam
 # read distances in the plane up to 1 - cos(10 deg) = 1.5 % long and may see the floor; so is
 # odometry that tips the base as far (only its yaw and planar position are used).
 MAX_TILT = math.radians(10.0)
-# Scans stamped this much before the last one mean that time went back (a bag replayed, looped).
-TIME_JUMP_BACK_S = 1.0
+# Scans stamped this much before the last one mean that time went back (a bag replayed, looped);
+# one stamped this much (and PAUSE_PERIODS periods) after it waits for the next: a scan stamped
+# before it again makes it a glitch (a driver's bad stamp), which would otherwise have every
+# scan after it rejected as older than the last.
+TIME_JUMP_BACK_S = TIME_JUMP_AHEAD_S = 1.0
 # A scan whose time_increment says its sweep took longer than this is no 2-D LiDAR's (the
 # slowest spin at 5 Hz or so): the field is wrong, and deskewing by it would smear the scan.
 MAX_SWEEP_S = 1.0
@@ -226,6 +229,7 @@ class SlamNode(S2LNode):
         self.loop_closures = 0
         self._scan_periods: deque[float] = deque(maxlen=50)
         self._previous_scan_stamp: float | None = None
+        self._jumped: tuple | None = None  # (msg, scan) stamped far ahead, until the next scan shows why
         self._reported = (0, 0)  # (scans_received, rejected) at the last /diagnostics
         self.rejected_odometry = 0
         self.odometry_messages = 0  # odometry poses taken (messages or transforms)
@@ -416,11 +420,33 @@ class SlamNode(S2LNode):
             self.rejected += 1
             self.get_logger().warning(f"dropped a scan: {err}", throttle_duration_sec=5.0)
             return
+        stamp = scan.stamp_ns * 1e-9
+        if self._jumped is not None:
+            held, self._jumped = self._jumped, None
+            held_stamp = held[1].stamp_ns * 1e-9
+            if stamp > held_stamp:  # time did move on (a recording paused)
+                self._admit(*held)
+            else:
+                self.rejected += 1
+                self._note(f"a scan stamped {held_stamp:.3f} s, {held_stamp - stamp:.1f} s ahead of the scan after it, "
+                           "was left out: a bad stamp (the scans after it would all have been older than the last)",
+                           kind="scan ahead", warn=True)
+        if self._previous_scan_stamp is not None and stamp - self._previous_scan_stamp > max(
+                TIME_JUMP_AHEAD_S, PAUSE_PERIODS * self._scan_period()):
+            self._jumped = (msg, scan)
+            return
+        self._admit(msg, scan)
+
+    def _admit(self, msg: LaserScan, scan) -> None:
         if self._first_scan_stamp is None:
             self._first_scan_stamp = scan.stamp_ns * 1e-9
         self._count_missed(scan.stamp_ns * 1e-9)
         self._waiting.append((msg, scan))
         self._take_waiting_scans()
+
+    def _scan_period(self) -> float:
+        """The scans' usual period (s; their gaps' median), 0 until ten gaps are in."""
+        return float(np.median(self._scan_periods)) if len(self._scan_periods) >= 10 else 0.0
 
     def _count_missed(self, stamp: float) -> None:
         """Scans missing from the stream, by gaps of 1.5 periods and more between stamps (but
@@ -431,11 +457,11 @@ class SlamNode(S2LNode):
         if previous is None or stamp <= previous:
             return
         gap = stamp - previous
-        period = float(np.median(self._scan_periods)) if len(self._scan_periods) >= 10 else None
-        pause = max(self.config.scan_timeout_s, PAUSE_PERIODS * (period or 0.0))
+        period = self._scan_period()
+        pause = max(self.config.scan_timeout_s, PAUSE_PERIODS * period)
         if self.config.scan_timeout_s and gap >= pause - STAMP_TOLERANCE_S:
             return
-        if period is not None and gap >= 1.5 * period:
+        if period and gap >= 1.5 * period:
             self.missed_scans += round(gap / period) - 1
             self._note(f"no scan for {gap:.2f} s before the one at {stamp:.3f} s (scans come every {period:.3f} s): "
                        "the LiDAR, its player or the selector falling behind, or this node's queue overflowing? "
@@ -671,6 +697,9 @@ class SlamNode(S2LNode):
 
     def close(self) -> None:
         if self.context.ok():  # (shut down from elsewhere, it is gone, and nothing could be published)
+            if self._jumped is not None:  # the last scan came after a pause: nothing says it is wrong
+                self._admit(*self._jumped)
+                self._jumped = None
             self._take_waiting_scans(flush=True)  # the last scans of a bag whose odometry ended before them
         if self._map_worker is not None:
             self._map_worker.shutdown(wait=True)  # the last map requested is drawn and published
