@@ -175,6 +175,12 @@ def test_slam_log_writes_trajectory_map_and_relations_metrics(tmp_path, capsys):
     errors = capsys.readouterr().err
     assert "none of its 25 relations has both ends within --max-dt 0.01 s" in errors and "is one of the inputs" in errors
     assert not elsewhere.exists()
+    # the same log in millimetres: every reading over a SICK's "nothing seen", in many values
+    mm = tmp_path / "mm.clf"
+    mm.write_text("".join(" ".join([*t[:2], *(f"{1000 * float(r):.0f}" for r in t[2:183]), *t[183:]]) + "\n"
+                          for t in (line.split() for line in lines)))
+    assert main(["slam-log", str(mm), "--out", str(elsewhere), "--json", str(elsewhere / "m.json")]) == 2
+    assert "are they in millimetres? CARMEN logs give metres" in capsys.readouterr().err and not elsewhere.exists()
 
 
 def test_map_server_files_and_png(tmp_path):

@@ -58,6 +58,9 @@ def run(args) -> int:
                                range_max=reading.range_max, sensor_pose=reading.laser_pose)
         scan_ms.append((time.perf_counter() - t0) * 1e3)
         closures += len(result.loop_closures)
+    if not slam.keyframes:
+        raise ValueError(f"{args.log}: no scan had minimum_valid_points ({config.minimum_valid_points}) valid readings "
+                         f"within max_laser_range ({config.max_laser_range:g} m): nothing to map, nothing written")
     t0 = time.perf_counter()
     grid = slam.occupancy_grid()
     map_ms = (time.perf_counter() - t0) * 1e3

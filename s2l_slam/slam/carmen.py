@@ -59,6 +59,18 @@ def flaser_angles(count: int) -> np.ndarray:
     return -math.pi / 2 + step * np.arange(count)
 
 
+def _check_metres(path: Path, no_returns: list[np.ndarray], readings: int, limit: float) -> None:
+    """A SICK says "nothing seen" by one value (81.83 m in Intel); readings at or beyond `limit`
+    that are most of a log's and take many values are ranges in another unit (millimetres), which
+    would all be taken for "nothing seen" and map nothing."""
+    values = np.unique(np.concatenate(no_returns)) if no_returns else np.zeros(0)
+    count = sum(len(v) for v in no_returns)
+    if readings and count > 0.5 * readings and len(values) > SATURATED_COUNT:
+        raise ValueError(f"{path}: {count / readings:.0%} of its FLASER/RLASER readings lie at {limit:g} m or beyond, "
+                         f"in {len(values)} different values (a SICK's 'nothing seen' is one value): are they in "
+                         "millimetres? CARMEN logs give metres")
+
+
 def _no_return_to_inf(ranges: np.ndarray, limit: float) -> np.ndarray:
     return np.where(ranges >= limit, np.inf, ranges)
 
@@ -187,6 +199,7 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
     scans, kinds, odom_stamps, odom_poses = [], [], [], []
     raw, params = [], {}
     scan_lines, raw_lines, odom_lines = [], [], []
+    no_returns, flaser_readings = [], 0  # the FLASER/RLASER readings taken for "nothing seen", of how many
     cut_off = None  # a malformed line, forgiven only if it is the last (a logger stopped mid-line)
     with path.open(errors="replace") as f:  # a stray byte fails its line's parse, named by number
         for line_no, line in enumerate(f, 1):
@@ -199,6 +212,8 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
                 if tok[0] in ("FLASER", "RLASER"):
                     n = int(tok[1])
                     ranges = np.array(tok[2 : 2 + n], dtype=np.float64)
+                    no_returns.append(ranges[ranges >= no_return_range])
+                    flaser_readings += n
                     laser = np.array(tok[2 + n : 5 + n], dtype=np.float64)
                     robot = np.array(tok[5 + n : 8 + n], dtype=np.float64)
                     stamp = float(tok[8 + n])
@@ -247,6 +262,7 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
         scans = _fixed_mountings(scans, kinds, params, path)
     if not scans:
         raise ValueError(f"{path}: no FLASER, RLASER, ROBOTLASER1 or RAWLASER1 lines")
+    _check_metres(path, no_returns, flaser_readings, no_return_range)
     scans.sort(key=lambda scan: scan.stamp)  # lines come in logging order; merged logs interleave
     if len(scans) > 1 and not np.ptp([s.odom_pose for s in scans], axis=0).any():
         if len(odom_poses) > 1 and np.ptp(odom_poses, axis=0).any():
