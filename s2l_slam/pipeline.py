@@ -262,6 +262,7 @@ class BagSlamResult:
     latency: dict  # slam_node's time per scan (its /diagnostics summary)
     wall_s: float
     odometry_messages: int  # odometry poses slam_node took (messages or transforms)
+    scans_without_odometry: int  # scans it took while odometry came, none of it near their stamps
     bag_problems: list[str]  # damage that ended the playback early (a truncated file, say)
 
 
@@ -285,7 +286,7 @@ def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> Bag
         _run(h, "slam-bag", " scans", progress, total=found[parameters["scan_topic"]].count,
              done=lambda: slam.scans_received)
     return BagSlamResult(slam.slam, slam.rejected, slam.latency.summary(), time.perf_counter() - t0,
-                         slam.odometry_messages, player.contents.problems)
+                         slam.odometry_messages, slam.scans_without_odometry, player.contents.problems)
 
 
 def _check_topics(bag, wanted: list[tuple[str, str, str, bool]]) -> dict:

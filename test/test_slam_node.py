@@ -519,6 +519,18 @@ def test_a_scan_stamped_far_ahead_of_the_ones_after_it_is_left_out():
     assert "scan ahead" in slam._notes and np.isclose(stamps[-1], 0.1 * GlitchedCorridor.ticks + 5.0)
 
 
+class SkewedClockCorridor(CorridorDriver):
+    """The LiDAR's stamps on a clock 100 s ahead of the odometry's."""
+
+    def scan_message(self, k, ranges, stamp):
+        return corridor_scan(ranges, seconds_to_stamp(100.0 + 0.1 * (k + 1)))
+
+
+def test_scans_on_another_clock_than_the_odometry_are_counted_and_warned_of():
+    slam, = drive(SkewedClockCorridor)
+    assert slam.scans_without_odometry == SkewedClockCorridor.ticks and "scans without odometry" in slam._notes
+
+
 class GappyCorridor(CorridorDriver):
     """Three scans lost on the way (ticks 40-42), as from a player or a LiDAR that fell behind,
     and a pause of six (ticks 60-65), as the selector makes while it trusts neither source."""

@@ -75,6 +75,7 @@ def run(args) -> int:
         "scans_resumed": resumed,  # poses from --resume's state, before this bag's (trajectory.tum holds both)
         "scans_dropped": result.rejected,
         "odometry_messages": result.odometry_messages,  # 0: scan matching alone
+        "scans_without_odometry": result.scans_without_odometry,  # all of them: odometry on another clock
         "bag_problems": result.bag_problems,  # where the bag's damage ended the playback early
         "keyframes": len(result.slam.keyframes),
         "wall_s": result.wall_s,

@@ -233,6 +233,7 @@ class SlamNode(S2LNode):
         self._reported = (0, 0)  # (scans_received, rejected) at the last /diagnostics
         self.rejected_odometry = 0
         self.odometry_messages = 0  # odometry poses taken (messages or transforms)
+        self.scans_without_odometry = 0  # scans taken while odometry came, none of it near their stamps
         self._first_scan_stamp: float | None = None
         self.odometry_poses = 0  # /pose messages from odometry alone, while no scan came
         self._last_scan_stamp: float | None = None
@@ -506,10 +507,16 @@ class SlamNode(S2LNode):
                        f"without odometry, set odom_frame to {self.config.base_frame})",
                        kind="no odometry")
         if odom is None and self.odometry.stamps:
+            self.scans_without_odometry += 1
             self._note(f"a scan at {stamp:.3f} s has no odometry within odom_max_age_s of it (odometry "
                        f"{self.odometry.stamps[0]:.3f} to {self.odometry.stamps[-1]:.3f} s): has the odometry "
-                       "stopped, or is it on another clock? Such scans are matched without odometry",
-                       kind="scan without odometry")
+                       "stopped, or is it on another clock? Such scans are matched without odometry "
+                       "(/diagnostics counts them: scans_without_odometry)", kind="scan without odometry")
+            if self.scans_without_odometry == MAX_SCANS_WAITING:
+                self._note(f"{MAX_SCANS_WAITING} scans have had no odometry near their stamps while odometry came "
+                           f"(stamped {self.odometry.stamps[0]:.3f} to {self.odometry.stamps[-1]:.3f} s, this scan "
+                           f"{stamp:.3f} s): are the LiDAR and the odometry on different clocks? They are mapped by "
+                           "scan matching alone", kind="scans without odometry", warn=True)
         with np.errstate(invalid="ignore"):
             beyond = int(np.count_nonzero(scan.ranges > scan.range_max))
         if beyond > len(scan.ranges) // 4:
@@ -654,6 +661,7 @@ class SlamNode(S2LNode):
                 "map_rebuilds": self.slam.map_rebuilds,
                 "rejected_scans": self.rejected,
                 "missed_scans": self.missed_scans,
+                "scans_without_odometry": self.scans_without_odometry,
                 "loop_closures": self.loop_closures,
                 "rejected_odometry": self.rejected_odometry,
                 "odometry_only_poses": self.odometry_poses,
