@@ -97,7 +97,7 @@ def test_laser_lines_whose_odometry_never_changes_take_it_from_odom_lines_or_hav
     assert all(s.odom_pose is not None for s in read_carmen(path).scans)
 
 
-def test_a_stamp_far_out_of_sequence_is_left_out_and_a_clock_set_back_is_said(tmp_path, caplog):
+def test_a_stamp_far_out_of_sequence_is_left_out_and_a_clock_set_back_is_refused(tmp_path, caplog):
     """Two lasers merged into one log interleave (sorted); one line with a glitched clock would
     be sorted to the far end of the log, where its odometry is a jump: it is left out."""
     def line(kind, t):
@@ -113,9 +113,14 @@ def test_a_stamp_far_out_of_sequence_is_left_out_and_a_clock_set_back_is_said(tm
     assert "2 line(s) stamped far out of sequence left out (the first: line 11, FLASER" in caplog.text
     assert "go back" not in caplog.text
     caplog.clear()
-    path.write_text("\n".join(line("FLASER", t) for t in [*range(10), *range(5, 15)]) + "\n")  # a clock set back 4 s
-    assert len(read_carmen(path).scans) == 20
-    assert "log.clf:11: the FLASER stamps go back by 4.0 s from line 10's" in caplog.text
+    path.write_text("\n".join(line("FLASER", t) for t in [*range(20), *range(10, 30)]) + "\n")  # a clock set back 9 s
+    with pytest.raises(ValueError, match="log.clf:21: the FLASER stamps go back by 9.0 s from line 20's and stay back"):
+        read_carmen(path)
+    swapped = [3.4 * k for k in range(20)]  # Intel's 3.4 s a scan, two neighbouring lines swapped
+    swapped[11], swapped[12] = swapped[12], swapped[11]
+    path.write_text("\n".join(line("FLASER", round(t, 1)) for t in swapped) + "\n")
+    got = [s.stamp for s in read_carmen(path).scans]
+    assert len(got) == 20 and got == sorted(got)
 
 
 def test_a_laser_saying_nothing_seen_at_its_shorter_range_has_no_returns_there(tmp_path):

@@ -20,9 +20,11 @@ SATURATED_COUNT = 100
 # log's rounding of its two poses (to the centimetre in some logs), not a corrected pose written
 # over the laser's, which moves off the odometry by its drift.
 MOUNTING_TOLERANCE = (0.05, 0.05)
-# A line stamped this far (s) out of order with its neighbours is a clock's glitch and left out;
-# lesser disorder (two lasers merged into one log) is sorted.
+# A line stamped this far (s), and SEQUENCE_PERIODS of its kind's line periods, out of order with
+# its neighbours is a clock's glitch and left out; lesser disorder (two lasers merged into one
+# log, two lines swapped) is sorted; stamps that go back so far for good are a clock set back.
 OUT_OF_SEQUENCE_S = 1.0
+SEQUENCE_PERIODS = 3
 # The PARAM lines holding the mounting of each kind of laser line
 MOUNTING_PARAMS = {"FLASER": "frontlaser", "ROBOTLASER1": "frontlaser", "RAWLASER1": "frontlaser", "RLASER": "rearlaser"}
 
@@ -102,36 +104,48 @@ def _saturated_to_inf(scans: list[LaserReading]) -> list[LaserReading]:
             for s in scans]
 
 
-def _out_of_sequence(stamps: list[float]) -> np.ndarray:
-    """Which of `stamps`, in logging order, are more than OUT_OF_SEQUENCE_S out of order with a
+def _sequence_tolerance(stamps: list[float]) -> float:
+    """How far (s) lines of one kind may be out of order and still be disorder to sort:
+    OUT_OF_SEQUENCE_S, or SEQUENCE_PERIODS of their median period where that is longer (two
+    swapped lines of a log 3.4 s a scan, as Intel's, are 3.4 s out of order)."""
+    steps = np.diff(np.asarray(stamps, dtype=np.float64))
+    steps = steps[steps > 0]
+    return max(OUT_OF_SEQUENCE_S, SEQUENCE_PERIODS * float(np.median(steps))) if len(steps) else OUT_OF_SEQUENCE_S
+
+
+def _out_of_sequence(stamps: list[float], tolerance: float) -> np.ndarray:
+    """Which of `stamps`, in logging order, are more than `tolerance` out of order with a
     neighbour while the two beside them (at an end, the next two) are in order: one glitched
     line, not a clock set back. (A clock set back by less than a few line periods more than
-    OUT_OF_SEQUENCE_S looks like two glitches, the lines either side of the step; two glitched
-    lines in a row are taken for disorder and sorted.)"""
+    the tolerance looks like two glitches, the lines either side of the step; two glitched
+    lines in a row are taken for disorder.)"""
     s = np.asarray(stamps, dtype=np.float64)
     if len(s) < 3:
         return np.zeros(len(s), dtype=bool)
     before, after = np.r_[-np.inf, s[:-1]], np.r_[s[1:], np.inf]
     beside = np.r_[s[1], s[:-2], s[-3]], np.r_[s[2], s[2:], s[-2]]
-    out = (s < before - OUT_OF_SEQUENCE_S) | (s > after + OUT_OF_SEQUENCE_S)
-    return out & (beside[0] <= beside[1] + OUT_OF_SEQUENCE_S)
+    out = (s < before - tolerance) | (s > after + tolerance)
+    return out & (beside[0] <= beside[1] + tolerance)
 
 
 def _in_sequence(stamps: list[float], line_nos: list[int], kinds: list[str], path: Path) -> np.ndarray:
     """Which lines to keep: not those whose stamp is out of sequence among their kind's
-    (_out_of_sequence), said once. Disorder that remains (a clock set back?) is said too, and
-    sorted with the rest."""
+    (_out_of_sequence), said once; lesser disorder is left to the sorting. Stamps that go back
+    further and stay back are a clock set back (or two logs joined), whose halves sorting would
+    interleave into two copies of the map: an error, naming the line."""
     kinds = np.array(kinds)
     glitch = np.zeros(len(stamps), dtype=bool)
     for kind in np.unique(kinds):
         mine = np.flatnonzero(kinds == kind)
-        glitch[mine] = _out_of_sequence([stamps[i] for i in mine])
+        tolerance = _sequence_tolerance([stamps[i] for i in mine])
+        glitch[mine] = _out_of_sequence([stamps[i] for i in mine], tolerance)
         kept = mine[~glitch[mine]]
         back = -np.diff([stamps[i] for i in kept]) if len(kept) > 1 else np.zeros(0)
-        if len(back) and back.max() > OUT_OF_SEQUENCE_S:
+        if len(back) and back.max() > tolerance:
             k = int(back.argmax())
-            log.warning("%s:%d: the %s stamps go back by %.1f s from line %d's (a clock set back?); taken in stamp order",
-                        path, line_nos[kept[k + 1]], kind, back[k], line_nos[kept[k]])
+            raise ValueError(f"{path}:{line_nos[kept[k + 1]]}: the {kind} stamps go back by {back[k]:.1f} s from line "
+                             f"{line_nos[kept[k]]}'s and stay back (a clock set back, or two logs joined?): in stamp "
+                             "order the two parts would interleave into two copies of the map; split the log there")
     if glitch.any():
         first = int(np.flatnonzero(glitch)[0])
         log.warning("%s: %d line(s) stamped far out of sequence left out (the first: line %d, %s at %.3f s)",
