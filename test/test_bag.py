@@ -245,6 +245,9 @@ def test_a_split_bag_without_metadata_reads_in_split_order_past_an_empty_last_fi
     (tmp_path / "old.db3").write_bytes(b"SQLite format 3\x00" + bytes(100))
     assert s2l(["bag", "info", str(tmp_path / "old.db3")]) == 2
     assert "a sqlite3 bag file, not MCAP: convert the bag with `rosbags-convert" in capsys.readouterr().err
+    (tmp_path / "robot.bag").write_bytes(b"#ROSBAG V2.0\n" + bytes(100))
+    assert s2l(["bag", "info", str(tmp_path / "robot.bag")]) == 2
+    assert "a ROS 1 bag, not a rosbag2 MCAP one: convert the bag with `rosbags-convert" in capsys.readouterr().err
 
 
 def test_a_free_running_recorder_waits_for_a_topic_s_publisher_and_takes_its_qos(tmp_path):

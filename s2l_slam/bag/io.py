@@ -161,6 +161,8 @@ def _unreadable(file: Path) -> str | None:
     convert = "convert the bag with `rosbags-convert --src IN --dst OUT --dst-storage mcap` (in the venv)"
     if start.startswith(b"SQLite format 3"):
         return f"a sqlite3 bag file, not MCAP: {convert}"
+    if start.startswith(b"#ROSBAG V2.0"):
+        return f"a ROS 1 bag, not a rosbag2 MCAP one: {convert}"
     if start.startswith(ZSTD_MAGIC):
         return f"compressed file by file (zstd; rosbag2's compression_mode FILE), not MCAP: decompress it (zstd -d) or {convert}"
     return "not an MCAP file (it does not begin with the MCAP magic)"

@@ -30,7 +30,7 @@ def write_map_server(grid: OccupancyGrid, stem: str | Path) -> tuple[Path, Path]
         "image": pgm.name,
         "mode": "trinary",
         "resolution": float(grid.resolution),
-        "origin": [float(grid.origin[0]), float(grid.origin[1]), 0.0],
+        "origin": [round(float(grid.origin[0]), 9), round(float(grid.origin[1]), 9), 0.0],  # not -7.050000000000001
         "negate": 0,
         "occupied_thresh": OCCUPIED_THRESHOLD,
         "free_thresh": FREE_THRESHOLD,
