@@ -56,9 +56,8 @@ def test_rawlaser1_takes_its_pose_from_odom_and_its_mounting_from_params(tmp_pat
     assert [s.stamp for s in read_carmen(path).scans] == [1.5, 2.5]  # in stamp order, as the SLAM needs them
     path.write_text(flaser + raw.format(1.5))  # the same reading logged twice: the one with a pose wins
     assert [s.stamp for s in read_carmen(path).scans] == [1.5] and read_carmen(path).scans[0].angles.size == 3
-    path.write_text(raw.format(1.5))
-    with pytest.raises(ValueError, match="no ODOM lines"):
-        read_carmen(path)
+    path.write_text(raw.format(1.5) + raw.format(2.5))  # a LiDAR logged alone: scan matching alone
+    assert [s.odom_pose for s in read_carmen(path).scans] == [None, None]
 
 
 def test_a_corrected_log_s_laser_poses_are_not_taken_for_a_mounting(tmp_path, caplog):

@@ -266,10 +266,9 @@ def read_carmen(path: str | Path, no_return_range: float = SICK_NO_RETURN) -> Ca
     raw = [r for r, k in zip(raw, keep_raw) if k]
     odom_stamps, odom_poses = np.array(odom_stamps)[keep_odom], np.array(odom_poses).reshape(-1, 3)[keep_odom]
     if not scans and raw:
-        if not len(odom_stamps):
-            raise ValueError(f"{path}: RAWLASER1 lines carry no pose and there are no ODOM lines to take it from")
         laser = _mounting(params, "RAWLASER1", path)
-        at = _odom_at(odom_stamps, odom_poses, [stamp for stamp, *_ in raw])
+        # without ODOM lines, a LiDAR logged alone: a pose that never changes is no odometry (below)
+        at = _odom_at(odom_stamps, odom_poses, [stamp for stamp, *_ in raw]) if len(odom_stamps) else [np.zeros(3)] * len(raw)
         scans = [LaserReading(stamp, ranges, angles, max_range, robot, laser)
                  for (stamp, ranges, angles, max_range), robot in zip(raw, at)]
     else:
