@@ -59,7 +59,7 @@ def test_slam_bag_maps_a_recorded_robot_and_scores_it_against_its_truth(tmp_path
     problems = json.loads((elsewhere / "cut.json").read_text())["bag_problems"]
     assert len(problems) == 1 and "unreadable after" in problems[0] and m["bag_problems"] == []
     shutil.rmtree(elsewhere)
-    # a truth on another clock is found after the run, before anything is written
+    # a truth on another clock is found before the run, and nothing is written
     late = write_tum(tmp_path / "late.tum", 1000.0 + 0.1 * (k + 1), np.zeros((len(k), 3)))
     assert s2l(["slam-bag", str(bag), "--truth", str(late), "--out", str(elsewhere), "--json", str(elsewhere / "m.json")]) == 2
     assert "are the clocks the same?" in capsys.readouterr().err and not elsewhere.exists()

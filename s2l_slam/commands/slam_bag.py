@@ -58,6 +58,8 @@ def run(args) -> int:
     check_outputs([out / name for name in (*SLAM_OUTPUTS, "state.npz")] + [Path(args.json)],
                   inputs=[args.bag, args.truth, args.config, args.resume])
     truth = read_tum(args.truth) if args.truth else None
+    if truth is not None:
+        _check_truth_clock(args.bag, parameters["scan_topic"], truth, args.max_dt)
     resumed = len(Slam.load_state(args.resume).path()[0]) if args.resume else 0  # a bad state is the error, now
 
     result = slam_on_bag(args.bag, parameters)
@@ -100,3 +102,23 @@ def run(args) -> int:
     print(to_json(report, indent=2))
     print(f"wrote {out}/")
     return 0
+
+
+def _check_truth_clock(bag, scan_topic: str, truth, max_dt: float) -> None:
+    """Before the playback (minutes, on a long bag): the scans' stamps pair with the truth's, as
+    the scoring will pair the poses (a truth on another clock is one error now, not after it).
+    A scan topic that is missing, of another type or empty is left to slam_on_bag to name."""
+    import numpy as np
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import LaserScan
+
+    from s2l_slam.bag.io import bag_topics, read_topic
+    from s2l_slam.evaluation.metrics import paired_with_truth
+    from s2l_slam.nodes.messages import stamp_to_seconds
+
+    info = bag_topics(bag).get(scan_topic)
+    if info is None or info.msgtype != "sensor_msgs/msg/LaserScan":
+        return
+    stamps = [stamp_to_seconds(deserialize_message(m.data, LaserScan).header.stamp) for m in read_topic(bag, scan_topic)]
+    if stamps:
+        paired_with_truth(stamps, np.zeros((len(stamps), 3)), *truth, max_dt)
