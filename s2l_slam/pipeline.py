@@ -263,6 +263,7 @@ class BagSlamResult:
     wall_s: float
     odometry_messages: int  # odometry poses slam_node took (messages or transforms)
     scans_without_odometry: int  # scans it took while odometry came, none of it near their stamps
+    loop_closures: int
     bag_problems: list[str]  # damage that ended the playback early (a truncated file, say)
 
 
@@ -286,7 +287,8 @@ def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> Bag
         _run(h, "slam-bag", " scans", progress, total=found[parameters["scan_topic"]].count,
              done=lambda: slam.scans_received)
     return BagSlamResult(slam.slam, slam.rejected, slam.latency.summary(), time.perf_counter() - t0,
-                         slam.odometry_messages, slam.scans_without_odometry, player.contents.problems)
+                         slam.odometry_messages, slam.scans_without_odometry, slam.loop_closures,
+                         player.contents.problems)
 
 
 def _check_topics(bag, wanted: list[tuple[str, str, str, bool]]) -> dict:

@@ -80,6 +80,7 @@ def run(args) -> int:
         "scans_without_odometry": result.scans_without_odometry,  # all of them: odometry on another clock
         "bag_problems": result.bag_problems,  # where the bag's damage ended the playback early
         "keyframes": len(result.slam.keyframes),
+        "loop_closures": result.loop_closures,
         "wall_s": result.wall_s,
         "ms_per_scan_p50": result.latency["latency_ms_p50"],
         "ms_per_scan_p99": result.latency["latency_ms_p99"],

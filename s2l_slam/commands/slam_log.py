@@ -75,6 +75,7 @@ def run(args) -> int:
         "scans": len(log.scans),
         "odometry": any(reading.odom_pose is not None for reading in log.scans),  # false: scan matching alone
         "path_poses": len(stamps),
+        "scans_rejected": len(log.scans) - len(stamps),  # stamps not after the last (a line logged twice)
         "keyframes": len(slam.keyframes),
         "loop_closures": closures,
         "wall_s": wall_s,
