@@ -519,6 +519,28 @@ def test_a_scan_stamped_far_ahead_of_the_ones_after_it_is_left_out():
     assert "scan ahead" in slam._notes and np.isclose(stamps[-1], 0.1 * GlitchedCorridor.ticks + 5.0)
 
 
+class SilentLidarCorridor(CorridorDriver):
+    """No scan for 2 s (ticks 40-59) while the odometry goes on, as while the selector gives none."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        publisher = self.scan
+
+        class Silent:
+            def publish(_, msg):
+                if not 40 <= self.k < 60:
+                    publisher.publish(msg)
+
+        self.scan = Silent()
+
+
+def test_a_scan_after_a_gap_the_odometry_went_on_through_is_taken_at_once():
+    slam, tfs = drive(SilentLidarCorridor, (conventions.TOPIC_TF, TFMessage))
+    stamps = [stamp_to_seconds(t.header.stamp) for m in tfs for t in m.transforms if t.child_frame_id == conventions.FRAME_ODOM]
+    assert slam.rejected == 0 and len(slam.slam.path()[0]) == SilentLidarCorridor.ticks - 20
+    assert stamps == sorted(stamps)  # map->odom: the gap's dead reckoning, then the scan after it, in order
+
+
 class SkewedClockCorridor(CorridorDriver):
     """The LiDAR's stamps on a clock 100 s ahead of the odometry's."""
 

@@ -66,9 +66,10 @@ from s2l_slam.slam.slam import Slam
 # odometry that tips the base as far (only its yaw and planar position are used).
 MAX_TILT = math.radians(10.0)
 # Scans stamped this much before the last one mean that time went back (a bag replayed, looped);
-# one stamped this much (and PAUSE_PERIODS periods) after it waits for the next: a scan stamped
-# before it again makes it a glitch (a driver's bad stamp), which would otherwise have every
-# scan after it rejected as older than the last.
+# one stamped this much (and PAUSE_PERIODS periods) after it, and ahead of the odometry, waits
+# for the next scan or the odometry to reach it: a scan stamped before it again makes it a
+# glitch (a driver's bad stamp), which would otherwise have every scan after it rejected as
+# older than the last.
 TIME_JUMP_BACK_S = TIME_JUMP_AHEAD_S = 1.0
 # A scan whose time_increment says its sweep took longer than this is no 2-D LiDAR's (the
 # slowest spin at 5 Hz or so): the field is wrong, and deskewing by it would smear the scan.
@@ -356,6 +357,7 @@ class SlamNode(S2LNode):
             return
         self.odometry.add(stamp, pose)
         self.odometry_messages += 1
+        self._admit_held()
         self._take_waiting_scans()
         if not self.scans_received and stamp - self.odometry.stamps[0] >= NO_SCAN_WARNING_S:
             self._note(f"{NO_SCAN_WARNING_S:g} s of odometry and no scan on {self.resolve_topic_name(self.config.scan_topic)}: "
@@ -432,11 +434,24 @@ class SlamNode(S2LNode):
                 self._note(f"a scan stamped {held_stamp:.3f} s, {held_stamp - stamp:.1f} s ahead of the scan after it, "
                            "was left out: a bad stamp (the scans after it would all have been older than the last)",
                            kind="scan ahead", warn=True)
-        if self._previous_scan_stamp is not None and stamp - self._previous_scan_stamp > max(
-                TIME_JUMP_AHEAD_S, PAUSE_PERIODS * self._scan_period()):
+        if self._jumps_ahead(stamp):
             self._jumped = (msg, scan)
             return
         self._admit(msg, scan)
+
+    def _jumps_ahead(self, stamp: float) -> bool:
+        """A scan stamped far after the one before, and after the odometry so far (odometry that
+        went on through the gap, as while the selector gave no scan, vouches for it)."""
+        previous = self._previous_scan_stamp
+        if previous is None or stamp - previous <= max(TIME_JUMP_AHEAD_S, PAUSE_PERIODS * self._scan_period()):
+            return False
+        return not self.odometry.stamps or stamp > self.odometry.stamps[-1] + TIME_JUMP_AHEAD_S
+
+    def _admit_held(self) -> None:
+        """The held scan, where the odometry has reached its stamp since (time did move on)."""
+        if self._jumped is not None and self.odometry.stamps and self.odometry.stamps[-1] >= self._jumped[1].stamp_ns * 1e-9:
+            held, self._jumped = self._jumped, None
+            self._admit(*held)
 
     def _admit(self, msg: LaserScan, scan) -> None:
         if self._first_scan_stamp is None:
@@ -454,8 +469,11 @@ class SlamNode(S2LNode):
         shorter than scan_timeout_s and PAUSE_PERIODS periods: a longer silence is a source that
         paused, as the selector does while it trusts neither): a LiDAR or player falling behind,
         or this node's queue overflowing, which otherwise only shows as a worse map."""
-        previous, self._previous_scan_stamp = self._previous_scan_stamp, stamp
-        if previous is None or stamp <= previous:
+        previous = self._previous_scan_stamp
+        if previous is not None and stamp <= previous:  # (a stamp gone back does not move it back)
+            return
+        self._previous_scan_stamp = stamp
+        if previous is None:
             return
         gap = stamp - previous
         period = self._scan_period()
