@@ -70,6 +70,8 @@ def test_the_final_path_rides_on_the_online_estimate_where_the_slam_took_no_scan
     m = trajectory_metrics(t, truth, start, t, online, t[scanned], final, [])
     # steps 4-6 carry on from step 3's final pose as the online estimate moved: 0.2 m off
     assert np.isclose(m.final_ate_rmse_m, np.sqrt(3 * 0.2**2 / 10))
+    nothing = trajectory_metrics(t, truth, start, t, online, np.zeros(0), np.zeros((0, 3)), [])  # no scan taken
+    assert np.isnan(nothing.final_ate_rmse_m) and np.isfinite(nothing.ate_rmse_m)
 
 
 def test_map_metrics_precision_recall():

@@ -478,13 +478,23 @@ def test_a_resumed_map_goes_on_from_a_given_pose_after_the_odometry_restarted(tm
     resumed.save_state(tmp_path / "restarted.npz")  # a restart not yet taken up is part of the state
     errors = go_on(resumed)
     assert errors.max() < 0.1 and errors.mean() < 0.05
+    start = len(mapped.keyframes)  # the restart drives no distance: the loop closures' drift bound is not loosened
+    assert resumed._keyframe_travel[start] == resumed._keyframe_travel[start - 1]
     np.testing.assert_allclose(go_on(Slam.load_state(tmp_path / "restarted.npz")), errors, atol=1e-9)
     assert go_on(Slam.load_state(tmp_path / "state.npz")).mean() > 3.0  # without the pose it is lost
     lost = Slam.load_state(tmp_path / "state.npz")
     lost.restart_at(second[0] + (4.0, 0.0, 0.0))  # outside the building: nothing there to match
     with caplog.at_level(logging.WARNING, logger="s2l_slam.slam.slam"):
         go_on(lost)
-    assert "the first keyframe since restart_at, matched nothing on the map" in caplog.text
+    assert "the first keyframe since restart_at, has no trusted match on the map" in caplog.text
+    caplog.clear()
+    elsewhere = Slam.load_state(tmp_path / "state.npz")
+    elsewhere.restart_at((60.0, 60.0, 0.0))  # nothing mapped within reach: the pose given it is
+    with caplog.at_level(logging.WARNING, logger="s2l_slam.slam.slam"):
+        result = elsewhere.add_scan(100.0, ray_cast(RING, (10.0, 1.0, 0.0)), angle_min=AZIMUTH_MIN,
+                                    angle_increment=AZIMUTH_INCREMENT, odom_pose=(0.0, 0.0, 0.0), range_max=LIDAR_RANGE)
+    np.testing.assert_allclose(result.pose, (60.0, 60.0, 0.0), atol=1e-6)
+    assert result.accepted and "has no trusted match" in caplog.text
 
 
 def test_a_new_map_starts_at_the_pose_given():

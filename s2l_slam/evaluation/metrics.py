@@ -133,7 +133,7 @@ def trajectory_metrics(
     return TrajectoryMetrics(
         ate_rmse_m=rmse(online_err),
         final_ate_rmse_m=rmse(position_errors(final, truth[it])),
-        ate_rmse_aligned_m=rmse(position_errors(align_se2(final, truth[it]), truth[it])),
+        ate_rmse_aligned_m=rmse(position_errors(align_se2(final, truth[it]), truth[it])) if np.isfinite(final).all() else float("nan"),
         max_error_in_smoke_m=float(in_smoke_err.max()) if len(in_smoke_err) else float("nan"),
         time_to_recover_s=float(np.max(recoveries)) if recoveries else float("nan"),
     )
@@ -145,6 +145,8 @@ def final_at(stamps, online, final_stamps, final_poses) -> np.ndarray:
     the last stamp before that it took (the first, before any), moved on as the online estimate
     moved from there: by the odometry, corrected as the SLAM corrects it, as the robot rode on
     it. Without it the final path's error would be scored only where the SLAM saw."""
+    if not len(final_stamps):  # the SLAM took no scan at all (a run cut short in smoke)
+        return np.full_like(online, np.nan)
     has, at = match_by_stamp(stamps, final_stamps)
     if not len(has):
         return np.full_like(online, np.nan)

@@ -192,6 +192,8 @@ class Slam:
         # that set off at speed where it had stood.
         window = (cfg.search_linear_window, cfg.search_angular_window)
         if self._session_start == len(self.keyframes):  # restarted: placed on the map as a loop closure would be
+            if not self._local_members(prediction):  # where nothing is mapped: the pose given it is
+                return self._add_keyframe(scan, prediction, odom, previous, match=None)
             window = (cfg.loop_search_linear_window, cfg.loop_search_angular_window)
         search = dict(prior_weight=cfg.search_prior_weight, min_gain=cfg.search_minimum_gain if odom is not None else 0.0)
         matcher = self._local_matcher(window[0], near=prediction)
@@ -347,12 +349,13 @@ class Slam:
         a resumed map's new session, after the odometry restarted with the robot, or a new map
         whose frame is not where the robot starts. Its next scan is searched around `pose`
         (within the loop-closure windows) against the keyframes mapped nearest it, and its first
-        keyframe is linked to the graph by that match alone, not by odometry."""
+        keyframe is linked to the nearest of them by that match alone, not by odometry (where
+        nothing is mapped near, or nothing matches, by the pose given)."""
         pose = _planar_pose("pose", pose)
         self._restart_pose = pose
         self._session_start = len(self.keyframes)
         self._odometry.restart()
-        self._last_odom, self._last_motion, self._local = None, np.zeros(3), {}
+        self._last_odom, self._last_motion, self._local, self._pending = None, np.zeros(3), {}, []
         if self._keyframe_odom:
             self._keyframe_odom[-1] = None  # in an odometry frame that is gone
 
@@ -382,15 +385,10 @@ class Slam:
         _movable_returns(), where add_scan has worked them out already (None: not yet)."""
         cfg = self.config
         j = self.graph.add_node(pose)
-        if j and j == self._session_start:
-            if match is None:
-                log.warning("scan at %.6f, the first keyframe since restart_at, matched nothing on the map around "
-                            "the pose given: mapping goes on from that pose (is it right?)", scan.stamp)
-            else:
-                log.info("scan at %.6f, the first keyframe since restart_at, placed on the map (response %.2f)",
-                         scan.stamp, match.response)
         travel = 0.0
-        if j > 0:
+        if j and j == self._session_start:
+            travel = self._link_restart(j, scan, pose, match)
+        elif j > 0:
             i = j - 1
             travel = self._keyframe_travel[i] + float(np.hypot(*between(self.graph.poses[i], pose)[:2]))
             if match is not None:
@@ -439,6 +437,25 @@ class Slam:
             match_response=None if match is None else match.response, loop_closures=closures, optimization=info,
             covariance=self.graph.covariance(j).copy(),
         )
+
+    def _link_restart(self, j: int, scan: Scan, pose, match: MatchResult | None) -> float:
+        """The first keyframe since restart_at, linked to the keyframe mapped nearest it: by its
+        match against the map there, or else by the pose given, as uncertain as the window it
+        was searched in (no odometry spans the restart). Returns its travel: the last keyframe's
+        (the robot did not drive the jump)."""
+        cfg = self.config
+        anchor = int(np.argmin(np.hypot(*(self.graph.poses[:j, :2] - pose[:2]).T)))
+        if match is not None:
+            self.graph.add_between(MATCH, anchor, j, between(self.graph.poses[anchor], pose),
+                                   rotated_covariance(match.covariance, -pose[2]))
+            log.info("scan at %.6f, the first keyframe since restart_at, placed on the map (response %.2f)",
+                     scan.stamp, match.response)
+        else:
+            window = np.diag([cfg.loop_search_linear_window, cfg.loop_search_linear_window, cfg.loop_search_angular_window])
+            self.graph.add_between(ODOMETRY, anchor, j, between(self.graph.poses[anchor], pose), window**2)
+            log.warning("scan at %.6f, the first keyframe since restart_at, has no trusted match on the map around "
+                        "the pose given: mapping goes on from that pose (is it right?)", scan.stamp)
+        return self._keyframe_travel[j - 1]
 
     def _map_sparse(self, scan: Scan) -> None:
         """Collect sparse scans into runs for the map: once the sparse scans of the last
