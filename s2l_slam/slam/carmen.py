@@ -25,6 +25,7 @@ MOUNTING_TOLERANCE = (0.05, 0.05)
 # log, two lines swapped) is sorted; stamps that go back so far for good are a clock set back.
 OUT_OF_SEQUENCE_S = 1.0
 SEQUENCE_PERIODS = 3
+GLITCH_RUN_LINES = 2  # lines in a row so far out of sequence that are still a glitch, not a clock set back
 # The PARAM lines holding the mounting of each kind of laser line
 MOUNTING_PARAMS = {"FLASER": "frontlaser", "ROBOTLASER1": "frontlaser", "RAWLASER1": "frontlaser", "RLASER": "rearlaser"}
 
@@ -130,27 +131,40 @@ def _out_of_sequence(stamps: list[float], tolerance: float) -> np.ndarray:
 
 def _in_sequence(stamps: list[float], line_nos: list[int], kinds: list[str], path: Path) -> np.ndarray:
     """Which lines to keep: not those whose stamp is out of sequence among their kind's
-    (_out_of_sequence), said once; lesser disorder is left to the sorting. Stamps that go back
-    further and stay back are a clock set back (or two logs joined), whose halves sorting would
-    interleave into two copies of the map: an error, naming the line."""
+    (_out_of_sequence, and up to GLITCH_RUN_LINES in a row far ahead of or behind the lines either
+    side), said once; lesser disorder is left to the sorting. Stamps that go back further and
+    stay back are a clock set back (or two logs joined), whose halves sorting would interleave
+    into two copies of the map: an error, naming the line."""
     kinds = np.array(kinds)
     glitch = np.zeros(len(stamps), dtype=bool)
     for kind in np.unique(kinds):
         mine = np.flatnonzero(kinds == kind)
         tolerance = _sequence_tolerance([stamps[i] for i in mine])
         glitch[mine] = _out_of_sequence([stamps[i] for i in mine], tolerance)
-        kept = mine[~glitch[mine]]
-        back = -np.diff([stamps[i] for i in kept]) if len(kept) > 1 else np.zeros(0)
-        if len(back) and back.max() > tolerance:
-            k = int(back.argmax())
-            raise ValueError(f"{path}:{line_nos[kept[k + 1]]}: the {kind} stamps go back by {back[k]:.1f} s from line "
-                             f"{line_nos[kept[k]]}'s and stay back (a clock set back, or two logs joined?): in stamp "
-                             "order the two parts would interleave into two copies of the map; split the log there")
+        while True:
+            kept = mine[~glitch[mine]]
+            s = np.array([stamps[i] for i in kept])
+            steps = np.flatnonzero(np.diff(s) < -tolerance)
+            if not len(steps):
+                break
+            k = int(steps[0])
+            ahead = _run_length(s[k::-1] > s[k + 1] + tolerance)  # the lines before the step, far ahead of after it
+            behind = _run_length(s[k + 1:] < s[k] - tolerance)  # the lines after it, far behind those before
+            if min(ahead, behind) > GLITCH_RUN_LINES:
+                raise ValueError(f"{path}:{line_nos[kept[k + 1]]}: the {kind} stamps go back by {s[k] - s[k + 1]:.1f} s from "
+                                 f"line {line_nos[kept[k]]}'s and stay back (a clock set back, or two logs joined?): in "
+                                 "stamp order the two parts would interleave into two copies of the map; split the log there")
+            glitch[kept[k + 1 - ahead : k + 1] if ahead <= behind else kept[k + 1 : k + 1 + behind]] = True
     if glitch.any():
         first = int(np.flatnonzero(glitch)[0])
         log.warning("%s: %d line(s) stamped far out of sequence left out (the first: line %d, %s at %.3f s)",
                     path, int(glitch.sum()), line_nos[first], kinds[first], stamps[first])
     return ~glitch
+
+
+def _run_length(flags: np.ndarray) -> int:
+    """How many of `flags` hold from the first on."""
+    return int(np.argmin(flags)) if not flags.all() else len(flags)
 
 
 def _interpolate_pose(stamps: np.ndarray, poses: np.ndarray, t: float) -> np.ndarray:
