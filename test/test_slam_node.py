@@ -19,6 +19,7 @@ from s2l_slam.harness import Harness
 from s2l_slam.nodes.base import RELIABLE_QOS
 from s2l_slam.nodes.messages import (odometry_to_pose, pose_to_odometry, pose_to_transform, quaternion_to_yaw, seconds_to_stamp,
                                      stamp_to_seconds, transform_to_pose)
+from s2l_slam.nodes.recorder_node import RecorderNode
 from s2l_slam.nodes.slam_node import OdometryBuffer, SlamNode
 from s2l_slam.slam.pose import compose, inverse
 from s2l_slam.sim.geometry import ray_cast
@@ -499,8 +500,10 @@ def test_map_start_pose_places_the_robot_on_the_map_and_is_checked(tmp_path):
     assert any("starts over at map_start_pose [1.5, 2.0, 0.0]" in n for n in resumed._notes)
     with Harness() as h, pytest.raises(ValueError, match=r"map_start_pose must be \[x, y, yaw\]"):
         h.add(SlamNode, map_start_pose=[1.0, 2.0])
-    with Harness() as h:  # a parameter file's [] (rclpy takes an empty list for bytes)
+    with Harness() as h:  # an empty list, as s2l slam-bag passes config/slam.yaml's (rclpy takes it for bytes)
         assert h.add(SlamNode, map_start_pose=[]).config.map_start_pose == ()
+        recorder = h.add(RecorderNode, output=str(tmp_path / "bag"), exclude=[])  # [] where the default is not empty
+        assert recorder.config.exclude == () and recorder.get_parameter("exclude").value == []
 
 
 class GlitchedCorridor(CorridorDriver):

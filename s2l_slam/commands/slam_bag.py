@@ -22,7 +22,8 @@ def register(sub) -> None:
                    "recorded after that run's; slam_node's resume_state)")
     p.add_argument("--start-pose", nargs=3, type=float, metavar=("X", "Y", "YAW"),
                    help="the robot's pose in the map (m, m, rad) at the bag's first scan, where its odometry "
-                   "restarted since the resumed run (slam_node's map_start_pose); searched for within 1.5 m / 0.5 rad")
+                   "restarted since the resumed run (slam_node's map_start_pose); searched for within "
+                   "loop_search_linear_window / loop_search_angular_window (1.5 m / 0.5 rad by default)")
     p.add_argument("--truth", metavar="TUM", help="ground-truth trajectory (TUM: stamp x y z qx qy qz qw)")
     p.add_argument("--max-dt", type=float, default=0.05, help="largest stamp offset of a truth pose's match (s)")
     p.add_argument("--out", metavar="DIR", default="out/slam_bag", help="output folder")

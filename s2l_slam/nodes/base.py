@@ -234,11 +234,11 @@ class S2LNode(Node):
                 values[field.name] = self.declare_config(hints[field.name], prefix=f"{name}.")
                 continue
             ptype = _parameter_type(hints[field.name])
-            self._override_as_declared(name, ptype)
+            given_empty = self._override_as_declared(name, ptype)
             # An empty array has no type of its own: declare the type, without a value.
             initial = rclpy.Parameter.Type(ptype) if default == () else _to_parameter_value(default)
             value = self.declare_parameter(name, initial, ParameterDescriptor(type=ptype)).value
-            if value is None and default == ():  # ... then give it its empty value, which a query returns
+            if given_empty or (value is None and default == ()):  # ... then give it its empty value, which a query returns
                 self.set_parameters([rclpy.Parameter(name, rclpy.Parameter.Type(ptype), [])])
                 value = ()
             self._config_parameters.add(name)
@@ -252,21 +252,23 @@ class S2LNode(Node):
         declared: ROS ignores them without a word, so a misspelt name would run on its default."""
         return sorted(set(self._parameter_overrides) - set(self._parameters))
 
-    def _override_as_declared(self, name: str, ptype: int) -> None:
+    def _override_as_declared(self, name: str, ptype: int) -> bool:
         """`-p resolution:=5` (or `5` in a parameter file) for a double parameter means 5.0, as
-        the user meant it; rclpy would refuse it as an integer. An empty list, which has no type
-        of its own (rclpy takes it for bytes, whatever type it is given), is left to the
-        declaration's empty array."""
+        the user meant it; rclpy would refuse it as an integer. An empty list given for an array
+        (the overrides `s2l` commands and the harness pass) has no type of its own, and rclpy
+        takes it for bytes whatever type it is given: it is taken out, and True returned, for the
+        declaration to set the empty array itself."""
         given = self._parameter_overrides.get(name)
         if given is None:
-            return
+            return False
         if isinstance(given.value, (list, tuple)) and not len(given.value) and ptype in _ARRAY_TYPES.values():
             del self._parameter_overrides[name]
-            return
+            return True
         if ptype == ParameterType.PARAMETER_DOUBLE and given.type_ == rclpy.Parameter.Type.INTEGER:
             self._parameter_overrides[name] = rclpy.Parameter(name, value=float(given.value))
         elif ptype == ParameterType.PARAMETER_DOUBLE_ARRAY and given.type_ == rclpy.Parameter.Type.INTEGER_ARRAY:
             self._parameter_overrides[name] = rclpy.Parameter(name, value=[float(v) for v in given.value])
+        return False
 
     # --- diagnostics -------------------------------------------------------------------------
     def publish_diagnostics(self, values: dict[str, object], level: int = 0, message: str = "ok",

@@ -193,6 +193,9 @@ def scan_arrays(msg: LaserScan) -> ScanArrays:
     if len(msg.intensities) not in (0, n):
         raise ValueError(f"LaserScan has {n} ranges but {len(msg.intensities)} intensities")
     ranges = np.asarray(msg.ranges, dtype=np.float64)
+    # a reading of range_max itself is no return, as many drivers write it (the SLAM core's
+    # make_scan has the same rule): +inf here, so that the selector does not take it for a return
+    ranges[ranges == msg.range_max] = np.inf
     return ScanArrays(
         stamp_ns=stamp_to_ns(msg.header.stamp),
         frame_id=msg.header.frame_id,
