@@ -79,6 +79,8 @@ MAX_SWEEP_S = 1.0
 NO_ODOMETRY_NOTE_S = 2.0
 # ... and of odometry without a scan (a misspelt scan_topic)
 NO_SCAN_WARNING_S = 5.0
+# ... and this many scans without odometry near them while odometry comes (another clock?)
+SCANS_WITHOUT_ODOMETRY_WARNING = 10
 # Scans held at most while they wait for odometry at their stamps (a LiDAR far faster than its
 # odometry goes on with the newest odometry rather than fall behind).
 MAX_SCANS_WAITING = 10
@@ -530,8 +532,8 @@ class SlamNode(S2LNode):
                        f"{self.odometry.stamps[0]:.3f} to {self.odometry.stamps[-1]:.3f} s): has the odometry "
                        "stopped, or is it on another clock? Such scans are matched without odometry "
                        "(/diagnostics counts them: scans_without_odometry)", kind="scan without odometry")
-            if self.scans_without_odometry == MAX_SCANS_WAITING:
-                self._note(f"{MAX_SCANS_WAITING} scans have had no odometry near their stamps while odometry came "
+            if self.scans_without_odometry == SCANS_WITHOUT_ODOMETRY_WARNING:
+                self._note(f"{SCANS_WITHOUT_ODOMETRY_WARNING} scans have had no odometry near their stamps while odometry came "
                            f"(stamped {self.odometry.stamps[0]:.3f} to {self.odometry.stamps[-1]:.3f} s, this scan "
                            f"{stamp:.3f} s): are the LiDAR and the odometry on different clocks? They are mapped by "
                            "scan matching alone", kind="scans without odometry", warn=True)
