@@ -8,5 +8,5 @@ player:
     exclude: []
     publish_clock: true
     exclude_transforms_from: []
-    start_delay_s: 2.0               # at most; playback starts once every topic has a subscriber
+    start_delay_s: 5.0               # at most; playback starts once every topic has a subscriber
     static_first: false              # every /tf_static message before anything else

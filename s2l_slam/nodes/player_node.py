@@ -51,9 +51,10 @@ class PlayerConfig:
     exclude_transforms_from: tuple[str, ...] = ()
     """Drop /tf transforms whose parent frame is one of these (e.g. map: the old SLAM's
     map->odom), keeping the rest (odom->base_link)."""
-    start_delay_s: float = 2.0
+    start_delay_s: float = 5.0
     """Wall-clock wait before the first message, so that subscribers can match (a recorder
-    looks for new topics every 0.5 s); cut short once every topic has a subscriber."""
+    looks for new topics every 0.5 s; on a loaded machine DDS discovery took over 2 s, and a
+    --fast play began into nobody); cut short once every topic has a subscriber."""
     static_first: bool = False
     """Publish every /tf_static message of the bag before anything else (a static transform
     holds for the whole recording; a bag converted from ROS 1 may hold it after the first
