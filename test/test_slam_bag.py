@@ -17,6 +17,7 @@ from s2l_slam.nodes.player_node import PlayerNode
 from s2l_slam.nodes.recorder_node import RecorderNode
 from s2l_slam.nodes.slam_node import SlamNode
 from s2l_slam.slam.io import read_tum, write_tum
+from s2l_slam.slam.slam import Slam
 
 
 def test_slam_bag_maps_a_recorded_robot_and_scores_it_against_its_truth(tmp_path, capsys):
@@ -142,6 +143,10 @@ def test_slam_bag_maps_a_second_session_onto_the_first_ones_state(tmp_path):
     # the map frame is where the first session began: 2 m back along the corridor
     assert s2l(["slam-bag", str(second), "--resume", str(state), "--start-pose", "2.2", "0.1", "0.05",
                 "--out", str(tmp_path / "o2"), "--json", str(tmp_path / "m2.json")]) == 0
+    # into the first run's folder: its state goes on as the state it has become
+    assert s2l(["slam-bag", str(second), "--resume", str(state), "--start-pose", "2.2", "0.1", "0.05",
+                "--out", str(tmp_path / "o1"), "--json", str(tmp_path / "m3.json")]) == 0
+    assert len(Slam.load_state(state).path()[0]) == CorridorDriver.ticks + LaterSession.ticks
     m = json.loads((tmp_path / "m2.json").read_text())
     assert m["scans"] == LaterSession.ticks and m["scans_resumed"] == CorridorDriver.ticks
     stamps, poses = read_tum(tmp_path / "o2" / "trajectory.tum")

@@ -56,8 +56,10 @@ def run(args) -> int:
         parameters[topic] = "/" + parameters[topic].lstrip("/")
     out = Path(args.out)
     # before the run, the errors it would otherwise end in
+    # the state --resume read may be written over by the state it has become (mapping goes on)
+    in_place = args.resume and Path(args.resume).resolve() == (out / "state.npz").resolve()
     check_outputs([out / name for name in (*SLAM_OUTPUTS, "state.npz")] + [Path(args.json)],
-                  inputs=[args.bag, args.truth, args.config, args.resume])
+                  inputs=[args.bag, args.truth, args.config, None if in_place else args.resume])
     truth = read_tum(args.truth) if args.truth else None
     if truth is not None:
         _check_truth_clock(args.bag, parameters["scan_topic"], truth, args.max_dt)
