@@ -346,10 +346,10 @@ def test_every_scan_consumer_rejects_a_scan_whose_fields_do_not_fit(make, proble
 
 def test_every_scan_consumer_takes_a_reading_of_range_max_for_no_return():
     # as ROS 1 drivers and a SICK in its 8 m mode write it: the SLAM and the selector alike
-    msg = make_scan(np.array([2.0, 8.0, 7.5]), seconds_to_stamp(1.0), "laser", range_min=0.1, range_max=8.0,
-                    angle_min=-0.1, angle_increment=0.1)
+    msg = make_scan(np.array([2.0, 5.6, 5.5]), seconds_to_stamp(1.0), "laser", range_min=0.1, range_max=5.6,
+                    angle_min=-0.1, angle_increment=0.1)  # (5.6 is no float32: the ranges hold it rounded)
     for read in (scan_arrays, scan_from_message):
-        np.testing.assert_array_equal(read(msg).ranges, [2.0, np.inf, 7.5])
+        np.testing.assert_allclose(read(msg).ranges, [2.0, np.inf, 5.5], rtol=1e-6)
 
 
 @pytest.mark.parametrize("angle_max_beams", [359, 360], ids=["last beam", "end excluded"])

@@ -375,6 +375,9 @@ def test_a_reading_of_range_max_is_no_return_as_many_drivers_write_it():
                      range_max=8.0, max_laser_range=10.0)
     np.testing.assert_allclose(np.hypot(*scan.points.T), [2.0, 7.99])  # 9 m is beyond range_max: invalid
     np.testing.assert_allclose(np.hypot(*scan.free_ends.T), [8.0, 8.0])  # the 8.0 and the +inf: free to 8 m
+    single = make_scan(0.0, np.array([5.6, 2.0], dtype=np.float32), np.radians([0.0, 10.0]), range_max=5.6,
+                       max_laser_range=10.0)  # float32 readings, as a LaserScan holds them
+    assert len(single.points) == 1 and len(single.free_ends) == 1
 
 
 def test_no_return_clears_free_space_up_to_range_max_and_nan_does_not():
@@ -475,6 +478,7 @@ def test_a_resumed_map_goes_on_from_a_given_pose_after_the_odometry_restarted(tm
 
     resumed = Slam.load_state(tmp_path / "state.npz")
     resumed.restart_at(second[0] + (0.25, -0.15, np.radians(5)))
+    assert not resumed._pending  # an old session's unconfirmed closures confirm nothing of the new one
     resumed.save_state(tmp_path / "restarted.npz")  # a restart not yet taken up is part of the state
     errors = go_on(resumed)
     assert errors.max() < 0.1 and errors.mean() < 0.05

@@ -115,10 +115,10 @@ def test_a_stamp_far_out_of_sequence_is_left_out_and_a_clock_set_back_is_refused
     path.write_text("\n".join(line("FLASER", t) for t in [*range(20), *range(10, 30)]) + "\n")  # a clock set back 9 s
     with pytest.raises(ValueError, match="log.clf:21: the FLASER stamps go back by 9.0 s from line 20's and stay back"):
         read_carmen(path)
-    for glitched in ([7, 8], [12, 13]):  # two lines in a row glitched ahead, then behind: left out
-        pair = [float(t) for t in range(20)]
-        for i in glitched:
-            pair[i] += 100.0 if glitched[0] == 7 else -100.0
+    for glitched in ({7: 100.0, 8: 100.0}, {12: -100.0, 13: -100.0}, {5: 100.0, 6: -100.0}):  # two lines in a row, ahead,
+        pair = [float(t) for t in range(20)]                                                # behind, or one of each
+        for i, off in glitched.items():
+            pair[i] += off
         path.write_text("\n".join(line("FLASER", t) for t in pair) + "\n")
         assert [s.stamp for s in read_carmen(path).scans] == [float(t) for t in range(20) if t not in glitched]
     swapped = [3.4 * k for k in range(20)]  # Intel's 3.4 s a scan, two neighbouring lines swapped

@@ -238,7 +238,9 @@ class S2LNode(Node):
             # An empty array has no type of its own: declare the type, without a value.
             initial = rclpy.Parameter.Type(ptype) if default == () else _to_parameter_value(default)
             value = self.declare_parameter(name, initial, ParameterDescriptor(type=ptype)).value
-            if given_empty or (value is None and default == ()):  # ... then give it its empty value, which a query returns
+            # ... then give it its empty value, which a query returns (also for a parameter file's or
+            # the command line's [], which rclpy leaves unset)
+            if given_empty or (value is None and isinstance(default, tuple)):
                 self.set_parameters([rclpy.Parameter(name, rclpy.Parameter.Type(ptype), [])])
                 value = ()
             self._config_parameters.add(name)

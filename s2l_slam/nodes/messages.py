@@ -195,7 +195,7 @@ def scan_arrays(msg: LaserScan) -> ScanArrays:
     ranges = np.asarray(msg.ranges, dtype=np.float64)
     # a reading of range_max itself is no return, as many drivers write it (the SLAM core's
     # make_scan has the same rule): +inf here, so that the selector does not take it for a return
-    ranges[ranges == msg.range_max] = np.inf
+    ranges[np.float32(ranges) == np.float32(msg.range_max)] = np.inf  # (the message's fields are float32)
     return ScanArrays(
         stamp_ns=stamp_to_ns(msg.header.stamp),
         frame_id=msg.header.frame_id,

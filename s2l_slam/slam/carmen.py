@@ -148,13 +148,12 @@ def _in_sequence(stamps: list[float], line_nos: list[int], kinds: list[str], pat
             if not len(steps):
                 break
             k = int(steps[0])
-            ahead = _run_length(s[k::-1] > s[k + 1] + tolerance)  # the lines before the step, far ahead of after it
-            behind = _run_length(s[k + 1:] < s[k] - tolerance)  # the lines after it, far behind those before
-            if min(ahead, behind) > GLITCH_RUN_LINES:
+            run = _glitch_run(s, k, tolerance)
+            if run is None:
                 raise ValueError(f"{path}:{line_nos[kept[k + 1]]}: the {kind} stamps go back by {s[k] - s[k + 1]:.1f} s from "
                                  f"line {line_nos[kept[k]]}'s and stay back (a clock set back, or two logs joined?): in "
                                  "stamp order the two parts would interleave into two copies of the map; split the log there")
-            glitch[kept[k + 1 - ahead : k + 1] if ahead <= behind else kept[k + 1 : k + 1 + behind]] = True
+            glitch[kept[run]] = True
     if glitch.any():
         first = int(np.flatnonzero(glitch)[0])
         log.warning("%s: %d line(s) stamped far out of sequence left out (the first: line %d, %s at %.3f s)",
@@ -162,9 +161,17 @@ def _in_sequence(stamps: list[float], line_nos: list[int], kinds: list[str], pat
     return ~glitch
 
 
-def _run_length(flags: np.ndarray) -> int:
-    """How many of `flags` hold from the first on."""
-    return int(np.argmin(flags)) if not flags.all() else len(flags)
+def _glitch_run(s: np.ndarray, k: int, tolerance: float) -> list[int] | None:
+    """The fewest lines in a row (GLITCH_RUN_LINES at most) at the step back from s[k] to s[k + 1]
+    whose leaving out puts the lines around it in order again (one or two glitched ahead or
+    behind, or one of each); None where none does: the stamps stay back."""
+    for length in range(1, GLITCH_RUN_LINES + 1):
+        for first in range(k + 1 - length, k + 2):
+            run = list(range(max(first, 0), min(first + length, len(s))))
+            around = [i for i in range(max(0, k - GLITCH_RUN_LINES - 1), min(len(s), k + GLITCH_RUN_LINES + 3)) if i not in run]
+            if len(run) == length and np.all(np.diff(s[around]) >= -tolerance):
+                return run
+    return None
 
 
 def _interpolate_pose(stamps: np.ndarray, poses: np.ndarray, t: float) -> np.ndarray:

@@ -100,8 +100,9 @@ def make_scan(
     r, angles = np.asarray(ranges, dtype=np.float64).ravel()[order], np.asarray(angles)[order]
     clear_range = min(range_max, max_laser_range)
     with np.errstate(invalid="ignore"):
-        hit = np.isfinite(r) & (r > max(range_min, 0.0)) & (r < range_max) & (r <= max_laser_range)
-        free = np.isposinf(r) | (np.isfinite(r) & (r <= range_max) & ((r > max_laser_range) | (r == range_max)))
+        at_max = np.isfinite(r) & (np.float32(r) == np.float32(range_max))  # (as LaserScan holds them: float32)
+        hit = np.isfinite(r) & (r > max(range_min, 0.0)) & (r <= range_max) & ~at_max & (r <= max_laser_range)
+        free = np.isposinf(r) | at_max | (np.isfinite(r) & (r > max_laser_range) & (r <= range_max))
     unit = np.column_stack([np.cos(angles), np.sin(angles)])
     points = transform_points(sensor_pose, unit[hit] * r[hit, None])
     free_ends = transform_points(sensor_pose, unit[free] * clear_range)

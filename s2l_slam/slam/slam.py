@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import zipfile
 from dataclasses import dataclass, field, replace
 from itertools import islice
@@ -833,8 +834,11 @@ class Slam:
         }
         if grid is not None:
             arrays.update(grid_log_odds=grid.log_odds, grid_observed=grid.observed, grid_origin=grid.origin)
-        with open(path, "wb") as f:
+        # whole or not at all: a state may be written over the one it was resumed from
+        partial = Path(path).with_name(Path(path).name + ".partial")
+        with open(partial, "wb") as f:
             np.savez_compressed(f, **arrays)
+        os.replace(partial, path)
 
     @classmethod
     def load_state(cls, path: str | Path) -> "Slam":
