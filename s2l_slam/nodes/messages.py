@@ -21,6 +21,7 @@ from s2l_slam.conventions import EnergyscapeAxes
 from s2l_slam.frames import StaticTransforms
 from s2l_slam.selection.reprojection import AngleGrid
 from s2l_slam.selection.selector import Scan
+from s2l_slam.slam.scan import at_range_max
 
 
 # --- time ----------------------------------------------------------------------------------------
@@ -193,9 +194,8 @@ def scan_arrays(msg: LaserScan) -> ScanArrays:
     if len(msg.intensities) not in (0, n):
         raise ValueError(f"LaserScan has {n} ranges but {len(msg.intensities)} intensities")
     ranges = np.asarray(msg.ranges, dtype=np.float64)
-    # a reading of range_max itself is no return, as many drivers write it (the SLAM core's
-    # make_scan has the same rule): +inf here, so that the selector does not take it for a return
-    ranges[np.float32(ranges) == np.float32(msg.range_max)] = np.inf  # (the message's fields are float32)
+    # no return, as the SLAM core's make_scan takes it: +inf here, for the selector too
+    ranges[at_range_max(ranges, msg.range_max)] = np.inf
     return ScanArrays(
         stamp_ns=stamp_to_ns(msg.header.stamp),
         frame_id=msg.header.frame_id,

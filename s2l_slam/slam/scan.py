@@ -80,6 +80,14 @@ def deskewed(ranges: np.ndarray, angles: np.ndarray, sensor_pose, motion: np.nda
     return np.where(point, moved, ranges), turned
 
 
+def at_range_max(ranges: np.ndarray, range_max: float) -> np.ndarray:
+    """Which readings are range_max itself: the "no return" of many drivers (ROS 1's, a SICK's
+    in its 8 m mode; a real surface exactly there is all but impossible), compared as LaserScan
+    holds them (float32)."""
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(ranges) & (np.float32(ranges) == np.float32(range_max))
+
+
 def make_scan(
     stamp: float,
     ranges,
@@ -91,16 +99,15 @@ def make_scan(
     max_point_gap: float = 0.5,
 ) -> Scan:
     """Valid readings become points; NaN, zero, negative, below range_min and finite readings
-    beyond range_max are dropped. +inf (no return), a reading of range_max itself (the "no
-    return" of many drivers: ROS 1's, a SICK's in its 8 m mode; a real surface exactly there is
-    all but impossible) and finite readings beyond max_laser_range say the beam was free up to
-    min(range_max, max_laser_range)."""
+    beyond range_max are dropped. +inf (no return), a reading of range_max itself (at_range_max)
+    and finite readings beyond max_laser_range say the beam was free up to min(range_max,
+    max_laser_range)."""
     # Beam order, so that neighbours in the arrays are neighbours on the surfaces.
     order = np.argsort(angles, kind="stable")
     r, angles = np.asarray(ranges, dtype=np.float64).ravel()[order], np.asarray(angles)[order]
     clear_range = min(range_max, max_laser_range)
     with np.errstate(invalid="ignore"):
-        at_max = np.isfinite(r) & (np.float32(r) == np.float32(range_max))  # (as LaserScan holds them: float32)
+        at_max = at_range_max(r, range_max)
         hit = np.isfinite(r) & (r > max(range_min, 0.0)) & (r <= range_max) & ~at_max & (r <= max_laser_range)
         free = np.isposinf(r) | at_max | (np.isfinite(r) & (r > max_laser_range) & (r <= range_max))
     unit = np.column_stack([np.cos(angles), np.sin(angles)])
