@@ -264,6 +264,7 @@ class BagSlamResult:
     odometry_messages: int  # odometry poses slam_node took (messages or transforms)
     scans_without_odometry: int  # scans it took while odometry came, none of it near their stamps
     loop_closures: int
+    resumed_poses: int  # the path's poses from resume_state, before the bag's
     bag_problems: list[str]  # damage that ended the playback early (a truncated file, say)
 
 
@@ -288,7 +289,7 @@ def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> Bag
              done=lambda: slam.scans_received)
     return BagSlamResult(slam.slam, slam.rejected, slam.latency.summary(), time.perf_counter() - t0,
                          slam.odometry_messages, slam.scans_without_odometry, slam.loop_closures,
-                         player.contents.problems)
+                         slam.resumed_poses, player.contents.problems)
 
 
 def _check_topics(bag, wanted: list[tuple[str, str, str, bool]]) -> dict:

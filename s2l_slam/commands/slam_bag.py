@@ -43,7 +43,6 @@ def run(args) -> int:
     from s2l_slam.pipeline import slam_on_bag
     from s2l_slam.slam.config import NODE_NAME, SlamConfig, load_slam_config
     from s2l_slam.slam.io import read_tum, write_map_png, write_map_server, write_tum
-    from s2l_slam.slam.slam import Slam
 
     slam, node = SlamConfig(), SlamNodeConfig()
     if args.config:
@@ -63,9 +62,9 @@ def run(args) -> int:
     truth = read_tum(args.truth) if args.truth else None
     if truth is not None:
         _check_truth_clock(args.bag, parameters["scan_topic"], truth, args.max_dt)
-    resumed = len(Slam.load_state(args.resume).path()[0]) if args.resume else 0  # a bad state is the error, now
 
-    result = slam_on_bag(args.bag, parameters)
+    result = slam_on_bag(args.bag, parameters)  # (a state --resume cannot load is its error before the playback)
+    resumed = result.resumed_poses
     stamps, poses = result.slam.path()  # a pose for every scan slam_node took (after the resumed run's)
     if len(stamps) == resumed:
         why = f"{result.rejected} dropped: see the warnings above" if result.rejected else "the bag holds no message on it"

@@ -212,6 +212,7 @@ class SlamNode(S2LNode):
         self.config: SlamNodeConfig = self.declare_config(SlamNodeConfig)
         cfg = self.config
         self.slam = Slam.load_state(cfg.resume_state) if cfg.resume_state else Slam(self.slam_config)
+        self.resumed_poses = len(self.slam.path()[0])  # the resumed state's, before any scan of this run
         if cfg.resume_state:
             self._note_resumed_settings()
         if cfg.map_start_pose:
@@ -281,7 +282,7 @@ class SlamNode(S2LNode):
         differ = [f"{name} {value} (the parameter says {getattr(self.slam_config, name)})" for name, value in state.items()
                   if name != "map_update_interval" and getattr(self.slam_config, name) != value]
         start = self.config.map_start_pose
-        self._note(f"resumed from {self.config.resume_state}: {len(self.slam.path()[0])} poses; " + (
+        self._note(f"resumed from {self.config.resume_state}: {self.resumed_poses} poses; " + (
             f"the robot starts over at map_start_pose {list(start)}, searched for on the map" if start else
             "the robot must go on in the odometry frame it was saved in (its odometry not restarted; "
             "else give map_start_pose)"))
