@@ -360,7 +360,8 @@ class SlamNode(S2LNode):
             return
         self.odometry.add(stamp, pose)
         self.odometry_messages += 1
-        self._admit_held()
+        if self._jumped is not None and self.odometry.stamps[-1] >= self._jumped[1].stamp_ns * 1e-9:
+            self._release_held()  # the odometry has reached it: time did move on
         self._take_waiting_scans()
         if not self.scans_received and stamp - self.odometry.stamps[0] >= NO_SCAN_WARNING_S:
             self._note(f"{NO_SCAN_WARNING_S:g} s of odometry and no scan on {self.resolve_topic_name(self.config.scan_topic)}: "
@@ -428,15 +429,7 @@ class SlamNode(S2LNode):
             return
         stamp = scan.stamp_ns * 1e-9
         if self._jumped is not None:
-            held, self._jumped = self._jumped, None
-            held_stamp = held[1].stamp_ns * 1e-9
-            if stamp > held_stamp:  # time did move on (a recording paused)
-                self._admit(*held)
-            else:
-                self.rejected += 1
-                self._note(f"a scan stamped {held_stamp:.3f} s, {held_stamp - stamp:.1f} s ahead of the scan after it, "
-                           "was left out: a bad stamp (the scans after it would all have been older than the last)",
-                           kind="scan ahead", warn=True)
+            self._release_held(stamp)
         if self._jumps_ahead(stamp):
             self._jumped = (msg, scan)
             return
@@ -450,11 +443,19 @@ class SlamNode(S2LNode):
             return False
         return not self.odometry.stamps or stamp > self.odometry.stamps[-1] + TIME_JUMP_AHEAD_S
 
-    def _admit_held(self) -> None:
-        """The held scan, where the odometry has reached its stamp since (time did move on)."""
-        if self._jumped is not None and self.odometry.stamps and self.odometry.stamps[-1] >= self._jumped[1].stamp_ns * 1e-9:
-            held, self._jumped = self._jumped, None
-            self._admit(*held)
+    def _release_held(self, next_stamp: float | None = None) -> None:
+        """The scan held for jumping ahead: taken where time did move on (the next scan, stamped
+        next_stamp, comes after it; None: the odometry has reached it, or no scan is to come),
+        else left out as a bad stamp."""
+        (msg, scan), self._jumped = self._jumped, None
+        held_stamp = scan.stamp_ns * 1e-9
+        if next_stamp is None or next_stamp > held_stamp:
+            self._admit(msg, scan)
+            return
+        self.rejected += 1
+        self._note(f"a scan stamped {held_stamp:.3f} s, {held_stamp - next_stamp:.1f} s ahead of the scan after it, "
+                   "was left out: a bad stamp (the scans after it would all have been older than the last)",
+                   kind="scan ahead", warn=True)
 
     def _admit(self, msg: LaserScan, scan) -> None:
         if self._first_scan_stamp is None:
@@ -727,8 +728,7 @@ class SlamNode(S2LNode):
     def close(self) -> None:
         if self.context.ok():  # (shut down from elsewhere, it is gone, and nothing could be published)
             if self._jumped is not None:  # the last scan came after a pause: nothing says it is wrong
-                self._admit(*self._jumped)
-                self._jumped = None
+                self._release_held()
             self._take_waiting_scans(flush=True)  # the last scans of a bag whose odometry ended before them
         if self._map_worker is not None:
             self._map_worker.shutdown(wait=True)  # the last map requested is drawn and published
