@@ -25,6 +25,8 @@ RECOVERED_M = 0.1
 def match_by_stamp(stamps_a, stamps_b, tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """Indices (ia, ib) of the stamps present in both (within tol)."""
     stamps_a, stamps_b = np.asarray(stamps_a, float), np.asarray(stamps_b, float)
+    if not len(stamps_b):
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     j = np.clip(np.searchsorted(stamps_b, stamps_a), 0, max(len(stamps_b) - 1, 0))
     best = j.copy()
     left = np.clip(j - 1, 0, None)
@@ -145,10 +147,8 @@ def final_at(stamps, online, final_stamps, final_poses) -> np.ndarray:
     the last stamp before that it took (the first, before any), moved on as the online estimate
     moved from there: by the odometry, corrected as the SLAM corrects it, as the robot rode on
     it. Without it the final path's error would be scored only where the SLAM saw."""
-    if not len(final_stamps):  # the SLAM took no scan at all (a run cut short in smoke)
-        return np.full_like(online, np.nan)
     has, at = match_by_stamp(stamps, final_stamps)
-    if not len(has):
+    if not len(has):  # the SLAM took no scan at all (a run cut short in smoke)
         return np.full_like(online, np.nan)
     source = np.full(len(stamps), -1)
     source[has] = at
