@@ -42,6 +42,14 @@ def test_bad_config_names_the_field():
         SelectorConfig(mode="paper")
     with pytest.raises(ValueError, match="degrade_below"):
         Selector(SelectorConfig(degrade_below=0.95, recover_above=0.9))
+    with pytest.raises(ValueError, match="fusion_tolerance"):
+        SelectorConfig(fusion_tolerance=-0.1)
+    # a step threshold would divide by zero, and reversed levels distrust every clean scan
+    for good, bad in ((0.3, 0.3), (0.5, 0.25), (0.2, 1.5)):
+        with pytest.raises(ValueError, match=f"clutter_fraction_good \\({good}\\) < clutter_fraction_bad"):
+            QualityConfig(clutter_fraction_good=good, clutter_fraction_bad=bad)
+    with pytest.raises(ValueError, match="quality.min_compared_beams"):
+        QualityConfig(min_compared_beams=0)
 
 
 # --- quality -----------------------------------------------------------------------------------
@@ -66,6 +74,28 @@ def test_a_clutter_ring_lowers_the_quality_and_open_space_does_not():
     # a third of the beams at 0.6 m: clutter 61/181, between good 0.25 and bad 0.5
     near = np.where(np.arange(N) % 3 == 0, 0.6, 3.0)
     assert measure(near, None, cfg).quality == pytest.approx((0.5 - 61 / N) / 0.25)
+
+
+def test_a_lidar_that_writes_zero_for_no_return_is_clean():
+    # the TurtleBot3's LDS-01 (3.5 m) in a room larger than its reach: REP-117 takes readings at
+    # or below range_min for no measurement, and so does /scan
+    s = Selector()
+    ranges = np.where(np.arange(N) % 3 == 0, 3.0, 0.0)
+    for t in (100, 200):
+        s.predicted(predicted_scan(t, np.full(N, 4.2)))  # walls the LiDAR cannot reach
+        (d,) = s.lidar(dataclasses.replace(lidar_scan(t, ranges), range_max=3.5))
+    assert d.state.source == "lidar" and d.state.quality.quality == 1.0 and d.state.quality.clutter_fraction == 0.0
+    assert math.isnan(d.state.quality.contradicted_fraction)  # nothing it could have seen
+    assert np.isnan(d.scan.ranges[ranges == 0.0]).all() and (d.scan.ranges[ranges == 3.0] == 3.0).all()
+    # a reading beyond range_max is none either: a scan of nothing else measures nothing
+    s.predicted(predicted_scan(300, np.full(N, 4.2)))
+    (d,) = s.lidar(dataclasses.replace(lidar_scan(300, np.full(N, 12.0)), range_max=10.0))
+    assert d.state.quality.valid_fraction == 0.0 and d.state.quality.quality == 0.0 and d.state.source == "predicted"
+
+
+def test_a_scan_with_no_valid_reading_is_not_trusted():
+    assert measure(np.full(N, np.nan), None, QualityConfig()).quality == 0.0
+    assert measure(np.full(N, np.inf), None, QualityConfig()).quality == 1.0  # open space
 
 
 def test_weak_echoes_are_smoke_wherever_they_are():
@@ -113,6 +143,11 @@ def test_hysteresis_degrades_at_once_and_recovers_after_the_dwell():
         assert h.update(t * MS, 1.0) is None
     change = h.update(1500 * MS, 1.0)
     assert not change.degraded and change.since_ns == 500 * MS and not h.degraded
+    # a long doubt that leads nowhere is no evidence for the switch that comes after it
+    for t in range(1600, 31_600, 100):
+        assert h.update(t * MS, 0.8) is None
+    change = h.update(31_600 * MS, 0.2)
+    assert change.degraded and change.since_ns == 30_600 * MS
 
 
 def test_hysteresis_never_flaps_on_a_noisy_quality():
@@ -319,11 +354,25 @@ def test_a_lidar_whose_beam_count_wanders_is_resampled_onto_its_first_grid():
         s.lidar(Scan(350 * MS, conventions.FRAME_LIDAR, np.full(720, 3.0), AngleGrid(-math.pi, 2 * math.pi / 720, 720), 0.05, 10.0))
     with pytest.raises(ValueError, match="not after the previous"):  # refused: counts nothing
         s.lidar(Scan(250 * MS, conventions.FRAME_LIDAR, np.full(1442, 3.0), AngleGrid(-math.pi, 2 * math.pi / 1442, 1442), 0.05, 10.0))
-    assert s.resampled_lidar_scans == 2
+    assert s.resampled_lidar_scans == 2 and s.grid_changes == 0
     # a turn that starts at +pi is the turn that starts at -pi
     s.predicted(predicted_scan(350, CLEAN))
     (d,) = s.lidar(Scan(350 * MS, conventions.FRAME_LIDAR, np.full(1441, 3.0), AngleGrid(math.pi, 2 * math.pi / 1441, 1441), 0.05, 10.0))
     assert d.scan.grid == first and np.isfinite(d.scan.ranges).sum() >= 1439
+
+
+def test_a_lidar_whose_first_scan_is_a_partial_turn_is_taken_on_its_full_grid():
+    s = Selector()
+    partial, full = AngleGrid(-math.pi, 2 * math.pi / 1440, 700), AngleGrid(-math.pi, 2 * math.pi / 1440, 1440)
+    s.lidar(Scan(100 * MS, conventions.FRAME_LIDAR, np.full(700, 3.0), partial, 0.05, 10.0))
+    for t in (200, 300):
+        with pytest.raises(ValueError, match="differs from the LiDAR"):
+            s.lidar(Scan(t * MS, conventions.FRAME_LIDAR, np.full(1440, 3.0), full, 0.05, 10.0))
+    s.lidar(Scan(400 * MS, conventions.FRAME_LIDAR, np.full(1440, 3.0), full, 0.05, 10.0))
+    d = s.clock(900 * MS)[0]  # no predictor: settled once it is overdue
+    assert d.scan.grid == full == s.lidar_grid and s.grid_changes == 1
+    with pytest.raises(ValueError, match="differs from the LiDAR"):  # one odd scan is refused again
+        s.lidar(Scan(500 * MS, conventions.FRAME_LIDAR, np.full(700, 3.0), partial, 0.05, 10.0))
 
 
 def test_intensities_all_alike_are_taken_for_none():
@@ -403,6 +452,11 @@ def test_fusion_keeps_a_degraded_lidars_strong_echoes():
     assert out[100] == 7.0 and out[104] == 3.0 and out[108] == 3.0
     assert out[1] == 3.1 and out[5] == 3.1  # a weak echo, a no-return: the prediction
     assert np.isnan(out[9]) and np.isnan(out[13])
+    assert s.strong_clutter_scans == 0
+    # intensities on another scale (a Hokuyo's thousands): the ring passes as strong, and is counted
+    s.predicted(predicted_scan(200, prediction))
+    (d,) = s.lidar(Scan(200 * MS, conventions.FRAME_LIDAR, ranges, DEFAULT_GRID, 0.05, 10.0, 2000.0 + intensities))
+    assert d.state.source == "fused" and s.strong_clutter_scans == 1
 
 
 def test_unsure_predicted_beams_reach_slam_as_no_valid_reading():
@@ -485,6 +539,19 @@ def test_both_stop_nothing_is_published_and_the_state_says_why():
     assert d.state.reason == "lidar and predictor silent (0.50 s, 0.50 s)"
     assert not d.state.lidar_alive and not d.state.predicted_alive
     assert s.clock(900 * MS) == [] and len(s.clock(1300 * MS)) == 1  # reminded every timeout
+    # the predictor comes back alone: the switch's evidence is its prediction, not the LiDAR's silence
+    (d,) = s.predicted(predicted_scan(1400, CLEAN))
+    assert d.state.source == "predicted" and d.state.last_switch_delay == 0.0
+
+
+def test_predictions_in_a_frame_tf_static_does_not_know_take_that_frame_s_mounting():
+    s = Selector(SelectorConfig(lidar_mount=(0.3, 0.0, 0.0), sonar_mount=(0.1, 0.0, 0.0)))
+    s.lidar(lidar_scan(100, CLEAN))
+    ahead = {}
+    for t, frame in ((700, conventions.FRAME_LIDAR), (800, conventions.FRAME_SONAR), (900, conventions.FRAME_BASE)):
+        d = s.predicted(dataclasses.replace(predicted_scan(t, np.full(N, 2.0)), frame_id=frame))[-1]
+        ahead[frame] = d.scan.ranges[90]
+    assert ahead == pytest.approx({conventions.FRAME_LIDAR: 2.0, conventions.FRAME_SONAR: 1.8, conventions.FRAME_BASE: 1.7})
 
 
 @pytest.mark.parametrize(

@@ -5,6 +5,7 @@ a /tf_static tree."""
 import math
 
 import numpy as np
+import pytest
 from rclpy.qos import QoSCompatibility, QoSProfile, ReliabilityPolicy, qos_check_compatible
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
@@ -148,6 +149,33 @@ def test_scans_stamped_on_another_clock_are_warned_about_once(capfd):
     err = capfd.readouterr().err
     assert err.count("the lidar scans are stamped") == 1
     assert "behind this node's clock (wall clock)" in err and "use_sim_time true" in err
+
+
+def test_sim_time_without_a_clock_is_warned_about(capfd):
+    with Harness(use_sim_time=True, lockstep=False) as h:  # nothing publishes /clock
+        node = h.add(SelectorNode)
+        for k in range(25):
+            node.on_lidar(make_scan(np.full(181, 3.0), seconds_to_stamp(1000.0 + 0.1 * k), "lidar_link", range_min=0.05, range_max=10.0))
+    err = capfd.readouterr().err
+    assert err.count("no /clock has come in 2 s of scans") == 1
+
+
+def test_stamps_that_go_back_start_the_selector_over(capfd):
+    def scan(stamp):
+        return make_scan(np.full(181, 3.0), seconds_to_stamp(stamp), "lidar_link", range_min=0.05, range_max=10.0)
+
+    with Harness(use_sim_time=False, lockstep=False) as h:
+        node = h.add(SelectorNode)
+        now = node.get_clock().now().nanoseconds * 1e-9
+        for k in range(5):
+            node.on_lidar(scan(now + 0.1 * k))
+        node.on_lidar(scan(now + 0.15))  # one stray stamp is refused, nothing more
+        first = node.selector
+        for k in range(3):  # the driver restarted with another clock
+            node.on_lidar(scan(now - 600.0 + 0.1 * k))
+    assert node.selector is not first and node.selector.last_lidar_ns * 1e-9 == pytest.approx(now - 599.8, abs=1e-6)
+    assert node.rejected["lidar"] == 3
+    assert capfd.readouterr().err.count("stamps went back by 600.2 s for 3 scans in a row") == 1
 
 
 class MountedRobot(S2LNode):

@@ -23,10 +23,15 @@ from s2l_slam import conventions
 from s2l_slam.nodes.base import CLOCK_QOS, RELIABLE_QOS, SENSOR_QOS, STATIC_TF_QOS, LatencyMeter, S2LNode, run_node
 from s2l_slam.frames import StaticTransforms
 from s2l_slam.nodes.messages import add_static_transforms, make_scan, ns_to_stamp, scan_from_message, stamp_to_ns
-from s2l_slam.selection.selector import Decision, Selector, SelectorConfig
+from s2l_slam.selection.selector import GRID_CHANGE_SCANS, Decision, Selector, SelectorConfig
 
 DIAGNOSTICS_EVERY = 50  # decisions between two /diagnostics reports
 CLOCK_MISMATCH_S = 10.0  # a scan stamped this far from the node's clock: the two clocks differ
+NO_CLOCK_S = 2.0  # s of scan stamps under use_sim_time without a /clock: say that none comes
+# LiDAR scans in a row stamped over RESTART_BACK_S before the last one taken: the driver,
+# simulator or bag started again, and so does the selector (as tf2 clears its buffer)
+RESTART_SCANS = 3
+RESTART_BACK_S = 1.0
 
 
 class SelectorNode(S2LNode):
@@ -39,6 +44,9 @@ class SelectorNode(S2LNode):
         self.rejected = {"lidar": 0, "predicted": 0}
         self.decisions = 0
         self.clock_checked = False
+        self.first_stamp_ns: int | None = None
+        self.stamped_back = 0  # LiDAR scans in a row from before the last one taken
+        self.grid_changes_noted = 0
         self.scan_pub = self.create_publisher(LaserScan, conventions.TOPIC_SCAN, SENSOR_QOS)
         self.state_pub = self.create_publisher(SelectorState, conventions.TOPIC_SELECTOR_STATE, RELIABLE_QOS)
         self.create_subscription(LaserScan, conventions.TOPIC_LIDAR_SCAN, self.on_lidar, SENSOR_QOS)
@@ -54,7 +62,23 @@ class SelectorNode(S2LNode):
 
     # --- inputs ----------------------------------------------------------------------------------
     def on_lidar(self, msg: LaserScan) -> None:
+        self._restart_if_stamped_back(stamp_to_ns(msg.header.stamp))
         self._feed(msg, "lidar", self.selector.lidar)
+
+    def _restart_if_stamped_back(self, stamp_ns: int) -> None:
+        last = self.selector.last_lidar_ns
+        if last is None or last - stamp_ns <= RESTART_BACK_S * 1e9:
+            self.stamped_back = 0
+            return
+        self.stamped_back += 1
+        if self.stamped_back < RESTART_SCANS:
+            return
+        mounts = self.selector.mounts
+        self.selector, self.stamped_back = Selector(self.config), 0
+        self.selector.mounts.update(mounts)
+        self.get_logger().warning(
+            f"the LiDAR's stamps went back by {(last - stamp_ns) * 1e-9:.1f} s for {RESTART_SCANS} scans in a row "
+            "(a driver or simulator restarted, or a bag played again): the selector starts over")
 
     def on_predicted(self, msg: LaserScan) -> None:
         self._feed(msg, "predicted", self.selector.predicted)
@@ -99,6 +123,16 @@ class SelectorNode(S2LNode):
         if self.selector.resampled_lidar_scans:
             self._note("the LiDAR's beam count or angles vary from scan to scan: its scans are resampled onto the "
                        "first one's grid (nearest beam), so that /scan keeps one grid", kind="resampled")
+        if self.selector.grid_changes > self.grid_changes_noted:
+            self.grid_changes_noted = self.selector.grid_changes
+            grid = self.selector.lidar_grid
+            self.get_logger().warning(
+                f"the LiDAR's scans come on another grid ({grid.count} beams from {grid.angle_min:.4f} rad, "
+                f"{grid.angle_increment:.6f} rad apart) for {GRID_CHANGE_SCANS} scans in a row: /scan follows it")
+        if self.selector.strong_clutter_scans:
+            self._note("fusion kept a degraded LiDAR scan's clutter ring as strong echoes: its intensities are not the "
+                       "received power over its detection threshold that quality.weak_echo_level is set for, so smoke "
+                       "goes out on /scan; set quality.weak_echo_level 0 for this LiDAR", kind="strong clutter", warn=True)
         if self.selector.flat_intensities:
             self._note("the LiDAR's intensities are all alike (a driver without them?): taken as none, so its "
                        "echoes are not judged weak or strong (quality.weak_echo_level)", kind="flat intensities")
@@ -107,7 +141,17 @@ class SelectorNode(S2LNode):
         """Warn once if the scans are stamped on another clock than the node's: the timeouts
         and the smoke flag's freshness compare the two, and would misjudge every scan."""
         now_ns = self.get_clock().now().nanoseconds
-        if self.clock_checked or now_ns == 0:  # sim time before the first /clock: nothing to compare
+        if self.clock_checked:
+            return
+        if now_ns == 0:  # sim time before the first /clock: nothing to compare, unless none comes
+            stamp_ns = stamp_to_ns(msg.header.stamp)
+            self.first_stamp_ns = stamp_ns if self.first_stamp_ns is None else self.first_stamp_ns
+            if stamp_ns - self.first_stamp_ns >= NO_CLOCK_S * 1e9:
+                self.clock_checked = True
+                self.get_logger().warning(
+                    f"use_sim_time is true, but no /clock has come in {NO_CLOCK_S:g} s of scans: this node's clock "
+                    "stands at 0, so the smoke flag is never fresh and a silent source is never noticed; run it with "
+                    "use_sim_time false, or publish /clock")
             return
         self.clock_checked = True
         behind = (now_ns - stamp_to_ns(msg.header.stamp)) * 1e-9

@@ -21,7 +21,9 @@ class Transition:
     degraded: bool
     """The new state."""
     since_ns: int
-    """Stamp of the first evidence for it: the first scan of the run that led to the change."""
+    """Stamp of the first evidence for it: the first scan of the run that led to the change, at
+    most min_dwell_s back for distrust (a doubt that lasted longer without leading to a switch
+    is no evidence for it: 30 s of quality 0.8 and then smoke is a switch made at once)."""
     reason: str
 
 
@@ -55,7 +57,7 @@ class Hysteresis:
             if quality >= self.degrade_below and not trips:
                 return None
             reason = "smoke detected" if trips else f"lidar quality {quality:.2f} < {self.degrade_below:.2f}"
-            return self._change(True, f"{reason}{f' ({cause})' if cause else ''}")
+            return self._change(True, f"{reason}{f' ({cause})' if cause else ''}", stamp_ns)
         if quality < self.recover_above:
             self._run_start_ns = None
             return None
@@ -64,10 +66,10 @@ class Hysteresis:
         if stamp_ns - self._run_start_ns < self.min_dwell_ns:
             return None
         dwell = self.min_dwell_ns * 1e-9
-        return self._change(False, f"lidar quality >= {self.recover_above:.2f} for {dwell:g} s")
+        return self._change(False, f"lidar quality >= {self.recover_above:.2f} for {dwell:g} s", stamp_ns)
 
-    def _change(self, degraded: bool, reason: str) -> Transition:
-        since = self._run_start_ns
+    def _change(self, degraded: bool, reason: str, stamp_ns: int) -> Transition:
+        since = max(self._run_start_ns, stamp_ns - self.min_dwell_ns) if degraded else self._run_start_ns
         self.degraded = degraded
         self._run_start_ns = None
         return Transition(degraded, since, reason)

@@ -3,7 +3,8 @@ from the predicted scan on the same grid), so that no smoke detector is needed.
 
 Smoke fails a first-echo LiDAR in several ways (docs/SIMULATOR.md), and each has a measure:
 
-- valid fraction: beams with a return. Reported, not scored: a hall larger than the LiDAR's
+- valid fraction: beams with a return. Reported, not scored (but a scan with no valid reading at
+  all, every beam NaN, is a LiDAR that measures nothing, and scores 0): a hall larger than the LiDAR's
   range leaves as many beams empty as smoke that absorbs them would (a 30 x 20 m hall with a
   10 m LiDAR: a third of its clean scans under 40 %, and the switch sent predictions there), and
   an echo absorbed where the sonar sees a surface is the contradicted fraction's. On the shipped
@@ -28,7 +29,8 @@ Smoke fails a first-echo LiDAR in several ways (docs/SIMULATOR.md), and each has
   blinded by smoke, so a LiDAR that sees a surface in front of the predicted one is seeing smoke
   (seen from outside, smoke makes a pseudo-wall at its edge), and a LiDAR that misses a surface
   the sonar sees within its few metres has had the echo absorbed. Only the prediction's returns
-  count: where it has none it says nothing (the network may simply be unsure).
+  within the LiDAR's reach count (range_max less the tolerance: a LiDAR of 3.5 m rightly sees
+  nothing of a wall at 4 m): where it has none it says nothing (the network may simply be unsure).
 
 Each measure maps to a score in [0, 1] (1 at or better than its `good` level, 0 at or worse
 than its `bad` level, linear in between); the quality is the lowest score.
@@ -73,6 +75,18 @@ class QualityConfig:
     """Contradicted fraction from which the scan is not trusted at all."""
     min_compared_beams: int = 20
     """The contradicted fraction counts only with at least this many predicted returns."""
+
+    def __post_init__(self) -> None:
+        for measure in ("clutter", "weak", "contradicted"):
+            good, bad = getattr(self, f"{measure}_fraction_good"), getattr(self, f"{measure}_fraction_bad")
+            if not 0.0 <= good < bad <= 1.0:
+                raise ValueError(f"selector.quality: need 0 <= {measure}_fraction_good ({good}) < "
+                                 f"{measure}_fraction_bad ({bad}) <= 1")
+        for name in ("clutter_range", "weak_echo_level", "agreement_tolerance"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"selector.quality.{name} must be >= 0, got {getattr(self, name)}")
+        if self.min_compared_beams < 1:
+            raise ValueError(f"selector.quality.min_compared_beams must be >= 1, got {self.min_compared_beams}")
 
 
 @dataclass(frozen=True)
@@ -122,21 +136,25 @@ def measure(
     range_max: float = math.inf,
 ) -> LidarQuality:
     """Quality of a LiDAR scan (ranges, +inf = no return, NaN = invalid; its intensities and
-    range_max for the weak-echo measure), optionally against the predicted scan on the same
-    beams."""
+    range_max for the weak-echo measure and the prediction's returns it can see), optionally
+    against the predicted scan on the same beams."""
     lidar = np.asarray(lidar, dtype=np.float64)
     valid = np.isfinite(lidar)
     valid_fraction = float(valid.mean())
     with np.errstate(invalid="ignore"):
         clutter_fraction = float((lidar < config.clutter_range).mean())
     scores = [_score(clutter_fraction, config.clutter_fraction_good, config.clutter_fraction_bad)]
+    if np.isnan(lidar).all():
+        scores.append(0.0)
     weak_fraction = float("nan")
     if intensities is not None and config.weak_echo_level > 0.0 and math.isfinite(range_max):
         weak_fraction = float(weak_echoes(lidar, np.asarray(intensities, float), range_max, config.weak_echo_level).mean())
         scores.append(_score(weak_fraction, config.weak_fraction_good, config.weak_fraction_bad))
     contradicted_fraction = disagreement = float("nan")
     if predicted is not None:
-        predicted = np.asarray(predicted, dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            seen = np.asarray(predicted, dtype=np.float64) < range_max - config.agreement_tolerance
+        predicted = np.where(seen, predicted, np.inf)
         both = valid & np.isfinite(predicted)
         if both.any():
             disagreement = float(np.abs(lidar[both] - predicted[both]).mean())

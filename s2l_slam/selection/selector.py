@@ -24,7 +24,8 @@ The state's source names what leads the output: "lidar" (in fusion mode: the LiD
 beams it is not trusted on filled from the prediction), "predicted", "fused" (fusion mode while the
 LiDAR is degraded: the prediction, with the LiDAR's beams still trusted) or "none". Every
 change of source is a switch; its delay runs from the first evidence for it (the first scan of
-the run of doubtful scans that led to it, or the last message of a source that fell silent).
+the run of doubtful scans that led to it, at most min_dwell_s back; the last message of a source
+that fell silent; the first prediction after both were silent).
 """
 
 from __future__ import annotations
@@ -98,8 +99,9 @@ class SelectorConfig:
             raise ValueError(f"selector.mode: {self.mode!r} is not one of {', '.join(MODES)}")
         if not self.source_timeout_s > 0.0:
             raise ValueError(f"selector.source_timeout_s must be > 0, got {self.source_timeout_s}")
-        if not self.smoke_shadow_deg >= 0.0:
-            raise ValueError(f"selector.smoke_shadow_deg must be >= 0, got {self.smoke_shadow_deg}")
+        for name in ("smoke_shadow_deg", "fusion_tolerance"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"selector.{name} must be >= 0, got {getattr(self, name)}")
         for name in ("lidar_mount", "sonar_mount"):
             try:
                 Mounting(getattr(self, name))
@@ -152,6 +154,18 @@ class Decision:
     """What to publish on /scan; None: nothing."""
 
 
+def _measurements_only(scan: Scan) -> Scan:
+    """The scan with every finite reading at or below range_min (0 is many drivers' "no
+    return": the TurtleBot3's LDS-01 writes it) or beyond range_max as NaN: REP-117 takes them
+    for no measurement, and the SLAM drops them; counted as returns they would read as clutter
+    and a clean LiDAR as smoke."""
+    with np.errstate(invalid="ignore"):
+        unmeasured = np.isfinite(scan.ranges) & ((scan.ranges <= scan.range_min) | (scan.ranges > scan.range_max))
+    if not unmeasured.any():
+        return scan
+    return dataclasses.replace(scan, ranges=np.where(unmeasured, np.nan, scan.ranges))
+
+
 def check_scan(scan: Scan, what: str) -> None:
     """Raise ValueError naming `what` if no consumer can read the scan."""
     for name in ("angle_min", "angle_increment"):
@@ -184,6 +198,9 @@ def _intensities_all_alike(scan: Scan) -> bool | None:
 # How far a LiDAR scan's grid may wander from the first scan's and be resampled onto it.
 GRID_DRIFT = 0.02  # of the increment, and of the beam count
 GRID_SHIFT_BEAMS = 2.0  # of angle_min, in beams
+# LiDAR scans in a row on one other grid that make it the LiDAR's (a first scan of a partial
+# turn, or a driver reconfigured while running, must not lock every later scan out)
+GRID_CHANGE_SCANS = 3
 
 
 def _onto_grid(scan: Scan, grid: AngleGrid) -> Scan:
@@ -220,6 +237,11 @@ class Selector:
         self.hysteresis = Hysteresis(config.degrade_below, config.recover_above, config.min_dwell_s)
         self.mounts: dict[str, Mounting] = {}
         self._grid: AngleGrid | None = None  # the LiDAR's, from its first scan
+        self._other_grid: tuple[AngleGrid, int] | None = None  # scans refused in a row for another grid
+        self.grid_changes = 0
+        self.strong_clutter_scans = 0
+        """Degraded fused scans that kept a clutter ring of strong echoes: the LiDAR's
+        intensities are then not on weak_echo_level's scale (smoke backscatter is weak)."""
         self._lidar_frame = config.lidar_frame
         self._lidar_range_min = 0.0
         self._pending: deque[_PendingLidar] = deque()
@@ -240,6 +262,16 @@ class Selector:
         """Whether the LiDAR's intensities are all alike, and so taken for none; None until a
         scan with enough returns has told."""
 
+    @property
+    def lidar_grid(self) -> AngleGrid | None:
+        """The LiDAR's angle grid, which /scan carries; None before its first scan."""
+        return self._grid
+
+    @property
+    def last_lidar_ns(self) -> int | None:
+        """Stamp of the last LiDAR scan taken; None before the first."""
+        return self._last_lidar_ns
+
     # --- inputs ----------------------------------------------------------------------------------
     def set_mount(self, frame_id: str, mounting: Mounting) -> None:
         """A sensor frame's mounting in base_frame, from /tf_static."""
@@ -251,10 +283,17 @@ class Selector:
     def lidar(self, scan: Scan) -> list[Decision]:
         """A LiDAR scan; raises ValueError (and changes nothing) for one it cannot use."""
         check_scan(scan, "lidar scan")
+        scan = _measurements_only(scan)
+        self._check_order(scan.stamp_ns, self._last_lidar_ns, "lidar scan")
         resampled = self._grid is not None and scan.grid != self._grid
         if resampled:
-            scan = _onto_grid(scan, self._grid)
-        self._check_order(scan.stamp_ns, self._last_lidar_ns, "lidar scan")
+            try:
+                scan = _onto_grid(scan, self._grid)
+            except ValueError:
+                if not self._grid_changes_to(scan.grid):
+                    raise
+                resampled = False
+        self._other_grid = None
         self.resampled_lidar_scans += resampled
         if scan.intensities is not None:
             if self.flat_intensities is None:  # decided once for the LiDAR, by its first scan that can tell
@@ -269,6 +308,17 @@ class Selector:
         if self._dead(self._last_predicted_ns, scan.stamp_ns) or not prediction_due:
             decisions += self._resolve(lambda p: True)
         return decisions
+
+    def _grid_changes_to(self, grid: AngleGrid) -> bool:
+        """Whether a grid `_onto_grid` refuses becomes the LiDAR's: at the GRID_CHANGE_SCANS-th
+        scan on it in a row."""
+        same = self._other_grid is not None and self._other_grid[0] == grid
+        count = self._other_grid[1] + 1 if same else 1
+        if count < GRID_CHANGE_SCANS:
+            self._other_grid = (grid, count)
+            return False
+        self.grid_changes += 1
+        return True
 
     def predicted(self, scan: Scan) -> list[Decision]:
         """A predicted scan (in the sonar's frame); raises ValueError for one it cannot use."""
@@ -337,8 +387,8 @@ class Selector:
         the two mountings) are dropped, so +inf means free up to it. Sensors mounted so far
         apart that the reach is not past the LiDAR's range_min keep every return and say
         nothing about free space (NaN), out to the farthest a return can be."""
-        lidar_mount = self._mount(self._lidar_frame, self.config.lidar_mount)
-        sonar_mount = self._mount(prediction.frame_id, self.config.sonar_mount)
+        lidar_mount = self._mount(self._lidar_frame)
+        sonar_mount = self._mount(prediction.frame_id)
         values = prediction.intensities if prediction.intensities is not None else np.zeros(len(prediction.ranges))
         ranges, confidences = reproject(
             prediction.ranges, prediction.grid, sonar_mount, lidar_mount, self._grid or DEFAULT_GRID, values
@@ -352,8 +402,14 @@ class Selector:
         ranges[beyond], confidences[beyond] = np.inf, 0.0
         return ranges, confidences, reach
 
-    def _mount(self, frame_id: str, fallback: tuple[float, ...]) -> Mounting:
-        return self.mounts.get(frame_id) or Mounting(fallback)
+    def _mount(self, frame_id: str) -> Mounting:
+        """A frame's mounting from /tf_static, else from the parameters: the LiDAR's frame has
+        lidar_mount, base_frame none, and any other frame (the predictions') sonar_mount."""
+        if frame_id in self.mounts:
+            return self.mounts[frame_id]
+        if frame_id == self.config.base_frame:
+            return Mounting((0.0, 0.0, 0.0))
+        return Mounting(self.config.lidar_mount if frame_id == self._lidar_frame else self.config.sonar_mount)
 
     # --- deciding --------------------------------------------------------------------------------
     def _decide(self, pending: _PendingLidar) -> Decision:
@@ -408,7 +464,8 @@ class Selector:
             source, out = SOURCE_PREDICTED, self._predicted_output(prediction, self._on_lidar_grid(prediction))
         else:
             source, out = SOURCE_NONE, None
-        since = t if self._last_lidar_ns is None else self._last_lidar_ns
+        # from silence, this prediction is the evidence; else the LiDAR's last scan
+        since = t if self._last_lidar_ns is None or self.source == SOURCE_NONE else self._last_lidar_ns
         self._record(source, t, since, silence, transition=transition is not None)
         return Decision(self._state(t, None, self._smoke[0], predicted_alive=True), self._publishable(out))
 
@@ -456,6 +513,9 @@ class Selector:
             # Every sure return of the network that contradicted a strong echo on the worlds
             # measured was wrong (docs/EXPERIMENT.md).
             use_lidar = ~weak & (np.isfinite(lidar.ranges) | (not degraded))
+            with np.errstate(invalid="ignore"):
+                ring = use_lidar & (lidar.ranges < self.config.quality.clutter_range)
+            self.strong_clutter_scans += bool(degraded and ring.mean() >= self.config.quality.clutter_fraction_bad)
         elif not degraded:
             use_lidar = ~contradicted(lidar.ranges, ranges, self.config.quality.agreement_tolerance)
         else:
