@@ -24,7 +24,7 @@ from s2l_interfaces.msg import SelectorState
 from tf2_msgs.msg import TFMessage
 
 from s2l_slam import conventions
-from s2l_slam.bag.io import bag_topics, mcap_files
+from s2l_slam.bag.io import check_topics, mcap_files
 from s2l_slam.configurations import CONFIGURATIONS
 from s2l_slam.evaluation.metrics import (
     anchor,
@@ -225,6 +225,17 @@ def replay(
     if cfg.predictor and recorded_model and _sha256(weights) != recorded_model:
         log.warning("replay: %s is not the S2L-Net the run in %s was recorded with: its results will differ "
                     "from the live run's", weights, bag)
+    found = check_topics(bag, [
+        ("/" + conventions.TOPIC_LIDAR_SCAN, "sensor_msgs/msg/LaserScan", "the LiDAR", True),
+        ("/" + conventions.TOPIC_ODOM, "nav_msgs/msg/Odometry", "the odometry", True),
+        ("/" + conventions.TOPIC_GROUND_TRUTH, "nav_msgs/msg/Odometry", "the truth to score against", True),
+        (conventions.TOPIC_TF_STATIC, "tf2_msgs/msg/TFMessage", "the mountings", True),
+        (conventions.TOPIC_TF, "tf2_msgs/msg/TFMessage", "the odometry's transform", False),
+        ("/" + conventions.TOPIC_ENERGYSCAPE, "s2l_interfaces/msg/Energyscape", f"the sonar {configuration} predicts from",
+         cfg.predictor),
+        ("/" + conventions.TOPIC_SMOKE, "std_msgs/msg/Bool", f"the smoke detector {configuration} uses",
+         cfg.use_smoke_detector),
+    ])
     players: list[PlayerNode] = []
 
     def source(h: Harness) -> PlayerNode:
@@ -232,9 +243,9 @@ def replay(
                              exclude_transforms_from=[conventions.FRAME_MAP]))
         return players[-1]
 
-    scans = bag_topics(bag).get("/" + conventions.TOPIC_LIDAR_SCAN)
+    scans = found["/" + conventions.TOPIC_LIDAR_SCAN]
     result = _execute(cfg, world_path, info.get("seed", 0), source, out_dir, False, None, progress, model,
-                      scans.count if scans else None)
+                      scans.count)
     result.bag_problems = players[0].contents.problems
     return result
 
@@ -274,7 +285,7 @@ def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> Bag
     odom of the recording's own SLAM is not. `parameters`: slam_node's, with its scan_topic and
     odom_topic absolute, as the bag names them."""
     mcap_files(bag)  # a missing or non-MCAP bag is the error to report, before anything else
-    found = _check_topics(bag, [(parameters["scan_topic"], "sensor_msgs/msg/LaserScan", "--scan-topic", True),
+    found = check_topics(bag, [(parameters["scan_topic"], "sensor_msgs/msg/LaserScan", "--scan-topic", True),
                                 (parameters["odom_topic"], "nav_msgs/msg/Odometry", "--odom-topic", False)])
     topics = [parameters["scan_topic"], parameters["odom_topic"], conventions.TOPIC_TF, conventions.TOPIC_TF_STATIC]
     t0 = time.perf_counter()
@@ -290,20 +301,6 @@ def slam_on_bag(bag: str | Path, parameters: dict, progress: bool = True) -> Bag
     return BagSlamResult(slam.slam, slam.rejected, slam.latency.summary(), time.perf_counter() - t0,
                          slam.odometry_messages, slam.scans_without_odometry, slam.loop_closures,
                          slam.resumed_poses, player.contents.problems)
-
-
-def _check_topics(bag, wanted: list[tuple[str, str, str, bool]]) -> dict:
-    """Before playing: each (topic, type, option, required) is in the bag with that type.
-    Returns the bag's topics."""
-    found = bag_topics(bag)
-    for topic, msgtype, option, required in wanted:
-        info = found.get(topic)
-        if info is None and required:
-            same = sorted(t for t, i in found.items() if i.msgtype == msgtype) or ["none"]
-            raise ValueError(f"{bag}: has no {topic} ({option}); its {msgtype.split('/')[-1]} topics: {', '.join(same)}")
-        if info is not None and info.msgtype != msgtype:
-            raise ValueError(f"{bag}: {topic} ({option}) is {info.msgtype}, not {msgtype}")
-    return found
 
 
 def _execute(cfg, world_path, seed, add_source, out_dir, record, max_steps, progress, model, total) -> RunResult:

@@ -172,18 +172,54 @@ def test_player_reports_a_truncated_bag_and_replays_what_is_readable(tmp_path):
     assert {info.count for info in bag_topics(bag).values()} == {None}  # no summary left to count from
 
 
-def test_a_corrupt_chunk_is_reported_naming_the_file(tmp_path, capsys):
+def test_a_corrupt_chunk_is_reported_naming_the_file_and_the_rest_is_read(tmp_path, capsys):
     bag = record(tmp_path / "run")
     mcap_file = bag / "run.mcap"
     with mcap_file.open("rb") as f:
-        chunk = make_reader(f).get_summary().chunk_indexes[1]
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert len(chunks) >= 3
+    # the compressed data of the second chunk, past its record's fields (opcode, length, start and
+    # end times, size, CRC, "zstd", data length): damaged as a power loss leaves it
+    data_at = chunks[1].chunk_start_offset + 1 + 8 + 8 + 8 + 8 + 4 + 4 + len("zstd") + 8
     data = bytearray(mcap_file.read_bytes())
-    data[chunk.chunk_start_offset : chunk.chunk_start_offset + 16] = b"\xff" * 16  # garbage record header
+    data[data_at : data_at + 16] = bytes(16)
     mcap_file.write_bytes(bytes(data))
     assert s2l(["bag", "info", str(bag)]) == 1
     report = json.loads(capsys.readouterr().out)
     assert len(report["problems"]) == 1 and str(mcap_file) in report["problems"][0]
-    assert 0 < report["messages"] < sum(EXPECTED.values())
+    assert "chunk at byte" in report["problems"][0] and "are left out" in report["problems"][0]
+    with mcap_file.open("rb") as f:  # every other chunk is read: only the damaged one's messages are missing
+        stats = make_reader(f).get_summary().statistics
+    assert 0 < report["messages"] < stats.message_count
+    assert any(m.timestamp_ns > chunks[1].message_end_time for m in read_bag(bag, BagContents(files=[])))
+
+
+def _foreign_mcap(path, stamps, qos_metadata="- history: keep_last"):
+    """An MCAP file another tool wrote: std_msgs/String on /chatter at these log times, in this
+    order, its channel's offered QoS metadata as given."""
+    from mcap.writer import Writer as McapWriter
+
+    with path.open("wb") as stream:
+        writer = McapWriter(stream)
+        writer.start(profile="ros2")
+        schema = writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
+        channel = writer.register_channel("/chatter", "cdr", schema, {"offered_qos_profiles": qos_metadata})
+        for t in stamps:
+            writer.add_message(channel, log_time=t, data=serialize_message(String(data=str(t))), publish_time=t)
+        writer.finish()
+    return path
+
+
+def test_messages_are_read_in_log_time_order_whatever_the_file_order(tmp_path):
+    bag = _foreign_mcap(tmp_path / "merged.mcap", [3, 1, 2, 5, 4])
+    assert [m.timestamp_ns for m in read_bag(bag)] == [1, 2, 3, 4, 5]
+
+
+def test_malformed_qos_metadata_of_another_tool_is_reported_and_taken_as_unknown(tmp_path):
+    bag = _foreign_mcap(tmp_path / "odd_qos.mcap", [1, 2], qos_metadata="not: [valid")
+    contents = BagContents(files=[])
+    assert len(list(read_bag(bag, contents))) == 2 and contents.topics["/chatter"].qos == []
+    assert any("/chatter: its offered_qos_profiles cannot be read" in p for p in contents.problems)
 
 
 def test_unknown_message_type_is_skipped_with_a_warning(tmp_path):
@@ -268,3 +304,23 @@ def test_a_free_running_recorder_waits_for_a_topic_s_publisher_and_takes_its_qos
         recorder.discover()
         h.spin_for(0.5)
         assert recorder.counts[conventions.TOPIC_TF_STATIC] == 1  # the latched message, sent before it subscribed
+
+
+def test_a_recorder_on_sim_time_logs_what_came_before_the_first_clock_at_its_first_time(tmp_path):
+    from rosgraph_msgs.msg import Clock
+    from tf2_msgs.msg import TFMessage
+
+    from s2l_slam.nodes.base import RELIABLE_QOS, STATIC_TF_QOS
+    from s2l_slam.nodes.messages import seconds_to_stamp
+
+    with Harness(lockstep=False, use_sim_time=True) as h:
+        h.add(RecorderNode, output=str(tmp_path / "bag"), discovery_period_s=0.1)
+        source = h.add(EchoNode)
+        source.create_publisher(TFMessage, conventions.TOPIC_TF_STATIC, STATIC_TF_QOS).publish(TFMessage())
+        clock = source.create_publisher(Clock, conventions.TOPIC_CLOCK, RELIABLE_QOS)
+        h.spin_for(1.0)  # the recorder finds /tf_static and takes the latched message, at sim time 0
+        for k in range(3):
+            clock.publish(Clock(clock=seconds_to_stamp(1000.0 + 0.1 * k)))
+            h.spin_for(0.1)
+    logged = {m.topic: m.timestamp_ns for m in read_bag(tmp_path / "bag")}
+    assert logged[conventions.TOPIC_TF_STATIC] == 1000 * 10**9 == min(logged.values())

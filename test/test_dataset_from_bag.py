@@ -50,7 +50,7 @@ def test_dataset_from_a_recorded_bag_pairs_energyscapes_with_reprojected_scans(t
     # another robot's topics and frames, named
     assert s2l(["dataset", "--from-bag", str(tmp_path / "live" / "bag"), "--out", str(tmp_path / "other"),
                 "--lidar-topic", "/scan_front"]) == 2
-    assert "no LaserScan on /scan_front" in capsys.readouterr().err
+    assert "has no /scan_front (--lidar-topic); its LaserScan topics with messages: /lidar/scan" in capsys.readouterr().err
     assert s2l(["dataset", "--from-bag", str(tmp_path / "live" / "bag"), "--out", str(tmp_path / "seeded"),
                 "--seed", "4"]) == 2
     assert "--seed: for generated worlds" in capsys.readouterr().err

@@ -7,12 +7,41 @@ import shutil
 import numpy as np
 import pytest
 
-from s2l_slam.bag.io import read_bag
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import LaserScan
+from tf2_msgs.msg import TFMessage
+
+from s2l_slam.bag.io import BagWriter, read_bag
 from s2l_slam.jsonio import to_json
 from s2l_slam.pipeline import replay, run, run_inputs
 from s2l_slam.sim.world import default_world_path
 
 STEPS = 60
+
+
+def _bag(path, topics: dict):
+    """A bag of one message on each topic: {topic: message}."""
+    writer = BagWriter(path)
+    for topic, msg in topics.items():
+        writer.add_topic(topic, f"{type(msg).__module__.split('.')[0]}/msg/{type(msg).__name__}")
+        writer.write(topic, 1, serialize_message(msg))
+    writer.close()
+    return path
+
+
+def test_replay_refuses_a_bag_without_the_topics_or_types_it_needs(tmp_path):
+    sensors = {"/lidar/scan": LaserScan(), "/ground_truth/odom": Odometry(), "/tf_static": TFMessage()}
+    odd = _bag(tmp_path / "odd", {**sensors, "/odom": PoseStamped()})
+    with pytest.raises(ValueError, match=r"/odom \(the odometry\) is geometry_msgs/msg/PoseStamped, not nav_msgs/msg/Odometry"):
+        replay(odd, configuration="lidar_clean")
+    deaf = _bag(tmp_path / "deaf", {**sensors, "/odom": Odometry()})
+    with pytest.raises(ValueError, match=r"has no /sonar/energyscape \(the sonar s2l_smoke predicts from\)"):
+        replay(deaf, configuration="s2l_smoke")
+    renamed = _bag(tmp_path / "renamed", {"/front/scan": LaserScan(), "/odom": Odometry(), "/tf_static": TFMessage()})
+    with pytest.raises(ValueError, match=r"has no /lidar/scan \(the LiDAR\); its LaserScan topics with messages: /front/scan"):
+        replay(renamed, configuration="lidar_clean")
 
 
 def test_replay_reproduces_the_live_run_exactly(tmp_path):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from graph_nodes import CorridorDriver, UpsideDownCorridor
 from rclpy.serialization import deserialize_message, serialize_message
+from nav_msgs.msg import Odometry
 from tf2_msgs.msg import TFMessage
 
 from s2l_slam.bag.io import BagWriter, read_bag
@@ -41,7 +42,7 @@ def test_slam_bag_maps_a_recorded_robot_and_scores_it_against_its_truth(tmp_path
     # mistakes are one clear error before the run, and nothing is written
     elsewhere = tmp_path / "elsewhere"
     for argv, says in [
-        (["--scan-topic", "/nothing"], "has no /nothing (--scan-topic); its LaserScan topics: /scan"),
+        (["--scan-topic", "/nothing"], "has no /nothing (--scan-topic); its LaserScan topics with messages: /scan"),
         (["--scan-topic", "/odom"], "/odom (--scan-topic) is nav_msgs/msg/Odometry, not sensor_msgs/msg/LaserScan"),
         (["--truth", str(out / "trajectory.tum")], "is one of the inputs: writing it would overwrite it"),
         (["--json", str(out)], "is a folder, not a file to write"),
@@ -64,12 +65,19 @@ def test_slam_bag_maps_a_recorded_robot_and_scores_it_against_its_truth(tmp_path
     late = write_tum(tmp_path / "late.tum", 1000.0 + 0.1 * (k + 1), np.zeros((len(k), 3)))
     assert s2l(["slam-bag", str(bag), "--truth", str(late), "--out", str(elsewhere), "--json", str(elsewhere / "m.json")]) == 2
     assert "are the clocks the same?" in capsys.readouterr().err and not elsewhere.exists()
-    # a scan topic with no message at all is said to be empty
+    # a bag without a message, and a scan topic without one, are said to be empty
     empty = BagWriter(tmp_path / "empty")
     empty.add_topic("/scan", "sensor_msgs/msg/LaserScan")
     empty.close()
     assert s2l(["slam-bag", str(tmp_path / "empty"), "--out", str(elsewhere), "--json", str(elsewhere / "m.json")]) == 2
-    assert "took none of its /scan scans (the bag holds no message on it)" in capsys.readouterr().err
+    assert "empty: holds no messages" in capsys.readouterr().err
+    silent = BagWriter(tmp_path / "silent")
+    silent.add_topic("/scan", "sensor_msgs/msg/LaserScan")
+    silent.add_topic("/odom", "nav_msgs/msg/Odometry")
+    silent.write("/odom", 1, serialize_message(Odometry()))
+    silent.close()
+    assert s2l(["slam-bag", str(tmp_path / "silent"), "--out", str(elsewhere), "--json", str(elsewhere / "m.json")]) == 2
+    assert "has no message on /scan (--scan-topic)" in capsys.readouterr().err
 
 
 class LateTreeCorridor(UpsideDownCorridor):

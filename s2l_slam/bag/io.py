@@ -1,7 +1,9 @@
 """rosbag2 bags with MCAP storage: writing through rosbags, and a tolerant reader.
 
-The reader streams the MCAP records in file order, so it reads an intact bag and the readable
-part of a truncated or corrupt one alike; what it could not read is reported, naming the file.
+The reader goes through a file's chunk index in log-time order (as rosbag2's MCAP plugin
+does), leaving out a chunk that cannot be read; a file without an index (its recorder was
+killed) is streamed in file order up to its first unreadable record. What it could not read is
+reported, naming the file.
 """
 
 from __future__ import annotations
@@ -14,11 +16,14 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import yaml
+import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.reader import make_message_queue, make_reader
+from mcap.records import Channel, Chunk, ChunkIndex, Message, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 from rosbags.interfaces import Qos
+from rosbags.rosbag2 import ReaderError
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.rosbag2.metadata import parse_qos
@@ -26,8 +31,9 @@ from rosbags.rosbag2.metadata import parse_qos
 from s2l_slam.bag.types import ensure_known, typestore
 
 log = logging.getLogger(__name__)
-# What reading a damaged MCAP file raises (struct.error: a record cut off inside its fields).
-_UNREADABLE = (McapError, ValueError, EOFError, OSError, struct.error)
+# What reading a damaged MCAP file raises (struct.error: a record cut off inside its fields;
+# zstd's and lz4's decompressors: a chunk whose data is damaged).
+_UNREADABLE = (McapError, ValueError, EOFError, OSError, struct.error, zstandard.ZstdError, RuntimeError)
 
 
 class BagError(RuntimeError):
@@ -194,37 +200,80 @@ def _listed_files(path: Path) -> list[Path]:
 
 
 def read_bag(path: str | Path, contents: BagContents | None = None) -> Iterator[BagMessage]:
-    """Yield the bag's messages in file order. Reading stops at the first unreadable record of
-    a file; the problem (naming the file) is appended to `contents.problems` for the caller to
-    report, or logged where the caller passes no `contents`."""
+    """Yield the bag's messages, file by file: in log-time order through a file's chunk index,
+    leaving out a chunk that cannot be read, or, in a file without one, in file order up to its
+    first unreadable record. Each problem (naming the file) is appended to `contents.problems`
+    for the caller to report, or logged where the caller passes no `contents`."""
     quiet = contents is not None
     contents = contents if contents is not None else BagContents(files=[])
     contents.files = mcap_files(path, contents.problems)
+
+    def report(problem: str) -> None:
+        contents.problems.append(problem)
+        if not quiet:
+            log.warning(problem)
+
     for file in contents.files:
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
-        count = 0
         try:
             with file.open("rb") as stream:
-                for record in StreamReader(stream, validate_crcs=True).records:
-                    if isinstance(record, Schema):
-                        schemas[record.id] = record
-                    elif isinstance(record, Channel):
-                        channels[record.id] = record
-                        _add_topic_info(contents, record, schemas.get(record.schema_id))
-                    elif isinstance(record, Message):
-                        channel = channels.get(record.channel_id)
-                        if channel is None:
-                            raise BagError(f"message on undeclared channel {record.channel_id}")
-                        count += 1
-                        yield BagMessage(
-                            channel.topic, contents.topics[channel.topic].msgtype, record.log_time, record.data
-                        )
-        except (BagError, *_UNREADABLE) as err:
-            problem = f"{file}: unreadable after {count} messages ({type(err).__name__}: {str(err) or 'truncated'})"
-            contents.problems.append(problem)
-            if not quiet:
-                log.warning(problem)
+                summary = make_reader(stream).get_summary()
+        except _UNREADABLE:
+            summary = None
+        if summary is not None and summary.chunk_indexes:
+            yield from _read_indexed(file, summary, contents, report)
+        else:
+            yield from _read_stream(file, contents, report)
+
+
+def _read_indexed(file: Path, summary, contents: BagContents, report) -> Iterator[BagMessage]:
+    """A file's messages in log-time order through its chunk index (chunks decompressed as the
+    time reaches them, as mcap's own reader does); an unreadable chunk is reported and skipped."""
+    for channel in summary.channels.values():
+        _add_topic_info(contents, channel, summary.schemas.get(channel.schema_id))
+    queue = make_message_queue(log_time_order=True)
+    for index in summary.chunk_indexes:
+        queue.push(index)
+    with file.open("rb") as stream:
+        while queue:
+            item = queue.pop()
+            if not isinstance(item, ChunkIndex):
+                channel, message = item[0][1:]
+                yield BagMessage(channel.topic, contents.topics[channel.topic].msgtype, message.log_time, message.data)
+                continue
+            try:
+                stream.seek(item.chunk_start_offset + 1 + 8)  # past the record's opcode and length
+                records = breakup_chunk(Chunk.read(ReadDataStream(stream)), validate_crc=True)
+            except _UNREADABLE as err:
+                report(f"{file}: the chunk at byte {item.chunk_start_offset} is unreadable ({type(err).__name__}: "
+                       f"{err}): its messages, from {item.message_start_time * 1e-9:.3f} to "
+                       f"{item.message_end_time * 1e-9:.3f} s, are left out")
+                continue
+            for position, record in enumerate(records):
+                if isinstance(record, Message) and record.channel_id in summary.channels:
+                    queue.push(((None, summary.channels[record.channel_id], record), item.chunk_start_offset, position))
+
+
+def _read_stream(file: Path, contents: BagContents, report) -> Iterator[BagMessage]:
+    """A file's messages in file order, up to its first unreadable record."""
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    count = 0
+    try:
+        with file.open("rb") as stream:
+            for record in StreamReader(stream, validate_crcs=True).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                    _add_topic_info(contents, record, schemas.get(record.schema_id))
+                elif isinstance(record, Message):
+                    channel = channels.get(record.channel_id)
+                    if channel is None:
+                        raise BagError(f"message on undeclared channel {record.channel_id}")
+                    count += 1
+                    yield BagMessage(channel.topic, contents.topics[channel.topic].msgtype, record.log_time, record.data)
+    except (BagError, *_UNREADABLE) as err:
+        report(f"{file}: unreadable after {count} messages ({type(err).__name__}: {str(err) or 'truncated'})")
 
 
 def read_topic(path: str | Path, topic: str) -> list[BagMessage]:
@@ -278,11 +327,35 @@ def bag_topics(path: str | Path) -> dict[str, TopicInfo]:
     return {topic: replace(info, count=counts[topic]) for topic, info in contents.topics.items()}
 
 
+def check_topics(bag, wanted: list[tuple[str, str, str, bool]]) -> dict:
+    """Before playing: each (topic, type, option, required) is in the bag with that type.
+    Returns the bag's topics."""
+    found = bag_topics(bag)
+    if found and all(info.count == 0 for info in found.values()):
+        raise ValueError(f"{bag}: holds no messages")
+    for topic, msgtype, option, required in wanted:
+        info = found.get(topic)
+        if info is not None and info.msgtype != msgtype:
+            raise ValueError(f"{bag}: {topic} ({option}) is {info.msgtype}, not {msgtype}")
+        if required and (info is None or info.count == 0):
+            same = sorted(t for t, i in found.items() if i.msgtype == msgtype and i.count != 0) or ["none"]
+            raise ValueError(f"{bag}: has no {'message on ' if info else ''}{topic} ({option}); its "
+                             f"{msgtype.split('/')[-1]} topics with messages: {', '.join(same)}")
+    return found
+
+
 def _add_topic_info(contents: BagContents, channel: Channel, schema: Schema | None) -> None:
     qos_text = channel.metadata.get("offered_qos_profiles", "")
+    try:
+        qos = parse_qos(qos_text) if qos_text else []
+    except (ReaderError, TypeError, KeyError, ValueError) as err:  # another tool's metadata, malformed
+        problem = f"{channel.topic}: its offered_qos_profiles cannot be read ({err}): taken as unknown"
+        if problem not in contents.problems:
+            contents.problems.append(problem)
+        qos = []
     contents.topics[channel.topic] = TopicInfo(
         topic=channel.topic,
         msgtype=schema.name if schema else "",
-        qos=parse_qos(qos_text) if qos_text else [],
+        qos=qos,
         msgdef=schema.data.decode() if schema else "",
     )

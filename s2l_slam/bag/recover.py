@@ -42,20 +42,13 @@ def recover_bag(path: str | Path) -> RecoveryReport:
     skipped: set[str] = set()
     writer = BagWriter(bag_dir)
     try:
-        for msg in read_bag(original, contents):
-            if msg.topic in skipped:
-                continue
-            info = contents.topics[msg.topic]
-            if msg.topic not in writer.topics and not writer.add_topic(msg.topic, msg.msgtype, info.qos, info.msgdef):
-                skipped.add(msg.topic)
-                continue
-            writer.write(msg.topic, msg.timestamp_ns, msg.data)
-            counts[msg.topic] += 1
-        for info in contents.topics.values():  # topics that never got a message stay in the bag
-            if info.topic not in writer.topics and not writer.add_topic(info.topic, info.msgtype, info.qos, info.msgdef):
-                skipped.add(info.topic)
-    finally:
+        _copy_readable(original, writer, contents, counts, skipped)
+    except BaseException:  # nothing half-done is left: the original goes back where it was
         writer.close()
+        shutil.rmtree(bag_dir)
+        shutil.move(original, path)
+        raise
+    writer.close()
     return RecoveryReport(
         bag=bag_dir,
         original=original,
@@ -64,3 +57,19 @@ def recover_bag(path: str | Path) -> RecoveryReport:
         skipped_topics=sorted(skipped),
         problems=contents.problems,
     )
+
+
+def _copy_readable(original: Path, writer: BagWriter, contents: BagContents, counts: Counter, skipped: set[str]) -> None:
+    """Every readable message of `original` into `writer`, and every topic whose type is known."""
+    for msg in read_bag(original, contents):
+        if msg.topic in skipped:
+            continue
+        info = contents.topics[msg.topic]
+        if msg.topic not in writer.topics and not writer.add_topic(msg.topic, msg.msgtype, info.qos, info.msgdef):
+            skipped.add(msg.topic)
+            continue
+        writer.write(msg.topic, msg.timestamp_ns, msg.data)
+        counts[msg.topic] += 1
+    for info in contents.topics.values():  # topics that never got a message stay in the bag
+        if info.topic not in writer.topics and not writer.add_topic(info.topic, info.msgtype, info.qos, info.msgdef):
+            skipped.add(info.topic)

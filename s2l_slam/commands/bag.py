@@ -23,6 +23,9 @@ def register(sub) -> None:
     play.add_argument("--fast", action="store_true", help="as fast as reliable subscribers acknowledge (a slow one may still lose messages: use --rate)")
     play.add_argument("--topics", nargs="*", default=[], help="publish only these topics")
     play.add_argument("--exclude", nargs="*", default=[], help="never publish these topics")
+    play.add_argument("--exclude-transforms-from", nargs="*", default=[], metavar="FRAME",
+                      help="drop /tf transforms from these parent frames, keeping the rest (map: the recorded "
+                           "SLAM's map->odom, for a live SLAM fed the bag's sensors)")
     play.add_argument("--no-clock", action="store_true", help="do not publish the bag's time on /clock")
     play.add_argument("--static-first", action="store_true",
                       help="publish every /tf_static message before the rest (a tree recorded late)")
@@ -80,6 +83,7 @@ def run_play(args) -> int:
         "fast": args.fast,
         "topics": list(args.topics),
         "exclude": list(args.exclude),
+        "exclude_transforms_from": list(args.exclude_transforms_from),
         "publish_clock": not args.no_clock,
         "static_first": args.static_first,
     }

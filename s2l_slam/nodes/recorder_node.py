@@ -44,6 +44,9 @@ class RecorderNode(S2LNode):
         self.writer = BagWriter(output, compress=self.config.compress)
         self.counts: dict[str, int] = {}
         self._skipped: set[str] = set()
+        # on sim time, what comes before the first /clock (a latched /tf_static, say) waits for it:
+        # logged at 0 s, it would open the bag with a gap as long as the clock's start
+        self._before_clock: list[tuple[str, bytes]] | None = [] if self.get_parameter("use_sim_time").value else None
         self.get_logger().info(f"recording to {self.writer.path}")
         # Free-running, topics appear as nodes start; under the lock-step harness the graph is
         # complete once on_graph_ready() is called, and late subscriptions would miss messages.
@@ -86,11 +89,27 @@ class RecorderNode(S2LNode):
         )
 
     def _write(self, topic: str, data: bytes) -> None:
-        self.writer.write(topic, self.get_clock().now().nanoseconds, data)
+        now = self.get_clock().now().nanoseconds
         self.counts[topic] += 1
+        if self._before_clock is not None:
+            if now == 0:
+                self._before_clock.append((topic, data))
+                return
+            self._flush_before_clock(now)
+        self.writer.write(topic, now, data)
+
+    def _flush_before_clock(self, now: int) -> None:
+        held, self._before_clock = self._before_clock, None
+        if held:
+            self.get_logger().info(f"{len(held)} message(s) heard before the first /clock logged at its first "
+                                   f"time, {now * 1e-9:.3f} s")
+        for topic, data in held:
+            self.writer.write(topic, now, data)
 
     def close(self) -> None:
         if self.writer is not None:
+            if self._before_clock:  # no /clock ever came
+                self._flush_before_clock(0)
             self.writer.close()
             self.get_logger().info(f"bag closed: {self.writer.path} ({sum(self.counts.values())} messages)")
             self.writer = None
