@@ -26,6 +26,12 @@ def test_eval_net_reports_model_and_baseline_metrics(tmp_path):
     scored = ("within_5cm", "within_10cm", "mae_m", "detect_f1", "detect_mcc", "no_return_recall", "chamfer_m")
     assert all(key in report and f"baseline_{key}" in report for key in scored)
     assert report["latency_ms_p50"] > 0 and report["latency_ms_p99"] >= report["latency_ms_p50"]
+    # at the predictor node's threshold instead of the fitted one
+    assert s2l(["eval-net", "--model", str(model), "--random-worlds", "1", "--samples", "4", "--seed", "3",
+                "--confidence-threshold", "0.95", "--json", str(out)]) == 0
+    sure = json.loads(out.read_text())
+    assert sure["confidence_threshold"] == 0.95 != report["confidence_threshold"]
+    assert sure["unsure_fraction"] >= report["unsure_fraction"]
 
 
 def test_eval_net_refuses_a_world_the_model_was_trained_on(tmp_path, capsys):

@@ -72,6 +72,10 @@ def test_scan_metrics_by_hand():
     assert m["detect_mcc"] == pytest.approx(
         (tp * tn - fp * fn) / math.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn)))
     assert m["no_return_recall"] == pytest.approx(tn / (tn + fp))
+    assert m["unsure_fraction"] == 0.0
+    unsure = np.where(np.isposinf(pred), np.nan, pred)  # the sure no-returns said as "not sure"
+    assert scan_metrics(unsure, true)["unsure_fraction"] == pytest.approx(4 / 10)
+    assert scan_metrics(unsure, true)["no_return_recall"] == m["no_return_recall"]  # NaN counts as none
     by_range = within_10cm_by_range(pred, true)
     assert math.isnan(by_range.pop("0-1m"))  # no true return under 1 m
     # 1-2 m: 1.04 right, 1.2 wrong; 2-3 m: 2.08 and 2.0 right; 3-4 m: missed; 4-5 m: right

@@ -92,3 +92,69 @@ def test_a_confidence_threshold_above_one_is_refused():
     """Above 1 no beam could ever be sure: every one would come out NaN."""
     with Harness() as h, pytest.raises(ValueError, match="confidence_threshold must be at most 1"):
         h.add(PredictorNode, confidence_threshold=2.0)
+
+
+class DriftingFloor(S2LNode):
+    """A driver that sets scale_floor per scan (automatic gain): every one a little off, then
+    one image blanked far under its own floor, then two good ones."""
+
+    def __init__(self, **kwargs):
+        super().__init__("drifting_floor", **kwargs)
+        self.pub = self.create_publisher(Energyscape, conventions.TOPIC_ENERGYSCAPE, SENSOR_QOS)
+        self.k = 0
+        self.rng = np.random.default_rng(0)
+
+    def step(self):
+        if self.k == 8:
+            return False
+        msg = make_energyscape(self.rng, Time(seconds=self.k + 1).to_msg())
+        if self.k < 5:
+            msg.scale_floor = -61.0 - 0.37 * self.k
+        if self.k == 5:
+            msg.image = np.full(len(msg.image), -200.0, np.float32)
+        self.pub.publish(msg)
+        self.k += 1
+        return True
+
+
+def test_a_mismatch_whose_value_drifts_is_one_error_and_diagnostics_say_so(weights, capfd):
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    with Harness() as h:
+        h.add(DriftingFloor)
+        predictor = h.add(PredictorNode, model=str(weights), diagnostics_every=4)
+        scans = h.collect(conventions.TOPIC_PREDICTED_SCAN, LaserScan)
+        diagnostics = h.collect(conventions.TOPIC_DIAGNOSTICS, DiagnosticArray)
+        h.run()
+    assert [s.header.stamp.sec for s in scans] == [7, 8] and predictor.dropped == 6
+    err = capfd.readouterr().err
+    assert err.count("dropping energyscapes: scale_floor is") == 1
+    assert err.count("values under its scale_floor (-200 < -60)") == 1
+    levels = [s.level for d in diagnostics for s in d.status if s.name.endswith("s2l_predictor")]
+    assert levels == [b"\x02", b"\x01"]  # all 4 dropped, then 2 of 4
+
+
+def test_weights_without_an_energyscape_record_take_energyscapes_unchecked(tmp_path, capfd):
+    path = tmp_path / "bare.safetensors"
+    save_weights(path, build_model(improved_config(channels=(4, 6), input_offset_db=-30, input_scale_db=10)))
+    with Harness() as h:
+        h.add(TickerNode, seed=1, ticks=2)
+        h.add(PredictorNode, model=str(path))
+        scans = h.collect(conventions.TOPIC_PREDICTED_SCAN, LaserScan)
+        h.run()
+    assert len(scans) == 2 and "records no energyscape layout and scale" in capfd.readouterr().err
+
+
+def test_a_training_record_of_another_version_is_an_error_naming_the_file(tmp_path):
+    from s2l_slam.net.weights import load_weights
+
+    model = build_model(improved_config(channels=(4, 6)))
+    for name, record in (("newer", {"convert_config": {"offset_head": True}}), ("typed", {"energyscape": {"azimuth_count": "181"}})):
+        save_weights(tmp_path / f"{name}.safetensors", model, record)
+        with pytest.raises(ValueError, match=f"{name}.safetensors: its training record cannot be read here"):
+            load_weights(tmp_path / f"{name}.safetensors")
+
+
+def test_a_nan_confidence_threshold_is_refused():
+    with Harness() as h, pytest.raises(ValueError, match="confidence_threshold must be at most 1"):
+        h.add(PredictorNode, confidence_threshold=float("nan"))

@@ -23,6 +23,9 @@ def register(sub) -> None:
     where.add_argument("--data", metavar="DIR", help="a dataset from `s2l dataset` instead (say --from-bag of a "
                        "recording held out from training; refused if the model was trained on it)")
     p.add_argument("--perturb", action="store_true", help="also evaluate with shifted sonar physics")
+    p.add_argument("--confidence-threshold", type=float, metavar="P",
+                   help="score the scans at this confidence threshold (the predictor node's confidence_threshold, "
+                        "0.95 in config/predictor.yaml) instead of the one fitted in training")
     p.add_argument("--samples", type=positive_int, default=500, help="samples in all (default 500)")
     p.add_argument("--seed", type=seed, default=12345, help="seed of the worlds, poses and noise")
     # net.predict.PRECISIONS, spelled out: importing it here would load torch for every command
@@ -54,13 +57,18 @@ def run(args) -> int:
     check_outputs([args.json], inputs=[model_path, args.world, *data_files])  # before the work, not after
     torch.set_num_threads(DEFAULT_THREADS)  # as the predictor node runs it
     model, training = load_weights(model_path)
+    convert = convert_config_of(training)
+    if args.confidence_threshold is not None:
+        if not 0.0 <= args.confidence_threshold <= 1.0:
+            raise ValueError(f"--confidence-threshold must be a probability, got {args.confidence_threshold}")
+        convert = dataclasses.replace(convert, threshold=args.confidence_threshold)
     seen = seen_world_hashes(training)
     if args.data:
         if args.perturb:
             raise ValueError("--perturb shifts the simulated sonar's physics: it needs worlds, not --data")
         energyscapes, ranges, worlds = _dataset_samples(args.data, args.samples, seen, training, model_path)
         report = {"model": str(model_path), "dataset": str(args.data), "worlds": worlds, "samples": int(len(ranges)),
-                  **evaluate(model, energyscapes, ranges, convert_config_of(training), precision=args.precision)}
+                  **evaluate(model, energyscapes, ranges, convert, precision=args.precision)}
         return _write(report, args.json)
     if args.world:
         worlds = [load_world(args.world)]
@@ -90,7 +98,7 @@ def run(args) -> int:
         "model": str(model_path),
         "worlds": [{"name": w.name, "hash": world_hash(w)} for w in worlds],
         "samples": int(len(ranges)),
-        **evaluate(model, energyscapes, ranges, convert_config_of(training), precision=args.precision),
+        **evaluate(model, energyscapes, ranges, convert, precision=args.precision),
     }
     if args.perturb:
         report["perturbed"] = {}
@@ -98,7 +106,7 @@ def run(args) -> int:
             if "noise_rms_factor" in change:
                 change = {"noise_rms": sonar_config.noise_rms * change["noise_rms_factor"]}
             es, r = samples(dataclasses.replace(sonar_config, **change))
-            report["perturbed"][name] = evaluate(model, es, r, convert_config_of(training), latency_repeats=5,
+            report["perturbed"][name] = evaluate(model, es, r, convert, latency_repeats=5,
                                                      precision=args.precision)
     return _write(report, args.json)
 

@@ -3,7 +3,9 @@
 Inputs are predicted and true ranges (N samples, A beams) in metres on the shared azimuth grid,
 +inf = no return. A beam "has a return" when its range is finite and at most RANGE_CLASS_MAX
 (5 m); true ranges must not be NaN. A predicted NaN (no valid reading: the model sure of neither)
-counts as predicting no return, as it puts no point in a map.
+counts as predicting no return, as it puts no point in a map; unsure_fraction says how many
+beams are NaN (at a high confidence threshold most no-returns are, and no_return_recall then
+counts beams that say nothing as rightly empty).
 
 - within_5cm / within_10cm: fraction of truly returning beams whose prediction is a return at
   most 5 / 10 cm away (a missed return counts as a miss).
@@ -70,6 +72,7 @@ def scan_metrics(predicted: np.ndarray, true: np.ndarray) -> dict[str, float]:
         "detect_mcc": _ratio(tp * tn - fp * fn, mcc_den),
         "no_return_recall": _ratio(tn, tn + fp),
         "return_fraction": _ratio(n_true, true.size),
+        "unsure_fraction": _ratio(np.isnan(predicted).sum(), predicted.size),
         **chamfer(predicted, true),
     }
 

@@ -58,6 +58,7 @@ def evaluate(
     base["within_10cm_by_range"] = within_10cm_by_range(baseline_predicted, true_ranges)
     metrics.update({f"baseline_{k}": v for k, v in base.items()})
     metrics["baseline_threshold_db"] = threshold
+    metrics["confidence_threshold"] = convert.threshold
     ms = latency_ms(predictor, energyscapes, latency_repeats)
     metrics["latency_ms_p50"] = float(np.percentile(ms, 50))
     metrics["latency_ms_p99"] = float(np.percentile(ms, 99))

@@ -9,6 +9,7 @@ import json
 import os
 from pathlib import Path
 
+import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
@@ -76,9 +77,35 @@ def load_weights(path: str | Path) -> tuple[S2LNet, dict]:
         )
     try:
         config = ModelConfig.from_json(metadata["model_config"])
-        training = json.loads(metadata.get("training", "{}"))
+        with torch.device("meta"):  # the shapes its config claims, before any memory is taken for them
+            expected = {name: tuple(t.shape) for name, t in build_model(config).state_dict().items()}
+        found = {name: tuple(t.shape) for name, t in state.items()}
+        if found != expected:
+            wrong = sorted(set(found) ^ set(expected)) or [n for n in expected if found[n] != expected[n]]
+            raise ValueError(f"its tensors do not fit its model config ({', '.join(wrong[:3])}"
+                             f"{', ...' if len(wrong) > 3 else ''})")
         model = build_model(config)
         model.load_state_dict(state, strict=True)
     except (KeyError, TypeError, ValueError, RuntimeError) as err:
         raise ValueError(f"{path}: weights incompatible with this S2L-Net: {err}") from None
+    try:
+        training = json.loads(metadata.get("training", "{}"))
+        _check_record(training)
+    except (AttributeError, KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"{path}: its training record cannot be read here ({type(err).__name__}: {err}): "
+                         "written by another version of S2L-SLAM?") from None
     return model.eval(), training
+
+
+def _check_record(training) -> None:
+    """Raise where the training record is not what the readers of it take (convert_config_of,
+    the energyscape layout, seen_world_hashes)."""
+    if not isinstance(training, dict):
+        raise TypeError(f"a JSON {type(training).__name__}, not an object")
+    convert_config_of(training)
+    axes = EnergyscapeAxes.from_record(training.get("energyscape") or {})
+    for name, default in vars(EnergyscapeAxes()).items():
+        value, kind = getattr(axes, name), type(default)
+        if isinstance(value, bool) or not isinstance(value, (int, float) if kind is float else kind):
+            raise TypeError(f"energyscape.{name} is {value!r}, not a {kind.__name__}")
+    seen_world_hashes(training)

@@ -247,9 +247,12 @@ def make_energyscape(
     return msg
 
 
+SCALE_FLOOR_TOLERANCE = 0.01  # dB: the floor in float32 against the image in float32
+
+
 def energyscape_arrays(msg: Energyscape) -> tuple[np.ndarray, EnergyscapeAxes]:
     """(image [azimuth][range], axes); raises ValueError if the image does not fit its axes or
-    holds a NaN or infinite value."""
+    holds a NaN or infinite value, or one under its own scale_floor."""
     axes = EnergyscapeAxes(**{f.name: getattr(msg, f.name) for f in dataclasses.fields(EnergyscapeAxes)})
     image = np.asarray(msg.image, dtype=np.float32)
     if image.size != axes.azimuth_count * axes.range_count or image.size == 0:
@@ -259,4 +262,7 @@ def energyscape_arrays(msg: Energyscape) -> tuple[np.ndarray, EnergyscapeAxes]:
     if not np.isfinite(image).all():
         # S2L-Net would turn them into "no return anywhere": a scan that clears the map.
         raise ValueError("energyscape holds non-finite values (NaN or inf)")
+    if image.min() < axes.scale_floor - SCALE_FLOOR_TOLERANCE:
+        # a blanked frame written far below the floor it declares reads as "no echo anywhere" too
+        raise ValueError(f"energyscape holds values under its scale_floor ({image.min():g} < {axes.scale_floor:g})")
     return image.reshape(axes.azimuth_count, axes.range_count), axes

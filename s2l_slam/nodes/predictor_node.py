@@ -11,6 +11,8 @@ start; a missing or incompatible weights file stops the node with an error namin
 from __future__ import annotations
 
 import dataclasses
+import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,7 +43,8 @@ class PredictorConfig:
     (three fifths) and 0.83 at the fitted 0.07; where too few are left, the SLAM skips the scan
     and carries on with odometry."""
     diagnostics_every: int = 50
-    """Publish /diagnostics every this many predictions."""
+    """Publish /diagnostics every this many energyscapes (WARN where some were dropped since
+    the last report, ERROR where all were)."""
     threads: int = DEFAULT_THREADS
     """torch CPU threads (see s2l_slam.net.predict.DEFAULT_THREADS)."""
     precision: str = "auto"
@@ -49,10 +52,18 @@ class PredictorConfig:
     (see s2l_slam.net.predict.inference_dtype)."""
 
 
-def expected_axes(training: dict) -> EnergyscapeAxes:
+def expected_axes(training: dict) -> EnergyscapeAxes | None:
     """The energyscape layout and scale the model was trained on, from its training record
-    (the dataset's manifest); what the record lacks comes from the conventions."""
-    return EnergyscapeAxes.from_record(training.get("energyscape", {}))
+    (the dataset's manifest; what the record lacks comes from the conventions); None where the
+    record names none (weights saved without one), as for eval-net and training."""
+    recorded = training.get("energyscape")
+    return EnergyscapeAxes.from_record(recorded) if recorded else None
+
+
+def _kind(why: str) -> str:
+    """What a drop's reason is about, its figures left out: a field whose wrong value changes
+    from message to message (a driver's automatic gain) is one kind of mismatch."""
+    return re.sub(r"[-+]?\d[\d.]*(e[-+]?\d+)?", "#", why)
 
 
 class PredictorNode(S2LNode):
@@ -65,37 +76,53 @@ class PredictorNode(S2LNode):
         torch.set_num_threads(self.config.threads)
         model, training = load_weights(path)  # FileNotFoundError / ValueError name the file
         convert = convert_config_of(training)
-        if self.config.confidence_threshold > 1:
+        if math.isnan(self.config.confidence_threshold) or self.config.confidence_threshold > 1:
             raise ValueError(f"s2l_predictor: confidence_threshold must be at most 1 (a probability), "
                              f"got {self.config.confidence_threshold}")
         if self.config.confidence_threshold >= 0:
             convert = dataclasses.replace(convert, threshold=self.config.confidence_threshold)
         self.predictor = Predictor(model, convert, self.config.precision)
         self.axes = expected_axes(training)
+        if self.axes is None:
+            self.get_logger().warning(f"{path} records no energyscape layout and scale: energyscapes are taken "
+                                      "unchecked")
         # torch sets its kernels up on the first call, several times slower than the next: on a
         # blank energyscape now, not on the first one that comes (whose successors it would drop)
-        self.predictor(np.full((self.axes.azimuth_count, self.axes.range_count), self.axes.scale_floor, np.float32))
+        blank = self.axes or EnergyscapeAxes()
+        self.predictor(np.full((blank.azimuth_count, blank.range_count), blank.scale_floor, np.float32))
         self.get_logger().info(f"S2L-Net from {path} (confidence threshold {convert.threshold:g}, "
                                f"{self.predictor.precision})")
         self.latency = LatencyMeter()
-        self.dropped = 0
+        self.received = self.dropped = 0
+        self._last_report = (0, 0)  # (received, dropped) at the last /diagnostics
+        self._last_drop = ""
         self._reported: set[str] = set()
         self.scan_pub = self.create_publisher(LaserScan, conventions.TOPIC_PREDICTED_SCAN, SENSOR_QOS)
         self.create_subscription(Energyscape, conventions.TOPIC_ENERGYSCAPE, self.on_energyscape, SENSOR_QOS)
 
     def _drop(self, why: str) -> None:
         self.dropped += 1
-        if why not in self._reported:  # one clear error per kind of mismatch, not one per message
-            self._reported.add(why)
-            self.get_logger().error(f"dropping energyscapes: {why}")
+        self._last_drop = why
+        if _kind(why) not in self._reported:  # one clear error per kind of mismatch, not one per message
+            self._reported.add(_kind(why))
+            self.get_logger().error(f"dropping energyscapes: {why} (such messages are dropped from now on; "
+                                    "/diagnostics counts them)")
 
     def on_energyscape(self, msg: Energyscape) -> None:
+        self.received += 1
+        try:
+            self._predict(msg)
+        finally:
+            if self.received % self.config.diagnostics_every == 0:
+                self._diagnose()
+
+    def _predict(self, msg: Energyscape) -> None:
         try:
             image, axes = energyscape_arrays(msg)
         except ValueError as err:
             self._drop(str(err))
             return
-        mismatch = self.axes.mismatch(axes)
+        mismatch = self.axes.mismatch(axes) if self.axes else None
         if mismatch:
             self._drop(f"{mismatch} (the model was trained on other energyscapes)")
             return
@@ -113,8 +140,13 @@ class PredictorNode(S2LNode):
                 angle_increment=(axes.azimuth_max - axes.azimuth_min) / (axes.azimuth_count - 1),
             )
         )
-        if self.latency.count % self.config.diagnostics_every == 0:
-            self.publish_diagnostics({**self.latency.summary(), "dropped": self.dropped})
+
+    def _diagnose(self) -> None:
+        received, dropped = self.received - self._last_report[0], self.dropped - self._last_report[1]
+        self._last_report = (self.received, self.dropped)
+        level = 0 if not dropped else 1 if dropped < received else 2
+        message = "ok" if not dropped else f"dropped {dropped} of the last {received} energyscapes: {self._last_drop}"
+        self.publish_diagnostics({**self.latency.summary(), "dropped": self.dropped}, level=level, message=message)
 
 
 def main(args=None) -> None:
