@@ -718,12 +718,13 @@ def test_a_large_loop_correction_needs_confirmation_from_farther_on():
 
 def test_loop_candidates_skip_thin_submaps_and_the_next_one_is_tried():
     # A lap of the ring whose first stretch is seen by 31-beam scans, then the start again with
-    # full ones: the sparse submaps near the start are no candidates. Of two candidates, the
-    # nearest failing to match, the second is taken; with one candidate allowed, none is.
+    # full ones: the sparse submaps near the start are no candidates (too thin, and their beams
+    # too far apart to tell where they saw free space). Of two candidates, the nearest failing
+    # to match, the second is taken; with one candidate allowed, none is.
 
     rng = np.random.default_rng(10)
     lap = drive([(1, 1), (19, 1), (19, 11), (1, 11), (1, 1)], step=0.25)
-    truth = np.vstack([lap, lap[:40]])
+    truth = np.vstack([lap, lap[:55]])  # back among the full keyframes, where they looked
     slam = Slam(dataclasses.replace(SlamConfig(), do_loop_closing=False))
     for k, pose in enumerate(truth):
         ranges = ray_cast(RING, pose) + rng.normal(0, 0.01, len(azimuths()))
@@ -736,7 +737,7 @@ def test_loop_candidates_skip_thin_submaps_and_the_next_one_is_tried():
     candidates = slam._loop_candidates(j, pose)
     slam.config = dataclasses.replace(slam.config, loop_submap_minimum_fill=0.0, loop_max_candidates=100)
     everything = slam._loop_candidates(j, pose)
-    assert sparse_chunks & set(everything) and not sparse_chunks & set(candidates)
+    assert sparse_chunks and not sparse_chunks & set(candidates) and not sparse_chunks & set(everything)
     assert len(candidates) == 2
 
     def submap(chunk):

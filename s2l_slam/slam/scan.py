@@ -182,12 +182,14 @@ def small_objects(scan: Scan, max_extent: float) -> np.ndarray:
     return np.repeat(extent <= max_extent, ends - starts + 1)
 
 
-def rays(scan: Scan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(bearing, range, point) of each return of `scan` from its sensor, sorted by bearing."""
-    r = scan.points - scan.origin
+def rays(scan: Scan, free: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(bearing, range, point) of each return of `scan` from its sensor, sorted by bearing; with
+    `free`, of its no-return beams too (out to where they said the way was free)."""
+    ends = np.vstack([scan.points, scan.free_ends]) if free else scan.points
+    r = ends - scan.origin
     bearing = np.arctan2(r[:, 1], r[:, 0])
     order = np.argsort(bearing)
-    return bearing[order], np.hypot(r[order, 0], r[order, 1]), scan.points[order]
+    return bearing[order], np.hypot(r[order, 0], r[order, 1]), ends[order]
 
 
 class Seers:
@@ -200,27 +202,45 @@ class Seers:
         self.origins = np.array(origins).reshape(-1, 2)
 
 
-def seen_through(points: np.ndarray, normals: np.ndarray, seer_of_point: np.ndarray, seers: Seers,
-                 margin: float) -> np.ndarray:
-    """Which of `points` (each in the robot frame of scan seer_of_point of `seers`, with its
-    surface normal) their seer looked through: its returns on both sides of the point's
-    bearing, each within SEEN_THROUGH_MAX_BEAM_GAP of it, lie more than `margin` beyond the point
-    and more than `margin` off the point's surface line. Inside a static surface one of the two
-    returns is at most about as far; at a surface's end seen edge-on both may be farther, but
-    one lies on the surface's line; a point without a normal (isolated) is never flagged."""
-    if len(points) == 0 or len(seers.bearing) < 2:
-        return np.zeros(len(points), dtype=bool)
+def _looked_past(points: np.ndarray, seer_of_point: np.ndarray, seers: Seers, margin: float):
+    """(which of `points` their seer looked past: its returns on both sides of the point's
+    bearing, each within SEEN_THROUGH_MAX_BEAM_GAP of it, lie more than `margin` beyond the
+    point; the indices of those two returns)."""
     query = points - seers.origins[seer_of_point]
     q_bearing = np.arctan2(query[:, 1], query[:, 0]) + _LANE * seer_of_point
     q_range = np.hypot(query[:, 0], query[:, 1])
     right = np.clip(np.searchsorted(seers.bearing, q_bearing), 1, len(seers.bearing) - 1)
     left = right - 1
-    bearing, reach, ends = seers.bearing, seers.reach, seers.ends
+    bearing, reach = seers.bearing, seers.reach
+    past = ((bearing[left] <= q_bearing) & (q_bearing - bearing[left] <= SEEN_THROUGH_MAX_BEAM_GAP)
+            & (q_bearing <= bearing[right]) & (bearing[right] - q_bearing <= SEEN_THROUGH_MAX_BEAM_GAP)
+            & (np.minimum(reach[left], reach[right]) > q_range + margin))
+    return past, left, right
+
+
+def seen_free(points: np.ndarray, seer_of_point: np.ndarray, seers: Seers) -> np.ndarray:
+    """Which of `points` (each in the robot frame of scan seer_of_point of `seers`, whose rays
+    take their no-return beams too: rays(scan, free=True)) lie in the free space their seer
+    saw: it looked past them (_looked_past)."""
+    if len(points) == 0 or len(seers.bearing) < 2:
+        return np.zeros(len(points), dtype=bool)
+    return _looked_past(points, seer_of_point, seers, 0.0)[0]
+
+
+def seen_through(points: np.ndarray, normals: np.ndarray, seer_of_point: np.ndarray, seers: Seers,
+                 margin: float) -> np.ndarray:
+    """Which of `points` (each in the robot frame of scan seer_of_point of `seers`, with its
+    surface normal) their seer looked through: it looked more than `margin` past the point
+    (_looked_past), and its two returns there lie more than `margin` off the point's surface
+    line. Inside a static surface one of the two returns is at most about as far; at a
+    surface's end seen edge-on both may be farther, but one lies on the surface's line; a point
+    without a normal (isolated) is never flagged."""
+    if len(points) == 0 or len(seers.bearing) < 2:
+        return np.zeros(len(points), dtype=bool)
+    past, left, right = _looked_past(points, seer_of_point, seers, margin)
+    ends = seers.ends
 
     def off_line(i):
         return np.abs(np.einsum("ij,ij->i", ends[i] - points, normals))
 
-    return ((bearing[left] <= q_bearing) & (q_bearing - bearing[left] <= SEEN_THROUGH_MAX_BEAM_GAP)
-            & (q_bearing <= bearing[right]) & (bearing[right] - q_bearing <= SEEN_THROUGH_MAX_BEAM_GAP)
-            & (np.minimum(reach[left], reach[right]) > q_range + margin)
-            & (np.minimum(off_line(left), off_line(right)) > margin))
+    return past & (np.minimum(off_line(left), off_line(right)) > margin)

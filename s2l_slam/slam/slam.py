@@ -27,7 +27,8 @@ from s2l_slam.slam.grid import GridBuilder, OccupancyGrid
 from s2l_slam.slam.matcher import MatchResult, ScanMatcher
 from s2l_slam.slam.odometry import CalibratedOdometry
 from s2l_slam.slam.pose import between, compose, compose_covariance, inverse, rotated_covariance, transform_points, wrap_angle
-from s2l_slam.slam.scan import Scan, Seers, beam_angles, densify, make_scan, rays, seen_through, small_objects, surface_normals
+from s2l_slam.slam.scan import (Scan, Seers, beam_angles, densify, make_scan, rays, seen_free, seen_through, small_objects,
+                                surface_normals)
 
 log = logging.getLogger(__name__)
 
@@ -109,6 +110,7 @@ class Slam:
         self._moved: list[np.ndarray] = []  # per keyframe: which of its returns a later look saw through
         self._static: list[Scan] = []  # per keyframe: the scan without them, which matching uses
         self._rays: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # per keyframe: its rays()
+        self._views: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # ... and rays(free=True)
         self._movable: list[np.ndarray] = []  # per keyframe: its _movable_returns()
         self._keyframe_odom: list[np.ndarray | None] = []
         self._keyframe_travel: list[float] = []
@@ -412,6 +414,7 @@ class Slam:
         self._moved.append(np.zeros(len(scan.points), dtype=bool) if moved is None else moved)
         self._static.append(self._keeping(scan, ~self._moved[j]))
         self._rays.append(rays(scan))
+        self._views.append(rays(scan, free=True))
         self._movable.append(self._movable_returns(scan) if movable is None else movable)
         self._surfaces.append(self._surface(self._static[j]))
         self._keyframe_odom.append(odom)
@@ -648,8 +651,12 @@ class Slam:
         return cached
 
     def _loop_candidates(self, j: int, pose: np.ndarray) -> list[int]:
-        """Chunks near `pose`, entirely at least loop_minimum_travel_distance back and holding
-        loop_submap_minimum_fill of a full submap's points, nearest first."""
+        """Chunks near `pose`, entirely at least loop_minimum_travel_distance back, holding
+        loop_submap_minimum_fill of a full submap's points and one of whose keyframes saw where
+        the keyframe's sensor stands as free space, nearest first. Matched from where its submap
+        never looked (behind the start of a corridor), a scan sees what the submap did not (the
+        corridor's true end), and the match slides it to the ends the submap saw: a closure
+        biased along the corridor that the correct ones after it cannot undo."""
         cfg = self.config
         size = cfg.scan_buffer_size
         travel = np.array(self._keyframe_travel)
@@ -665,8 +672,18 @@ class Slam:
         filled = (
             int(c) for c in chunks[order][np.sort(first)]
             if sum(self._evidence(k) for k in range(c * size, (c + 1) * size)) >= cfg.loop_submap_minimum_fill * size
+            and self._saw_free(range(c * size, (c + 1) * size), pose, self.keyframes[j].origin)
         )
         return list(islice(filled, cfg.loop_max_candidates))
+
+    def _saw_free(self, seers, pose: np.ndarray, origin: np.ndarray) -> bool:
+        """Whether one of the keyframes `seers` saw the point `origin` (in the robot frame at
+        `pose`) as free space."""
+        seers = list(seers)
+        at = between(self.graph.poses[seers], pose).reshape(-1, 3)  # the robot at `pose` in each seer's frame
+        points = transform_points(at, np.tile(np.asarray(origin, float), (len(seers), 1)))
+        looks = Seers([self._views[k] for k in seers], [self.keyframes[k].origin for k in seers])
+        return bool(seen_free(points, np.arange(len(seers)), looks).any())
 
     def _close_loops(self, j: int, scan: Scan, pose: np.ndarray) -> tuple[LoopClosure, ...]:
         cfg = self.config
@@ -882,6 +899,7 @@ class Slam:
         slam._moved = np.split(moved, np.cumsum(counts)[:-1]) if counts else []
         slam._static = [slam._keeping(k, ~m) for k, m in zip(slam.keyframes, slam._moved)]
         slam._rays = [rays(k) for k in slam.keyframes]
+        slam._views = [rays(k, free=True) for k in slam.keyframes]
         slam._movable = [slam._movable_returns(k) for k in slam.keyframes]
         slam._surfaces = [slam._surface(k) for k in slam._static]
         sparse = iter(_scans_from_arrays(a, "sparse"))
