@@ -718,13 +718,12 @@ def test_a_large_loop_correction_needs_confirmation_from_farther_on():
 
 def test_loop_candidates_skip_thin_submaps_and_the_next_one_is_tried():
     # A lap of the ring whose first stretch is seen by 31-beam scans, then the start again with
-    # full ones: the sparse submaps near the start are no candidates (too thin, and their beams
-    # too far apart to tell where they saw free space). Of two candidates, the nearest failing
-    # to match, the second is taken; with one candidate allowed, none is.
+    # full ones: the sparse submaps near the start are no candidates. Of two candidates, the
+    # nearest failing to match, the second is taken; with one candidate allowed, none is.
 
     rng = np.random.default_rng(10)
     lap = drive([(1, 1), (19, 1), (19, 11), (1, 11), (1, 1)], step=0.25)
-    truth = np.vstack([lap, lap[:55]])  # back among the full keyframes, where they looked
+    truth = np.vstack([lap, lap[:40]])
     slam = Slam(dataclasses.replace(SlamConfig(), do_loop_closing=False))
     for k, pose in enumerate(truth):
         ranges = ray_cast(RING, pose) + rng.normal(0, 0.01, len(azimuths()))
@@ -737,7 +736,7 @@ def test_loop_candidates_skip_thin_submaps_and_the_next_one_is_tried():
     candidates = slam._loop_candidates(j, pose)
     slam.config = dataclasses.replace(slam.config, loop_submap_minimum_fill=0.0, loop_max_candidates=100)
     everything = slam._loop_candidates(j, pose)
-    assert sparse_chunks and not sparse_chunks & set(candidates) and not sparse_chunks & set(everything)
+    assert sparse_chunks & set(everything) and not sparse_chunks & set(candidates)
     assert len(candidates) == 2
 
     def submap(chunk):
@@ -747,6 +746,7 @@ def test_loop_candidates_skip_thin_submaps_and_the_next_one_is_tried():
         return SimpleNamespace(matcher=SimpleNamespace(match=lambda *args, **kwargs: match))
 
     slam._submap = submap
+    slam._saw_free = lambda *args: True  # these matches are made up: the view rule has its own test
     for n_candidates, anchor in ((2, candidates[1] * size), (1, None)):
         slam.config = dataclasses.replace(SlamConfig(), loop_max_candidates=n_candidates)
         closure = slam._verified_closure(j, slam.keyframes[j], pose)
@@ -1054,3 +1054,23 @@ def test_a_sparse_scan_needs_as_many_points_pinning_a_direction_as_a_full_one():
         assert result.pose[0] - predictions[0][0] == pytest.approx(0.0 if sparse else 0.1, abs=0.01)
         (match_covariance,) = [covariance for kind, covariance in factors if kind == MATCH]
         assert match_covariance[0, 0] == pytest.approx(1.0 if sparse else 0.0, abs=1e-3)  # the keyframe heads along x
+
+
+def test_a_loop_closes_from_an_estimate_drifted_across_the_corridor():
+    # The view rule judges where the match puts the keyframe, not the estimate: an estimate
+    # 1.2 m across a 2 m corridor (after smoke ridden on odometry, say) lies where no submap
+    # saw free space, and the closure must still come.
+    rng = np.random.default_rng(10)
+    lap = drive([(1, 1), (19, 1), (19, 11), (1, 11), (1, 1)], step=0.25)
+    truth = np.vstack([lap, lap[:55]])
+    slam = Slam(dataclasses.replace(SlamConfig(), do_loop_closing=False))
+    for k, pose in enumerate(truth):
+        ranges = ray_cast(RING, pose) + rng.normal(0, 0.01, len(azimuths()))
+        slam.add_scan(0.1 * k, ranges, angle_min=AZIMUTH_MIN, angle_increment=AZIMUTH_INCREMENT,
+                      odom_pose=truth[k], range_max=LIDAR_RANGE)
+    j = len(slam.keyframes) - 1
+    for across in (1.2, -1.2):
+        drifted = slam.graph.poses[j] + (0.0, across, 0.0)
+        closure = slam._verified_closure(j, slam.keyframes[j], drifted)
+        assert closure is not None
+        assert compose(slam.graph.poses[closure.anchor], closure.match.pose)[:2] == pytest.approx(truth[-1][:2], abs=0.05)

@@ -651,12 +651,8 @@ class Slam:
         return cached
 
     def _loop_candidates(self, j: int, pose: np.ndarray) -> list[int]:
-        """Chunks near `pose`, entirely at least loop_minimum_travel_distance back, holding
-        loop_submap_minimum_fill of a full submap's points and one of whose keyframes saw where
-        the keyframe's sensor stands as free space, nearest first. Matched from where its submap
-        never looked (behind the start of a corridor), a scan sees what the submap did not (the
-        corridor's true end), and the match slides it to the ends the submap saw: a closure
-        biased along the corridor that the correct ones after it cannot undo."""
+        """Chunks near `pose`, entirely at least loop_minimum_travel_distance back and holding
+        loop_submap_minimum_fill of a full submap's points, nearest first."""
         cfg = self.config
         size = cfg.scan_buffer_size
         travel = np.array(self._keyframe_travel)
@@ -672,7 +668,6 @@ class Slam:
         filled = (
             int(c) for c in chunks[order][np.sort(first)]
             if sum(self._evidence(k) for k in range(c * size, (c + 1) * size)) >= cfg.loop_submap_minimum_fill * size
-            and self._saw_free(range(c * size, (c + 1) * size), pose, self.keyframes[j].origin)
         )
         return list(islice(filled, cfg.loop_max_candidates))
 
@@ -767,6 +762,14 @@ class Slam:
             return False
         if _moves_along_weak_direction(m, self.graph.poses[anchor][2], world[:2] - pose[:2], cfg):
             log.debug("loop closure %d -> %d rejected: large correction along a direction few points pin", anchor, j)
+            return False
+        # Matched from where its submap never looked (behind the start of a corridor), a scan
+        # sees what the submap did not (the corridor's true end), and the match slides it to the
+        # ends the submap saw: a closure biased along the corridor that the correct ones after
+        # it cannot undo. Judged where the match puts the keyframe, not at the estimate, which
+        # may have drifted through a wall.
+        if not self._saw_free(range(anchor, anchor + cfg.scan_buffer_size), world, self.keyframes[j].origin):
+            log.debug("loop closure %d -> %d rejected: its submap never saw where the match puts the keyframe", anchor, j)
             return False
         return True
 
