@@ -373,6 +373,15 @@ def test_a_lidar_whose_first_scan_is_a_partial_turn_is_taken_on_its_full_grid():
     assert d.scan.grid == full == s.lidar_grid and s.grid_changes == 1
     with pytest.raises(ValueError, match="differs from the LiDAR"):  # one odd scan is refused again
         s.lidar(Scan(500 * MS, conventions.FRAME_LIDAR, np.full(700, 3.0), partial, 0.05, 10.0))
+    # with a predictor, the scan still pending on the old grid is decided on it
+    s = Selector()
+    s.predicted(predicted_scan(50, CLEAN))
+    s.lidar(Scan(100 * MS, conventions.FRAME_LIDAR, np.full(700, 3.0), partial, 0.05, 10.0))
+    for t in (200, 300):
+        with pytest.raises(ValueError, match="differs from the LiDAR"):
+            s.lidar(Scan(t * MS, conventions.FRAME_LIDAR, np.full(1440, 3.0), full, 0.05, 10.0))
+    (d,) = s.lidar(Scan(400 * MS, conventions.FRAME_LIDAR, np.full(1440, 3.0), full, 0.05, 10.0))
+    assert d.state.stamp_ns == 100 * MS and d.scan.grid == partial and s.lidar_grid == full
 
 
 def test_intensities_all_alike_are_taken_for_none():

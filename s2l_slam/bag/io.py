@@ -8,6 +8,7 @@ reported, naming the file.
 
 from __future__ import annotations
 
+import io
 import logging
 import struct
 from collections.abc import Iterator, Sequence
@@ -241,9 +242,12 @@ def _read_indexed(file: Path, summary, contents: BagContents, report) -> Iterato
                 yield BagMessage(channel.topic, contents.topics[channel.topic].msgtype, message.log_time, message.data)
                 continue
             try:
-                stream.seek(item.chunk_start_offset + 1 + 8)  # past the record's opcode and length
-                records = breakup_chunk(Chunk.read(ReadDataStream(stream)), validate_crc=True)
-            except _UNREADABLE as err:
+                # no more than the index says the chunk holds: a damaged length field must not ask
+                # for gigabytes
+                stream.seek(item.chunk_start_offset)
+                record = stream.read(item.chunk_length)
+                records = breakup_chunk(Chunk.read(ReadDataStream(io.BytesIO(record[1 + 8:]))), validate_crc=True)
+            except (*_UNREADABLE, OverflowError, MemoryError) as err:
                 report(f"{file}: the chunk at byte {item.chunk_start_offset} is unreadable ({type(err).__name__}: "
                        f"{err}): its messages, from {item.message_start_time * 1e-9:.3f} to "
                        f"{item.message_end_time * 1e-9:.3f} s, are left out")

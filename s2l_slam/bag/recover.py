@@ -43,12 +43,15 @@ def recover_bag(path: str | Path) -> RecoveryReport:
     writer = BagWriter(bag_dir)
     try:
         _copy_readable(original, writer, contents, counts, skipped)
-    except BaseException:  # nothing half-done is left: the original goes back where it was
         writer.close()
-        shutil.rmtree(bag_dir)
+    except BaseException:  # nothing half-done is left: the original goes back where it was
+        try:
+            writer.close()
+        except Exception:  # closing what failed may fail again (a full disk): it is removed anyway
+            pass
+        shutil.rmtree(bag_dir, ignore_errors=True)
         shutil.move(original, path)
         raise
-    writer.close()
     return RecoveryReport(
         bag=bag_dir,
         original=original,

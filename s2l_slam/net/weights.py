@@ -77,7 +77,7 @@ def load_weights(path: str | Path) -> tuple[S2LNet, dict]:
         )
     try:
         config = ModelConfig.from_json(metadata["model_config"])
-        with torch.device("meta"):  # the shapes its config claims, before any memory is taken for them
+        with torch.device("meta"):  # the shapes its config claims, before a model is built to them
             expected = {name: tuple(t.shape) for name, t in build_model(config).state_dict().items()}
         found = {name: tuple(t.shape) for name, t in state.items()}
         if found != expected:

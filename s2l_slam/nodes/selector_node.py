@@ -76,6 +76,7 @@ class SelectorNode(S2LNode):
         mounts = self.selector.mounts
         self.selector, self.stamped_back = Selector(self.config), 0
         self.selector.mounts.update(mounts)
+        self.grid_changes_noted, self.clock_checked, self.first_stamp_ns = 0, False, None  # a new clock, perhaps
         self.get_logger().warning(
             f"the LiDAR's stamps went back by {(last - stamp_ns) * 1e-9:.1f} s for {RESTART_SCANS} scans in a row "
             "(a driver or simulator restarted, or a bag played again): the selector starts over")

@@ -300,9 +300,10 @@ class Selector:
                 self.flat_intensities = _intensities_all_alike(scan)
             if self.flat_intensities:
                 scan = dataclasses.replace(scan, intensities=None)
+        # the scans before it are decided first, on the grid and in the frame they came in
+        decisions = self._resolve(lambda p: True)  # their predictions will not come now
         self._grid, self._lidar_frame, self._lidar_range_min = scan.grid, scan.frame_id, scan.range_min
         self._last_lidar_ns = scan.stamp_ns
-        decisions = self._resolve(lambda p: True)  # their predictions will not come now
         self._pending.append(_PendingLidar(scan, self._smoke_at(scan.stamp_ns)))
         prediction_due = self._last_predicted_ns is None or self._last_predicted_ns < scan.stamp_ns
         if self._dead(self._last_predicted_ns, scan.stamp_ns) or not prediction_due:
