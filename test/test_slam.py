@@ -819,6 +819,7 @@ def _north_then_east():
     run(slam, RING, truth, truth, np.random.default_rng(11))
     slam.config = SlamConfig()
     slam._loop_candidates = lambda j, pose: [0]
+    slam._saw_free = lambda *args: True  # the matches of these tests are made up, far from that submap
     j = len(slam.keyframes) - 1
     anchor = slam.graph.poses[0]
     assert abs(wrap_angle(anchor[2] - np.pi / 2)) < 0.05
