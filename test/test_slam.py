@@ -1061,14 +1061,10 @@ def test_a_loop_closes_from_an_estimate_drifted_across_the_corridor():
     # The view rule judges where the match puts the keyframe, not the estimate: an estimate
     # 1.2 m across a 2 m corridor (after smoke ridden on odometry, say) lies where no submap
     # saw free space, and the closure must still come.
-    rng = np.random.default_rng(10)
     lap = drive([(1, 1), (19, 1), (19, 11), (1, 11), (1, 1)], step=0.25)
     truth = np.vstack([lap, lap[:55]])
     slam = Slam(dataclasses.replace(SlamConfig(), do_loop_closing=False))
-    for k, pose in enumerate(truth):
-        ranges = ray_cast(RING, pose) + rng.normal(0, 0.01, len(azimuths()))
-        slam.add_scan(0.1 * k, ranges, angle_min=AZIMUTH_MIN, angle_increment=AZIMUTH_INCREMENT,
-                      odom_pose=truth[k], range_max=LIDAR_RANGE)
+    run(slam, RING, truth, truth, np.random.default_rng(10))
     j = len(slam.keyframes) - 1
     for across in (1.2, -1.2):
         drifted = slam.graph.poses[j] + (0.0, across, 0.0)

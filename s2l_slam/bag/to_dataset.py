@@ -31,7 +31,7 @@ from tqdm import tqdm
 from s2l_interfaces.msg import Energyscape
 from s2l_slam import conventions
 from s2l_slam.conventions import EnergyscapeAxes
-from s2l_slam.bag.io import bag_topics, check_topics, mcap_files, read_bag
+from s2l_slam.bag.io import check_topics, mcap_files, read_bag
 from s2l_slam.frames import StaticTransforms
 from s2l_slam.nodes.messages import add_static_transforms, energyscape_arrays, scan_from_message, stamp_to_ns
 from s2l_slam.selection.reprojection import AngleGrid, reproject
@@ -130,9 +130,9 @@ def _simulated_world_hash(bag) -> str | None:
 def _paired_samples(bag, lidar_topic, energyscape_topic, smoke_topic, base_frame, max_dt, skipped: dict):
     """(energyscape float16, target ranges float32, its axes) of each of the bag's energyscapes
     that pairs with a clean scan; `skipped` counts the rest."""
-    check_topics(bag, [(lidar_topic, "sensor_msgs/msg/LaserScan", "--lidar-topic", True),
-                       (energyscape_topic, "s2l_interfaces/msg/Energyscape", "--energyscape-topic", True),
-                       (smoke_topic, "std_msgs/msg/Bool", "--smoke-topic", False)])
+    topics = check_topics(bag, [(lidar_topic, "sensor_msgs/msg/LaserScan", "--lidar-topic", True),
+                                (energyscape_topic, "s2l_interfaces/msg/Energyscape", "--energyscape-topic", True),
+                                (smoke_topic, "std_msgs/msg/Bool", "--smoke-topic", False)])
     scans, mounts, smoke = _scans_mounts_and_smoke(bag, lidar_topic, smoke_topic)
     if not scans:
         raise ValueError(f"{bag}: no LaserScan on {lidar_topic}")
@@ -145,8 +145,7 @@ def _paired_samples(bag, lidar_topic, energyscape_topic, smoke_topic, base_frame
         raise ValueError(f"{bag}: /tf_static has no chain {base_frame} -> {frame} to pair the sensors with")
     stamps = np.array(sorted(scans))
     axes, sonar_mount = None, None
-    found = bag_topics(bag).get(energyscape_topic)
-    progress = tqdm(total=found.count if found else None, desc=f"{Path(bag).name}: energyscapes", leave=False)
+    progress = tqdm(total=topics[energyscape_topic].count, desc=f"{Path(bag).name}: energyscapes", leave=False)
     for msg in read_bag(bag):
         if msg.topic != energyscape_topic:
             continue
